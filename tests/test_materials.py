@@ -38,6 +38,16 @@ def test_energy_is_zero_at_rest_and_scales_with_l0(mat):
     np.testing.assert_allclose(mat.energy(STRAINS, 2.5), 2.5 * mat.energy_density(STRAINS))
 
 
+@pytest.mark.parametrize("mat", MATERIALS, ids=repr)
+def test_evaluate_matches_the_separate_laws(mat):
+    # the solver's one-call evaluation (Funk shares one exponential) against the three laws
+    e = np.concatenate((STRAINS, [0.0, -1e-9, 1e-9]))
+    F, dF, W = mat.evaluate(e)
+    np.testing.assert_allclose(F, mat.force(e), rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(dF, mat.stiffness(e), rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(W, mat.energy_density(e), rtol=1e-12, atol=1e-15)
+
+
 @pytest.mark.parametrize("mat", [m for m in MATERIALS if m.tension_only], ids=repr)
 def test_tension_only_is_slack_in_compression(mat):
     e = np.array([-0.3, -0.01, -1e-9])

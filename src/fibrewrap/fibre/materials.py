@@ -83,6 +83,15 @@ class Material:
             return np.where(neg, -1.0, 1.0) * self._f(ae), self._df(ae)
         return self._f(e), self._df(e)
 
+    def evaluate(self, e):
+        """``(force(e), stiffness(e), energy_density(e))`` in one call, N each.
+
+        What the solver needs at every trial point; subclasses may share work between the
+        three (Funk evaluates one exponential).
+        """
+        F, dF = self.force_stiffness(e)
+        return F, dF, self.energy_density(e)
+
     def energy_density(self, e):
         """W(e) = integral_0^e F(s) ds, N (energy per unit rest length)."""
         return self._eval(self._w, e, 1.0)
@@ -173,6 +182,19 @@ class Funk(Material):
         # integral of A (exp(B s) - 1) ds from 0 to e
         with np.errstate(over="ignore"):
             return self.A * (np.expm1(self.B * e) / self.B - e)
+
+    def evaluate(self, e):
+        """Force, stiffness and energy density from one exponential, N each."""
+        e = np.asarray(e, dtype=float)
+        # tension-only: at max(e, 0) the force and energy vanish by themselves for e <= 0
+        ep = np.maximum(e, 0.0) if self.tension_only else e
+        with np.errstate(over="ignore"):
+            em1 = np.expm1(self.B * ep)
+        F = self.A * em1
+        dF = (self.A * self.B) * (em1 + 1.0)
+        if self.tension_only:
+            dF[e <= 0.0] = 0.0
+        return F, dF, self.A * (em1 / self.B - ep)
 
 
 @dataclass(frozen=True, init=False)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..errors import InputError
 from ..fibre.chain import Fibre
@@ -92,25 +91,27 @@ def _check_ends(fibres, centers, radii, body) -> None:
     """
     if len(radii) == 0:
         return
-    tree = cKDTree(centers)
-    reach = float(radii.max())
-    for i, f in enumerate(fibres):
-        for which, point, own in (
-            ("origin", f.origin, f.origin_body),
-            ("insertion", f.insertion, f.insertion_body),
-        ):
-            near = np.asarray(tree.query_ball_point(point, reach), dtype=int)
-            if not len(near):
-                continue
-            inside = near[np.linalg.norm(centers[near] - point, axis=1) < radii[near]]
-            inside = inside[body[inside] != own] if own is not None else inside
-            if len(inside):
-                k = int(inside[0])
-                raise InputError(
-                    f"fibres[{i}].{which}: no feasible start: the point lies inside obstacle "
-                    f"sphere {k} of body {int(body[k])}, which it is not attached to "
-                    f"(expected a point outside the other bodies, or {which}_body = {int(body[k])})"
-                )
+    points = np.array([p for f in fibres for p in (f.origin, f.insertion)], dtype=float)
+    own = np.array([-1 if b is None else b for f in fibres
+                    for b in (f.origin_body, f.insertion_body)])  # fmt: skip
+    # squared distances of every attachment point to every centre, as one product
+    # (|c|^2 - 2 c.p + |p|^2); hits are checked again exactly below
+    d2 = points @ (-2.0 * centers.T)
+    d2 += np.einsum("ij,ij->i", points, points)[:, None]
+    d2 += np.einsum("ij,ij->i", centers, centers)
+    hit_p, hit_k = np.nonzero(d2 < radii * radii)
+    # inside an obstacle sphere of another body (or of any body for an unattached end);
+    # the first offender, fibre by fibre, origin first
+    bad = (own[hit_p] < 0) | (body[hit_k] != own[hit_p])
+    for j, k in zip(hit_p[bad], hit_k[bad], strict=True):
+        if np.linalg.norm(centers[k] - points[j]) < radii[k]:
+            i, which = divmod(int(j), 2)
+            which = ("origin", "insertion")[which]
+            raise InputError(
+                f"fibres[{i}].{which}: no feasible start: the point lies inside obstacle "
+                f"sphere {int(k)} of body {int(body[k])}, which it is not attached to "
+                f"(expected a point outside the other bodies, or {which}_body = {int(body[k])})"
+            )
 
 
 def solve_equilibrium(

@@ -45,7 +45,7 @@ _TAU_MIN = 0.99  # fraction to the boundary
 _KAPPA_SIGMA = 1e10  # multipliers stay within [mu/(k g), k mu/g]
 _ARMIJO = 1e-4
 _MARGIN_COLD, _MARGIN_WARM = 1.2, 0.5  # candidate margins, in units of the largest radius
-_SHELL_COLD, _SHELL_WARM = 4.0, 2.0  # search reach for the move budgets, same unit
+_SHELL_COLD, _SHELL_WARM = 4.0, 0.75  # search reach for the move budgets, same unit
 
 
 @dataclass
@@ -125,8 +125,7 @@ def interior_point(
     X_ref = X.copy() if cs0 is None or X_ref0 is None else X_ref0
     # each free node may move 0.45 of its clearance away from X_ref: no unlisted pair can close
     budget = 0.45 * cs.clearance[free]
-    sp = S.springs(X)
-    energy = S.strain_energy(sp[2])
+    sp, energy = S.springs_energy(X)
     G = S.free_gradient(sp)
     gap, normal, dist = rows.gaps(X)
     f_scale = max(float(np.abs(sp[3]).max()), S.f_ref)
@@ -265,8 +264,7 @@ def interior_point(
             Xt[free] += alpha * d3
             trial = rows.gaps(Xt)
             if np.all(trial[0] >= (1.0 - tau) * gap):
-                geom_t = S.spring_geometry(Xt)
-                energy_t = S.strain_energy(geom_t[2])
+                sp_t, energy_t = S.springs_energy(Xt)
                 phit = energy_t - mu * float(np.sum(np.log(trial[0])))
                 tiny = abs(slope) * alpha <= 1e-15 * max(1.0, abs(phi0))
                 if phit <= phi0 + _ARMIJO * alpha * slope or tiny:
@@ -277,7 +275,7 @@ def interior_point(
             status, message = 2, "line search failed (no acceptable step)"
             break
 
-        X, sp, energy = Xt, S.springs(Xt, geom_t), energy_t
+        X, sp, energy = Xt, sp_t, energy_t
         lam = lam + alpha_lam * dlam
         G = S.free_gradient(sp)
         gap, normal, dist = trial

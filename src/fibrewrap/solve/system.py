@@ -220,6 +220,17 @@ class ChainSystem:
             F[s], dF[s] = mat.force_stiffness(e[s])
         return d, L, e, F, dF
 
+    def springs_energy(self, X):
+        """``springs(X)`` and the total elastic energy (N * length unit) in one evaluation."""
+        d, L, e = self.spring_geometry(X)
+        if len(self.groups) == 1:
+            F, dF, W = self.groups[0][0].evaluate(e)
+            return (d, L, e, F, dF), float(W @ self.seg_l0)
+        F, dF, W = np.empty_like(e), np.empty_like(e), np.empty_like(e)
+        for mat, s in self.groups:
+            F[s], dF[s], W[s] = mat.evaluate(e[s])
+        return (d, L, e, F, dF), float(W @ self.seg_l0)
+
     def energy(self, X) -> float:
         """Total elastic energy, N * length unit."""
         d = X[self.seg_b] - X[self.seg_a]
