@@ -247,3 +247,90 @@ def test_free_gradient_is_the_energy_gradient_at_the_free_nodes():
     _, cs, _ = S.lift(X, 0.0, 1e-3, 1.2)
     S.order_nodes(cs)
     np.testing.assert_array_equal(S.free_gradient(sp), S.energy_gradient(X, sp)[S.free].ravel())
+
+
+def _brute_penetration(res, fibres, obstacles):
+    """The largest overlap of any fibre sphere with an obstacle or another fibre's sphere.
+
+    Nodes within 2 r of an attachment (on the straight line) are exempt, as in the solver:
+    from the body (all obstacles here) and from each other near shared attachments.
+    """
+    centers, radii = obstacles
+
+    def near_end(f):
+        t = np.linspace(0.0, 1.0, f.n_spheres) * np.linalg.norm(f.insertion - f.origin)
+        return (t < 2 * f.radii) | (t[-1] - t < 2 * f.radii)
+
+    worst = 0.0
+    for i, (x, f) in enumerate(zip(res.nodes, fibres, strict=True)):
+        inner = ~near_end(f)
+        d = np.linalg.norm(x[inner, None] - centers[None], axis=2) - f.radii[inner, None] - radii
+        worst = max(worst, float(-d.min()))
+        for y, g in zip(res.nodes[i + 1 :], fibres[i + 1 :], strict=True):
+            d = np.linalg.norm(x[:, None] - y[None], axis=2) - f.radii[:, None] - g.radii
+            d[near_end(f)[:, None] & near_end(g)[None, :]] = np.inf
+            worst = max(worst, float(-d.min()))
+    return worst
+
+
+def test_carried_candidates_solve_like_a_fresh_search():
+    # warm steps of the same fibres start from the previous step's candidates (no search:
+    # 0 cycles) while the obstacles moved little; the solutions equal those of a fresh search
+    import dataclasses
+
+    fibres, obstacles = _scene()
+    carried = fresh = solve_equilibrium(fibres, obstacles=obstacles)
+    cycles = []
+    for k in range(1, 6):
+        moved = _scene(shift=0.04 * k)[1]
+        carried = solve_equilibrium(fibres, obstacles=moved, warm=carried)
+        fresh = solve_equilibrium(
+            fibres, obstacles=moved, warm=dataclasses.replace(fresh, candidates=None)
+        )
+        assert carried.converged and fresh.converged
+        assert carried.energy == pytest.approx(fresh.energy, rel=1e-8)
+        np.testing.assert_allclose(carried.x, fresh.x, atol=1e-5)
+        assert _brute_penetration(carried, fibres, moved) <= 1e-12
+        assert carried.max_penetration == 0.0
+        cycles.append(carried.cycles)
+    assert 0 in cycles[1:]  # the first warm step follows a cold one (a wider margin): it searches
+
+
+def test_carried_clearance_drops_by_the_obstacle_drift():
+    from fibrewrap.solve.ipm import carry_candidates
+
+    fibres, obstacles = _scene()
+    first = solve_equilibrium(fibres, obstacles=obstacles)
+    second = solve_equilibrium(fibres, obstacles=_scene(shift=0.04)[1], warm=first)
+    state = second.candidates
+    moved = _scene(shift=0.08)[1]
+    S = second.system.with_obstacles(moved[0], moved[1], np.zeros(len(moved[1]), dtype=int))
+    S.reuse_index(second.obstacle_index)
+    out = carry_candidates(S, state, margin=state.margin)
+    drift = np.linalg.norm(moved[0] - _scene(shift=0.04)[1][0], axis=1).max()
+    np.testing.assert_allclose(out.cs.clearance, state.cs.clearance - drift, atol=1e-12)
+    # the rows see the moved obstacles; the previous state keeps its own
+    np.testing.assert_array_equal(out.rows.p_body, moved[0][out.cs.k[: out.cs.n_body]])
+    assert out.rows.J is not state.rows.J
+    # a search with a wider margin than this solve's is not carried
+    assert carry_candidates(S, state, margin=0.5 * state.margin) is None
+
+
+def test_an_obstacle_moving_onto_the_fibre_is_not_missed():
+    # a second sphere beside the fibre, outside its candidates, jumps onto the fibre's path:
+    # the carried clearance is used up, the lift searches again and the fibre wraps it too
+    fib = Fibre(origin=(-10, 0, 0), insertion=(10, 0, 0), n_spheres=30, radius=0.5,
+                material=Funk(A=2.0, B=20.0), reference_strain=0.01)  # fmt: skip
+    centers = np.array([[0.0, 0.0, -2.0], [4.0, 0.0, 2.0]])
+    radii = np.array([2.2, 0.8])
+    res = solve_equilibrium([fib], obstacles=(centers, radii))
+    for k in (1, 2):
+        res = solve_equilibrium([fib], obstacles=(centers + [0, 0, -0.01 * k], radii), warm=res)
+    assert res.cycles == 0  # carried: nothing moved near the fibre
+    assert 1 not in res.contacts.obstacle
+    # less than the obstacle index's drift limit (2 r): the index itself stays valid
+    jumped = centers + [[0, 0, -0.02], [0, 0, -0.9]]
+    res = solve_equilibrium([fib], obstacles=(jumped, radii), warm=res)
+    assert res.system.index is not None and res.converged and res.cycles >= 1
+    assert _brute_penetration(res, [fib], (jumped, radii)) <= 1e-12
+    assert 1 in res.contacts.obstacle

@@ -6,7 +6,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..fibre.chain import Fibre
-from .ipm import candidate_margin, candidate_shell, interior_point
+from .ipm import candidate_margin, candidate_shell, carry_candidates, interior_point
 from .result import EquilibriumResult, make_result
 from .system import ChainSystem
 
@@ -188,12 +188,13 @@ def solve_equilibrium(
     centers, radii, body = _obstacles(obstacles, obstacle_body)
     _check_ends(fibres, centers, radii, body)
     prev = getattr(warm, "system", None)
-    if isinstance(prev, ChainSystem) and prev.same_fibres(fibres, attachment_clearance):
+    same = isinstance(prev, ChainSystem) and prev.same_fibres(fibres, attachment_clearance)
+    if same:
         # a quasi-static step of the same fibres: only the obstacles are new
         S = prev.with_obstacles(centers, radii, body)
     else:
         S = ChainSystem(fibres, centers, radii, body, attachment_clearance)
-    lam0 = None
+    lam0, carried = None, None
     if warm is not None:
         if not isinstance(warm, EquilibriumResult):
             raise InputError(f"warm: expected an EquilibriumResult, got {type(warm).__name__}")
@@ -203,16 +204,25 @@ def solve_equilibrium(
         S.reuse_index(warm.obstacle_index)
     X = _start(S, x0)
     margin = candidate_margin(S, warm=x0 is not None)
+    if same and method == "ipm":
+        # the same fibres: their last candidates hold while the obstacles moved little
+        carried = carry_candidates(S, warm.candidates, margin)
     # a strictly feasible start: penetrating (or touching) nodes are lifted out, to a tenth of
     # a radius from a cold start (tiny gaps would start the barrier with huge contact forces),
     # to a thousandth from a warm one (which is near the solution)
     lift_to = (1e-3 if x0 is not None else 0.1) * float(S.radii.min())
     shell = candidate_shell(S, warm=x0 is not None)
-    X, cs, X_cs = S.lift(X, trigger=0.0, target=lift_to, margin=margin, shell=shell)
+    X, cs, X_cs = S.lift(
+        X, trigger=0.0, target=lift_to, margin=margin, shell=shell,
+        found=None if carried is None else carried.cs,
+        X_found=None if carried is None else carried.X_ref,
+    )  # fmt: skip
+    if carried is not None and cs is not carried.cs:
+        carried = None  # the lift had to search again
     if method == "ipm":
         st = interior_point(
             S, X, cs, X_cs, tol=tol, max_iterations=int(max_iterations), warm=x0 is not None,
-            lam0=lam0,
+            lam0=lam0, carried=carried,
         )  # fmt: skip
         return make_result(
             S,
@@ -229,6 +239,7 @@ def solve_equilibrium(
             springs=st.springs,
             gaps=st.gaps,
             energy=st.energy,
+            candidates=st.candidates,
         )
     from .backends import solve_generic
 

@@ -33,19 +33,88 @@ damps the step: it does not change the stationary points.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ..contact.pairs import ContactSet, ObstacleIndex
+from .linalg import BlockScatter
 from .system import ChainSystem, ContactRows
 
-__all__ = ["interior_point", "IPMState", "candidate_margin", "candidate_shell"]
+__all__ = [
+    "interior_point",
+    "IPMState",
+    "CandidateState",
+    "carry_candidates",
+    "candidate_margin",
+    "candidate_shell",
+]
 
 _TAU_MIN = 0.99  # fraction to the boundary
 _KAPPA_SIGMA = 1e10  # multipliers stay within [mu/(k g), k mu/g]
 _ARMIJO = 1e-4
 _MARGIN_COLD, _MARGIN_WARM = 1.2, 0.5  # candidate margins, in units of the largest radius
 _SHELL_COLD, _SHELL_WARM = 4.0, 0.75  # search reach for the move budgets, same unit
+
+
+@dataclass(frozen=True)
+class CandidateState:
+    """A candidate set and what the Newton iteration builds from it, for the next solve.
+
+    A quasi-static step moves the obstacles a little; while the candidate set of the last
+    step still holds (see :func:`carry_candidates`), the next solve starts from it instead
+    of searching again, and keeps its node order, Jacobian pattern and matrix scatter.
+
+    Attributes
+    ----------
+    cs : ContactSet
+        Candidates, with the clearance (N,) valid for the obstacles at ``centers``.
+    X_ref : (N, 3) float
+        The nodes the candidates were searched at.
+    free, pos : (n_free,), (N,) int
+        The node order ``rows`` and ``scatter`` are for.
+    rows : ContactRows
+    scatter : BlockScatter
+    index : ObstacleIndex
+        The obstacle index of the search.
+    centers : (k, 3) float
+        The centres of the indexed obstacles (``index.index``) the clearance holds for.
+    margin : float
+        The candidate margin of the search, length unit.
+    """
+
+    cs: ContactSet
+    X_ref: np.ndarray
+    free: np.ndarray
+    pos: np.ndarray
+    rows: ContactRows
+    scatter: BlockScatter
+    index: ObstacleIndex
+    centers: np.ndarray
+    margin: float
+
+
+def carry_candidates(S: ChainSystem, state: CandidateState | None,
+                     margin: float) -> CandidateState | None:  # fmt: skip
+    """The candidates of a previous solve of the same fibres, for the obstacles of ``S`` now.
+
+    Valid while ``S`` searches with the same obstacle index (so every obstacle that could
+    come near was indexed, with the same radius): the clearance of every node drops by the
+    largest move of an indexed obstacle since, which keeps it a lower bound on the gap of
+    every unlisted pair. Returns None when the state cannot be carried, or when it was
+    searched with a wider ``margin`` than this solve's (a cold start's many candidates would
+    slow every iteration); a node whose clearance is used up makes the lift or the Newton
+    loop search again.
+    """
+    if state is None or S.index is None or state.index is not S.index or state.margin > margin:
+        return None
+    now = S.centers[S.index.index]
+    if now.shape != state.centers.shape:
+        return None
+    d = now - state.centers
+    drift = float(np.sqrt(np.einsum("ij,ij->i", d, d).max())) if len(d) else 0.0
+    cs = replace(state.cs, clearance=state.cs.clearance - drift)
+    return replace(state, cs=cs, rows=state.rows.moved(S), centers=now.copy())
 
 
 @dataclass
@@ -64,6 +133,7 @@ class IPMState:
     springs: tuple = None  # S.springs(X)
     gaps: tuple = None  # gaps (m,) and unit normals (m, 3) of ``cs`` at X
     energy: float = None  # S.energy(X)
+    candidates: CandidateState = None  # the final candidates, for a warm-started next solve
 
 
 def _carry(old_key, old_lam, new_key, default):
@@ -86,6 +156,7 @@ def interior_point(
     max_iterations: int = 200,
     warm: bool = False,
     lam0=None,
+    carried: CandidateState | None = None,
 ) -> IPMState:
     """Run the interior-point Newton method from the feasible nodes ``X0`` (N, 3).
 
@@ -109,20 +180,30 @@ def interior_point(
     lam0 : tuple ((q,) int64, (q,) float), optional
         Initial multipliers by candidate key (sorted), e.g. the contact forces of a previous
         solution; rows not listed start on the central path.
+    carried : CandidateState, optional
+        The candidates of a previous solve (:func:`carry_candidates`), used instead of
+        ``cs0`` and ``X_ref0`` together with their node order, rows and matrix scatter.
     """
     S = system
     X = X0.copy()
     margin = candidate_margin(S, warm)  # candidates: gap below this
     shell = candidate_shell(S, warm)  # the search reach that sets each node's move budget
 
-    cs = S.candidates(X, margin, shell) if cs0 is None else cs0
-    # a narrow band for this candidate set (after each refresh too)
-    S.order_nodes(cs)
+    if carried is not None:
+        # the previous step's candidates, node order, rows and matrix scatter
+        cs, X_ref = carried.cs, carried.X_ref
+        S.free, S.pos = carried.free, carried.pos
+        rows, st = carried.rows, carried.scatter
+        cycles = 0
+    else:
+        cs = S.candidates(X, margin, shell) if cs0 is None else cs0
+        # a narrow band for this candidate set (after each refresh too)
+        S.order_nodes(cs)
+        rows, st = ContactRows(S, cs), S.newton_scatter(cs)
+        cycles = 1
+        X_ref = X.copy() if cs0 is None or X_ref0 is None else X_ref0
     free = S.free
     slack_index = S.pos[np.concatenate((S.seg_a, S.seg_b))] + 1  # spring ends, 0 for a fixed node
-    rows, st = ContactRows(S, cs), S.newton_scatter(cs)
-    cycles = 1
-    X_ref = X.copy() if cs0 is None or X_ref0 is None else X_ref0
     # each free node may move 0.45 of its clearance away from X_ref: no unlisted pair can close
     budget = 0.45 * cs.clearance[free]
     sp, energy = S.springs_energy(X)
@@ -132,8 +213,8 @@ def interior_point(
     c_scale = f_scale * S.r_ref
 
     # initial multipliers: the spring force at node a along each normal, given to the node's
-    # nearest contacts (weights 1 / gap^2); mu from their median complementarity (warm) or a
-    # hundredth of the scale (cold)
+    # nearest contacts (weights 1 / gap^2); mu from a tenth of their median complementarity
+    # (warm) or a hundredth of the scale (cold)
     if lam0 is not None:
         # the previous solution's contact forces, where the pair is still a candidate
         known = _carry(lam0[0], lam0[1], cs.key, np.full(len(cs), -1.0))
@@ -146,6 +227,9 @@ def interior_point(
         lam_est = proj * w / wsum[rows.a_pos]
         real = lam_est > 1e-3 * f_scale
     mu = float(np.median(lam_est[real] * gap[real])) if real.any() else 0.0
+    if warm:
+        # a warm start is near the solution: a tenth of that saves about one iteration in 8
+        mu *= 0.1
     mu = min(max(mu, 0.1 * tol * c_scale if warm else 1e-2 * c_scale), 0.1 * c_scale)
     # the other rows start on the central path, lam = mu / g, at most the force scale
     lam = np.where(real, lam_est, np.minimum(mu / gap, f_scale))
@@ -227,8 +311,10 @@ def interior_point(
             room = budget - np.sqrt(np.einsum("ij,ij->i", moved, moved))
             inv = 1.0 / np.maximum(move, 1e-300)
             alpha = min(1.0, float(np.min(room * inv)))
-            # refresh the candidates when a fresh set would allow a much longer step
-            if attempt == 0 and alpha < 0.7 * min(1.0, float(np.min(budget * inv))):
+            # refresh the candidates when a fresh set would allow a much longer step (a fresh
+            # set's clearance is at least the margin, its budget at least 0.45 of it)
+            fresh = np.maximum(budget, 0.45 * margin)
+            if attempt == 0 and alpha < 0.7 * min(1.0, float(np.min(fresh * inv))):
                 new = S.candidates(X, margin, shell)
                 g_new = S.gaps(X, new)[0]
                 lam = _carry(cs.key, lam, new.key, mu / g_new)
@@ -282,8 +368,12 @@ def interior_point(
         # keep the multipliers within a factor of the central path (W&B eq. 16)
         lam = np.clip(lam, mu / (_KAPPA_SIGMA * gap), _KAPPA_SIGMA * mu / gap)
 
+    carry = None
+    if S.index is not None:
+        carry = CandidateState(cs, X_ref, S.free, S.pos, rows, st, S.index,
+                               S.centers[S.index.index].copy(), margin)  # fmt: skip
     return IPMState(
-        X, cs, lam, it, cycles, converged, status, message, mu, sp, (gap, normal), energy
+        X, cs, lam, it, cycles, converged, status, message, mu, sp, (gap, normal), energy, carry
     )
 
 

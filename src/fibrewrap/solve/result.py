@@ -56,6 +56,10 @@ class EquilibriumResult:
     system : ChainSystem or None
         The fibres' stacked arrays of this solve; a warm-started solve of the same Fibre
         objects reuses them (:meth:`ChainSystem.with_obstacles`).
+    candidates : CandidateState or None
+        The final candidate contacts of an ``ipm`` solve; a warm-started solve of the same
+        fibres starts from them while the obstacles moved little
+        (:func:`fibrewrap.solve.ipm.carry_candidates`).
     """
 
     nodes: list
@@ -76,6 +80,7 @@ class EquilibriumResult:
     method: str = "ipm"
     obstacle_index: object = field(default=None, repr=False, compare=False)
     system: object = field(default=None, repr=False, compare=False)
+    candidates: object = field(default=None, repr=False, compare=False)
 
     @property
     def fun(self) -> float:
@@ -95,7 +100,7 @@ class EquilibriumResult:
 
 def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, status, message,
                 method, complete=False, springs=None, gaps=None,
-                energy=None) -> EquilibriumResult:  # fmt: skip
+                energy=None, candidates=None) -> EquilibriumResult:  # fmt: skip
     """Collect per-fibre quantities and the certificate at the nodes ``X`` (N, 3).
 
     ``complete``: ``cs`` is known to hold every pair that could penetrate at X (the
@@ -182,4 +187,5 @@ def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, st
         method=method,
         obstacle_index=S.index,
         system=S,
+        candidates=candidates,
     )

@@ -421,7 +421,7 @@ class ChainSystem:
 
     # -- a feasible start -------------------------------------------------------------------
     def lift(self, X, trigger: float, target: float, margin: float = 0.0, shell=None,
-             max_rounds: int = 200):  # fmt: skip
+             max_rounds: int = 200, found=None, X_found=None):  # fmt: skip
         """Move penetrating free nodes out of the obstacles and other fibres.
 
         Each round pushes every node with a gap <= ``trigger`` along the part of its
@@ -433,7 +433,10 @@ class ChainSystem:
         rounds. Returns the lifted nodes (N, 3), the candidates with gap < reach =
         max(``trigger``, ``target``, ``margin``) (searched out to ``shell``, see
         :meth:`candidates`) at the nodes of the last search (N, 3), the third return value;
-        each lifted node is less than 0.45 of its clearance away from those.
+        each lifted node is less than 0.45 of its clearance away from those. ``found`` and
+        ``X_found``: such candidates (with gap < reach) and their search nodes, from before
+        (e.g. a previous step's, see :func:`~fibrewrap.solve.ipm.carry_candidates`); they are
+        returned as they are when no node had to search again.
         """
         X = X.copy()
         if self._side is None:
@@ -445,7 +448,8 @@ class ChainSystem:
         idx = np.arange(self.n_nodes)
         prev, nxt = np.maximum(idx - 1, 0), np.minimum(idx + 1, self.n_nodes - 1)
         reach = max(trigger, target, margin)
-        found, X_found = None, X
+        if found is None:
+            X_found = X
         for _ in range(max_rounds):
             # a fresh search, unless the nodes moved so little since the last one that no
             # pair outside it can have closed (each node less than half its clearance)
@@ -542,7 +546,8 @@ class ContactRows:
         nb = self.nb = cs.n_body
         m = len(cs)
         self.a, self.bf = cs.a, cs.b[nb:]
-        self.p_body = S.centers[cs.k[:nb]]
+        self._k_body = cs.k[:nb]
+        self.p_body = S.centers[self._k_body]
         rho = np.concatenate((S.obst_radii[cs.k[:nb]], S.radii[self.bf]))
         self.rsum = S.radii[cs.a] + rho
         self.n_free = S.n_free
@@ -561,6 +566,19 @@ class ContactRows:
         )
         self.JT = self.J.T
         self._normal = None
+
+    def moved(self, S: ChainSystem) -> ContactRows:
+        """The same rows for the obstacle centres of ``S`` (same candidates, radii and order).
+
+        The Jacobian pattern is kept; its values are copied, so the two objects never share
+        the normals they hold.
+        """
+        rows = copy.copy(self)
+        rows.p_body = S.centers[self._k_body]
+        rows.J = self.J.copy()
+        rows.JT = rows.J.T
+        rows._normal = None
+        return rows
 
     def _set(self, normal) -> None:
         """Put the normals ``normal`` (m, 3) into J and J^T (once per array)."""
