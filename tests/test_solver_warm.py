@@ -334,3 +334,22 @@ def test_an_obstacle_moving_onto_the_fibre_is_not_missed():
     assert res.system.index is not None and res.converged and res.cycles >= 1
     assert _brute_penetration(res, [fib], (jumped, radii)) <= 1e-12
     assert 1 in res.contacts.obstacle
+
+
+def test_shallow_overlaps_are_lifted_straight_out():
+    # a warm start after the obstacle moved 0.05 into the fibre: each overlapping node moves
+    # out across the fibre by about the overlap, and every gap ends positive
+    fib = Fibre(origin=(-10, 0, 0), insertion=(10, 0, 0), n_spheres=30, radius=0.5,
+                material=Funk(A=2.0, B=20.0), reference_strain=0.01)  # fmt: skip
+    centers, radii = np.array([[0.0, 0.0, -2.0]]), np.array([2.2])
+    res = solve_equilibrium([fib], obstacles=(centers, radii))
+    moved = centers + [0.0, 0.0, 0.05]
+    S = ChainSystem([fib], moved, radii, np.zeros(1, dtype=int))
+    X = np.concatenate(res.nodes)
+    before = S.gaps(X, S.candidates(X, 0.0))[0]
+    assert before.min() < -0.04  # the contact nodes overlap by up to the move
+    Y = S.lift(X, trigger=0.0, target=5e-4, margin=0.25, shell=0.5)[0]
+    after = S.gaps(Y, S.candidates(Y, 1.0))[0]
+    assert after.min() >= 5e-4
+    step = np.linalg.norm(Y - X, axis=1)
+    assert step.max() <= 2 * 0.0505 and np.count_nonzero(step) >= 2

@@ -216,6 +216,7 @@ def solve_equilibrium(
         X, trigger=0.0, target=lift_to, margin=margin, shell=shell,
         found=None if carried is None else carried.cs,
         X_found=None if carried is None else carried.X_ref,
+        rows=None if carried is None else carried.rows,
     )  # fmt: skip
     if carried is not None and cs is not carried.cs:
         carried = None  # the lift had to search again

@@ -421,7 +421,7 @@ class ChainSystem:
 
     # -- a feasible start -------------------------------------------------------------------
     def lift(self, X, trigger: float, target: float, margin: float = 0.0, shell=None,
-             max_rounds: int = 200, found=None, X_found=None):  # fmt: skip
+             max_rounds: int = 200, found=None, X_found=None, rows=None):  # fmt: skip
         """Move penetrating free nodes out of the obstacles and other fibres.
 
         Each round pushes every node with a gap <= ``trigger`` along the part of its
@@ -436,7 +436,8 @@ class ChainSystem:
         each lifted node is less than 0.45 of its clearance away from those. ``found`` and
         ``X_found``: such candidates (with gap < reach) and their search nodes, from before
         (e.g. a previous step's, see :func:`~fibrewrap.solve.ipm.carry_candidates`); they are
-        returned as they are when no node had to search again.
+        returned as they are when no node had to search again. ``rows``: the
+        :class:`ContactRows` of ``found``, to evaluate its gaps faster.
         """
         X = X.copy()
         if self._side is None:
@@ -448,6 +449,7 @@ class ChainSystem:
         idx = np.arange(self.n_nodes)
         prev, nxt = np.maximum(idx - 1, 0), np.minimum(idx + 1, self.n_nodes - 1)
         reach = max(trigger, target, margin)
+        r_min = float(self.radii.min())
         if found is None:
             X_found = X
         for _ in range(max_rounds):
@@ -456,14 +458,32 @@ class ChainSystem:
             if found is None or np.any(
                 np.linalg.norm(X - X_found, axis=1) >= 0.45 * found.clearance
             ):
-                found, X_found = self.candidates(X, reach, shell), X.copy()
-            gap, normal, dist = self.gaps(X, found)
+                found, X_found, rows = self.candidates(X, reach, shell), X.copy(), None
+            gap, normal, dist = self.gaps(X, found) if rows is None else rows.gaps(X)
             bad = gap <= trigger
             if not np.any(bad):
                 return X, found, X_found
             cs = self.subset(found, bad)
             gap, normal, dist = gap[bad], normal[bad], dist[bad]
             nb, m = cs.n_body, len(cs)
+            if gap.min() > -0.25 * r_min:
+                # shallow overlaps only (a warm start after the obstacles moved): straight out
+                # along the normals, half each for two free spheres of a pair
+                pair_free = self.is_free[cs.b[nb:]] if m > nb else np.zeros(0, bool)
+                need = (target - gap) * 1.01
+                need[nb:] *= np.where(pair_free, 0.5, 1.0)
+                node = np.concatenate((cs.a, cs.b[nb:][pair_free]))
+                n = np.concatenate((normal, -normal[nb:][pair_free]))
+                need = np.concatenate((need, need[nb:][pair_free]))
+                # across the fibre where possible (the part of n normal to the local direction)
+                t = X[nxt[node]] - X[prev[node]]
+                t /= np.sqrt(np.einsum("ij,ij->i", t, t))[:, None]
+                perp = n - np.einsum("ij,ij->i", n, t)[:, None] * t
+                cos = np.sqrt(np.einsum("ij,ij->i", perp, perp))
+                use = cos > 0.5
+                push = np.where(use[:, None], perp / np.where(use, cos * cos, 1.0)[:, None], n)
+                X += _scatter(node, need[:, None] * push, self.n_nodes)
+                continue
             # every row moves node a along +n; a fibre pair also moves node b along -n
             row = np.concatenate((np.arange(m), np.arange(nb, m)))
             node = np.concatenate((cs.a, cs.b[nb:]))
