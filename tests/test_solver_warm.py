@@ -311,7 +311,15 @@ def test_carried_clearance_drops_by_the_obstacle_drift():
     np.testing.assert_allclose(out.cs.clearance, state.cs.clearance - drift, atol=1e-12)
     # the rows see the moved obstacles; the previous state keeps its own
     np.testing.assert_array_equal(out.rows.p_body, moved[0][out.cs.k[: out.cs.n_body]])
-    assert out.rows.J is not state.rows.J
+    assert state.rows.p_body is not out.rows.p_body
+    # the two share one Jacobian: each writes its normals into it before a product
+    X = np.concatenate(second.nodes)
+    n_new, n_old = out.rows.gaps(X)[1], state.rows.gaps(X)[1]
+    w = np.linspace(0.1, 1.0, len(out.cs))
+    a = out.rows.jt(n_new, w).copy()
+    b = state.rows.jt(n_old, w).copy()
+    assert not np.allclose(a, b)
+    np.testing.assert_array_equal(out.rows.jt(n_new, w), a)
     # a search with a wider margin than this solve's is not carried
     assert carry_candidates(S, state, margin=0.5 * state.margin) is None
 

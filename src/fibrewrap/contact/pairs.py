@@ -189,6 +189,7 @@ class ObstacleIndex:
         near = np.all(centers >= self.lo - grow, axis=1) & np.all(centers <= self.hi + grow, axis=1)
         self.index = np.flatnonzero(near)
         self.built = centers[self.index]  # the centres the trees hold
+        self.current = self.built  # the indexed centres at the last update
         self.radii = radii[self.index].copy()
         self.max_radius = float(radii[self.index].max()) if len(self.index) else 0.0
         # radius classes: class j holds radii in (r_max / 1.5^(j+1), r_max / 1.5^j]; a class of
@@ -215,7 +216,8 @@ class ObstacleIndex:
         """
         if len(centers) != self.n_obstacles or not np.array_equal(radii[self.index], self.radii):
             return False
-        d = centers[self.index] - self.built
+        self.current = centers[self.index]
+        d = self.current - self.built
         self.drift = float(np.sqrt(np.einsum("ij,ij->i", d, d).max())) if len(d) else 0.0
         return self.drift <= self.drift_limit
 

@@ -241,6 +241,7 @@ def solve_equilibrium(
             gaps=st.gaps,
             energy=st.energy,
             candidates=st.candidates,
+            kkt=st.kkt,
         )
     from .backends import solve_generic
 

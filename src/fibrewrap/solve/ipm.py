@@ -33,7 +33,8 @@ damps the step: it does not change the stationary points.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+import copy
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -108,13 +109,15 @@ def carry_candidates(S: ChainSystem, state: CandidateState | None,
     """
     if state is None or S.index is None or state.index is not S.index or state.margin > margin:
         return None
-    now = S.centers[S.index.index]
+    now = S.index.current  # the indexed centres now (ObstacleIndex.update)
     if now.shape != state.centers.shape:
         return None
     d = now - state.centers
     drift = float(np.sqrt(np.einsum("ij,ij->i", d, d).max())) if len(d) else 0.0
-    cs = replace(state.cs, clearance=state.cs.clearance - drift)
-    return replace(state, cs=cs, rows=state.rows.moved(S), centers=now.copy())
+    cs = copy.copy(state.cs)
+    object.__setattr__(cs, "clearance", state.cs.clearance - drift)
+    return CandidateState(cs, state.X_ref, state.free, state.pos, state.rows.moved(S),
+                          state.scatter, state.index, now, state.margin)  # fmt: skip
 
 
 @dataclass
@@ -134,6 +137,7 @@ class IPMState:
     gaps: tuple = None  # gaps (m,) and unit normals (m, 3) of ``cs`` at X
     energy: float = None  # S.energy(X)
     candidates: CandidateState = None  # the final candidates, for a warm-started next solve
+    kkt: float = None  # max |grad E - J^T lam| at X (N), when the loop ended on its test
 
 
 def _carry(old_key, old_lam, new_key, default):
@@ -205,10 +209,11 @@ def interior_point(
     free = S.free
     slack_index = S.pos[np.concatenate((S.seg_a, S.seg_b))] + 1  # spring ends, 0 for a fixed node
     # each free node may move 0.45 of its clearance away from X_ref: no unlisted pair can close
-    budget = 0.45 * cs.clearance[free]
+    budget, fresh, moved, room = _budgets(cs, free, X, X_ref, margin)
     sp, energy = S.springs_energy(X)
     G = S.free_gradient(sp)
     gap, normal, dist = rows.gaps(X)
+    log_sum = float(np.sum(np.log(gap)))
     f_scale = max(float(np.abs(sp[3]).max()), S.f_ref)
     c_scale = f_scale * S.r_ref
 
@@ -234,7 +239,7 @@ def interior_point(
     # the other rows start on the central path, lam = mu / g, at most the force scale
     lam = np.where(real, lam_est, np.minimum(mu / gap, f_scale))
 
-    delta_last = 0.0
+    delta_last, kkt = 0.0, None
     status, message, converged = 1, "maximum number of iterations reached", False
     it = 0
     for it in range(max_iterations + 1):  # noqa: B007 - the count is reported
@@ -248,21 +253,24 @@ def interior_point(
         err_0 = max(err_d, float(comp.max()) / c_scale if comp.size else 0.0)
         if err_0 <= tol:
             status, message, converged = 0, "converged", True
+            kkt = err_d * f_scale  # max |grad E - J^T lam| at the final iterate, N
             break
         if it == max_iterations:
+            kkt = err_d * f_scale
             break
 
         for attempt in range(2):
             # the Newton matrix: springs + barrier and contact curvature + proximal term
             sigma = lam / gap
-            K, W = S.newton_blocks(sp, normal, dist, lam, sigma)
+            B = S.newton_stack(sp, normal, dist, lam, sigma)
             # nodes whose springs are all slack get a stronger proximal term
+            K = B[: len(S.seg_a)]
             tr = K[:, 0] + K[:, 3] + K[:, 5]
             stiff = np.bincount(
                 slack_index, weights=np.concatenate((tr, tr)), minlength=S.n_free + 1
             )[1:]
             rho = S.k_ref * (1e-8 + 1e-2 * (stiff < 1e-3 * S.k_ref))
-            M = st.assemble(np.concatenate((K, W)), rho)
+            M = st.assemble(B, rho)
             # inertia correction: add delta I until the matrix is positive definite
             delta = 0.0
             for _ in range(40):
@@ -306,14 +314,10 @@ def interior_point(
                 slope = float(grad_phi @ dx)
             # the move budget: no node leaves the region where the candidate set is complete
             d3 = dx.reshape(-1, 3)
-            move = np.sqrt(np.einsum("ij,ij->i", d3, d3))
-            moved = X[free] - X_ref[free]
-            room = budget - np.sqrt(np.einsum("ij,ij->i", moved, moved))
-            inv = 1.0 / np.maximum(move, 1e-300)
+            inv = 1.0 / np.maximum(np.sqrt(np.einsum("ij,ij->i", d3, d3)), 1e-300)
             alpha = min(1.0, float(np.min(room * inv)))
             # refresh the candidates when a fresh set would allow a much longer step (a fresh
             # set's clearance is at least the margin, its budget at least 0.45 of it)
-            fresh = np.maximum(budget, 0.45 * margin)
             if attempt == 0 and alpha < 0.7 * min(1.0, float(np.min(fresh * inv))):
                 new = S.candidates(X, margin, shell)
                 g_new = S.gaps(X, new)[0]
@@ -324,10 +328,11 @@ def interior_point(
                 slack_index = S.pos[np.concatenate((S.seg_a, S.seg_b))] + 1
                 G = S.free_gradient(sp)
                 rows = ContactRows(S, cs)
-                budget = 0.45 * cs.clearance[free]
+                budget, fresh, moved, room = _budgets(cs, free, X, X_ref, margin)
                 st = S.newton_scatter(cs)
                 cycles += 1
                 gap, normal, dist = rows.gaps(X)
+                log_sum = float(np.sum(np.log(gap)))
                 comp = lam * gap
                 continue
             break
@@ -343,7 +348,7 @@ def interior_point(
         alpha = min(alpha, _max_step(gap, Jdx, tau))
 
         # backtracking on phi_mu, keeping every gap above (1 - tau) of its value
-        phi0 = energy - mu * float(np.sum(np.log(gap)))
+        phi0 = energy - mu * log_sum
         accepted = False
         for _ in range(60):
             Xt = X.copy()
@@ -351,7 +356,8 @@ def interior_point(
             trial = rows.gaps(Xt)
             if np.all(trial[0] >= (1.0 - tau) * gap):
                 sp_t, energy_t = S.springs_energy(Xt)
-                phit = energy_t - mu * float(np.sum(np.log(trial[0])))
+                log_t = float(np.sum(np.log(trial[0])))
+                phit = energy_t - mu * log_t
                 tiny = abs(slope) * alpha <= 1e-15 * max(1.0, abs(phi0))
                 if phit <= phi0 + _ARMIJO * alpha * slope or tiny:
                     accepted = True
@@ -361,20 +367,38 @@ def interior_point(
             status, message = 2, "line search failed (no acceptable step)"
             break
 
-        X, sp, energy = Xt, sp_t, energy_t
-        lam = lam + alpha_lam * dlam
+        X, sp, energy, log_sum = Xt, sp_t, energy_t, log_t
+        moved += alpha * d3
+        room = budget - np.sqrt(np.einsum("ij,ij->i", moved, moved))
+        lam += alpha_lam * dlam
         G = S.free_gradient(sp)
         gap, normal, dist = trial
         # keep the multipliers within a factor of the central path (W&B eq. 16)
-        lam = np.clip(lam, mu / (_KAPPA_SIGMA * gap), _KAPPA_SIGMA * mu / gap)
+        central = mu / gap
+        np.maximum(lam, central * (1.0 / _KAPPA_SIGMA), out=lam)
+        np.minimum(lam, central * _KAPPA_SIGMA, out=lam)
 
     carry = None
     if S.index is not None:
         carry = CandidateState(cs, X_ref, S.free, S.pos, rows, st, S.index,
-                               S.centers[S.index.index].copy(), margin)  # fmt: skip
+                               S.index.current, margin)  # fmt: skip
     return IPMState(
-        X, cs, lam, it, cycles, converged, status, message, mu, sp, (gap, normal), energy, carry
-    )
+        X, cs, lam, it, cycles, converged, status, message, mu, sp, (gap, normal), energy, carry,
+        kkt,
+    )  # fmt: skip
+
+
+def _budgets(cs, free, X, X_ref, margin):
+    """Move budgets of the free nodes (band order) for the candidates ``cs`` found at X_ref.
+
+    Returns each node's budget (0.45 of its clearance), the least budget a fresh search
+    would give it (0.45 of max(clearance, margin)), how far it moved from X_ref (n_free, 3),
+    and the room it has left.
+    """
+    budget = 0.45 * cs.clearance[free]
+    moved = X[free] - X_ref[free]
+    room = budget - np.sqrt(np.einsum("ij,ij->i", moved, moved))
+    return budget, np.maximum(budget, 0.45 * margin), moved, room
 
 
 def candidate_shell(S: ChainSystem, warm: bool = False) -> float:

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..contact.pairs import Contacts
-from .system import ChainSystem
+from .system import ChainSystem, _scatter
 
 __all__ = ["EquilibriumResult", "make_result"]
 
@@ -100,14 +100,15 @@ class EquilibriumResult:
 
 def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, status, message,
                 method, complete=False, springs=None, gaps=None,
-                energy=None, candidates=None) -> EquilibriumResult:  # fmt: skip
+                energy=None, candidates=None, kkt=None) -> EquilibriumResult:  # fmt: skip
     """Collect per-fibre quantities and the certificate at the nodes ``X`` (N, 3).
 
     ``complete``: ``cs`` is known to hold every pair that could penetrate at X (the
     interior-point method's refresh rule guarantees it), so the penetration check uses it;
     otherwise a fresh search over all obstacles and fibre pairs is made. ``springs``
     (``S.springs(X)``), ``gaps`` (gaps (m,) and unit normals (m, 3) of ``cs`` at X) and
-    ``energy`` (``S.energy(X)``) are computed here unless the caller already has them.
+    ``energy`` (``S.energy(X)``) and ``kkt`` (max |grad E - J^T lam| over the free
+    coordinates, N) are computed here unless the caller already has them.
     """
     sp = S.springs(X) if springs is None else springs
     d, L, e, F, _ = sp
@@ -115,16 +116,16 @@ def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, st
     # certificate 1: the largest violation of any constraint
     g_all = gap if complete else S.gaps(X, S.candidates(X, 0.0))[0]
     max_pen = float(max(0.0, -g_all.min())) if g_all.size else 0.0
-    # certificate 2: stationarity of the Lagrangian at the free nodes
-    G = S.energy_gradient(X, sp)
-    # J^T lam: +lam n on node a, -lam n on node b (fixed nodes dropped below)
-    F_c = np.zeros((S.n_nodes, 3))
-    f = lam[:, None] * normal
-    np.add.at(F_c, cs.a, f)
-    nb = cs.n_body
-    np.add.at(F_c, cs.b[nb:], -f[nb:])
-    R = (G - F_c)[S.free].ravel()
-    kkt = float(np.abs(R).max()) if R.size else 0.0
+    # certificate 2: stationarity of the Lagrangian at the free nodes, grad E - J^T lam
+    if kkt is None:
+        G = S.energy_gradient(X, sp)
+        # J^T lam: +lam n on node a, -lam n on node b (fixed nodes dropped below)
+        nb = cs.n_body
+        f = lam[:, None] * normal
+        F_c = _scatter(np.concatenate((cs.a, cs.b[nb:])), np.concatenate((f, -f[nb:])),
+                       S.n_nodes)  # fmt: skip
+        R = (G - F_c)[S.free]
+        kkt = float(np.abs(R).max()) if R.size else 0.0
 
     # active contacts: a multiplier above noise, or touching
     f_scale = max(float(np.abs(F).max()), S.f_ref)
@@ -146,31 +147,28 @@ def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, st
         normal=normal[act],
     )
 
-    # the ends: the first and last spring pull their attachment towards the fibre
-    u = d / L[:, None]
-    on_node = np.zeros((S.n_nodes, 3))
-    on_node[S.seg_a] += F[:, None] * u
-    on_node[S.seg_b] -= F[:, None] * u
+    # the ends: the first and last spring pull their attachment towards the fibre, (nf, 2, 3)
+    first, last = S.seg_offsets[:-1], S.seg_offsets[1:] - 1
+    ends = np.stack(((F[first] / L[first])[:, None] * d[first],
+                     (-F[last] / L[last])[:, None] * d[last]), axis=1)  # fmt: skip
     # contact forces on fixed end spheres (b of a fibre pair) go to their bodies
     nb = cs.n_body
-    fixed_b = (cs.b >= 0) & ~S.is_free[np.maximum(cs.b, 0)]
-    fixed_b[:nb] = False
-    np.add.at(on_node, cs.b[fixed_b], -lam[fixed_b, None] * normal[fixed_b])
+    fixed_b = np.flatnonzero(~S.is_free[cs.b[nb:]]) + nb
+    if len(fixed_b):
+        node = cs.b[fixed_b]
+        fib = S.fibre_of[node]
+        which = (node == S.offsets[1:][fib] - 1).astype(int)  # 0 origin, 1 insertion
+        np.add.at(ends, (fib, which), -lam[fixed_b, None] * normal[fixed_b])
+    ends = list(ends)
 
-    nodes, lengths, strains, tensions = [], [], [], []
-    # the force on each fibre's origin (row 0) and insertion (row 1)
-    ends = list(np.stack((on_node[S.offsets[:-1]], on_node[S.offsets[1:] - 1]), axis=1))
-    for i in range(len(S.fibres)):
-        n0, n1 = S.offsets[i], S.offsets[i + 1]
-        s0, s1 = S.seg_offsets[i], S.seg_offsets[i + 1]
-        nodes.append(X[n0:n1].copy())
-        lengths.append(L[s0:s1].copy())
-        strains.append(e[s0:s1].copy())
-        tensions.append(F[s0:s1].copy())
-    x = np.concatenate([X[S.offsets[i] + 1 : S.offsets[i + 1] - 1] for i in range(len(S.fibres))])
+    # per fibre: nodes, and per spring length, strain and tension (copies, split by fibre)
+    nodes = np.split(X.copy(), S.offsets[1:-1])
+    cut = S.seg_offsets[1:-1]
+    lengths, strains, tensions = (np.split(v.copy(), cut) for v in (L, e, F))
+    x = X[S.free0_sorted].ravel()
     return EquilibriumResult(
         nodes=nodes,
-        x=x.ravel(),
+        x=x,
         energy=S.energy(X) if energy is None else float(energy),
         iterations=int(iterations),
         cycles=int(cycles),

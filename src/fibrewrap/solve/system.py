@@ -18,13 +18,9 @@ from scipy.spatial import cKDTree
 
 from ..contact.pairs import ContactSet, ObstacleIndex, gaps_and_normals
 from ..errors import InputError
-from .linalg import SYM_I, SYM_J, BlockScatter, NewtonStructure
+from .linalg import SYM_DIAG, SYM_I, SYM_J, BlockScatter, NewtonStructure
 
 __all__ = ["ChainSystem", "ContactRows"]
-
-
-# the identity as the upper triangle (xx, xy, xz, yy, yz, zz) of a symmetric 3x3 block
-_EYE6 = np.array([1.0, 0.0, 0.0, 1.0, 0.0, 1.0])
 
 
 def _scatter(index, values, n: int) -> np.ndarray:
@@ -86,6 +82,8 @@ class ChainSystem:
         t = self.local / (sizes[self.fibre_of] - 1)
         free = np.flatnonzero(self.is_free)
         self.free = free[np.lexsort((self.fibre_of[free], t[free]))]
+        # the free nodes fibre by fibre, node by node (the order of a result's x)
+        self.free0_sorted = free
         self.pos = np.full(N, -1, dtype=np.intp)
         self.pos[self.free] = np.arange(len(self.free))
         self.n_free = len(self.free)
@@ -387,22 +385,33 @@ class ChainSystem:
         off_src = np.concatenate((springs, fib))
         return BlockScatter(self.n_free, diag, diag_src, off_i, off_j, off_src, ns + m)
 
-    def newton_blocks(self, sp, normal, dist, lam, sigma, spring_factor=1.0):
-        """Spring blocks K (S, 6) and contact blocks W (m, 6), see :meth:`hessian_blocks`."""
+    def newton_stack(self, sp, normal, dist, lam, sigma, spring_factor=1.0) -> np.ndarray:
+        """The spring blocks K (S, 6) and contact blocks W (m, 6) stacked, (S + m, 6).
+
+        K = (F'/l0 - F/L) u u^T + (F/L) I and W = (sigma + lam / dist) n n^T - (lam / dist) I,
+        both of the form c v v^T + b I, computed together (see :meth:`hessian_blocks`).
+        """
         d, L, _, F, dF = sp
-        # K = (F'/l0 - F/L) u u^T + (F/L) I, from the six products u_i u_j
-        u = d / L[:, None]
         b = F / L
         c = dF / self.seg_l0 - b
         if spring_factor != 1.0:
             c, b = c * spring_factor, b * spring_factor
-        K = c[:, None] * (u[:, SYM_I] * u[:, SYM_J])
-        K += b[:, None] * _EYE6
-        # W = (sigma + lam / dist) n n^T - (lam / dist) I
         curv = lam / dist
-        W = (sigma + curv)[:, None] * (normal[:, SYM_I] * normal[:, SYM_J])
-        W -= curv[:, None] * _EYE6
-        return K, W
+        # every block is c v v^T + b I, v the unit spring direction u or the contact normal n
+        v = np.concatenate((d / L[:, None], normal))
+        c = np.concatenate((c, sigma + curv))
+        b = np.concatenate((b, -curv))
+        out = v[:, SYM_I]
+        out *= v[:, SYM_J]
+        out *= c[:, None]
+        for k in SYM_DIAG:
+            out[:, k] += b
+        return out
+
+    def newton_blocks(self, sp, normal, dist, lam, sigma, spring_factor=1.0):
+        """Spring blocks K (S, 6) and contact blocks W (m, 6), see :meth:`newton_stack`."""
+        out = self.newton_stack(sp, normal, dist, lam, sigma, spring_factor)
+        return out[: len(self.seg_a)], out[len(self.seg_a) :]
 
     def hessian_blocks(self, sp, cs, normal, dist, lam, sigma, spring_factor=1.0):
         """Diagonal and off-diagonal blocks of H_E - sum lam_j H(g_j) + J^T Sigma J.
@@ -572,39 +581,52 @@ class ContactRows:
         self.rsum = S.radii[cs.a] + rho
         self.n_free = S.n_free
         self.a_pos = S.pos[cs.a]
-        # the Jacobian pattern, row by row: three entries for node a, three for a free node b
-        b_pos = np.full(m, -1, dtype=np.intp)
-        b_pos[nb:] = S.pos[self.bf]
-        self._mask = np.repeat(np.stack((np.ones(m, bool), b_pos >= 0), axis=1), 3, axis=1)
+        # the Jacobian pattern, row by row: three entries for node a, and for a fibre pair three
+        # for node b (a fixed b: three zeros in column 0, so that every fibre row has six)
+        b_pos = S.pos[self.bf]
         c3 = np.arange(3)
-        cols = np.concatenate(((3 * self.a_pos)[:, None] + c3, (3 * b_pos)[:, None] + c3), axis=1)
-        indptr = np.concatenate(([0], np.cumsum(self._mask.sum(axis=1))))
+        cols_body = (3 * self.a_pos[:nb])[:, None] + c3
+        cols_b = np.where((b_pos >= 0)[:, None], (3 * b_pos)[:, None] + c3, 0)
+        cols_fib = np.concatenate(((3 * self.a_pos[nb:])[:, None] + c3, cols_b), axis=1)
+        indptr = np.concatenate((3 * np.arange(nb + 1), 3 * nb + 6 * np.arange(1, m - nb + 1)))
+        cols = np.concatenate((cols_body.ravel(), cols_fib.ravel()))
+        # the sign of node b's entries: -1 for a free b, 0 for the dummy entries
+        self._neg_b = np.where(b_pos >= 0, -1.0, 0.0)[:, None]
         # J and J^T share the values: J^T w and J dx are one product each
         self.J = csr_matrix(
-            (np.zeros(int(indptr[-1])), cols[self._mask].astype(np.int32), indptr.astype(np.int32)),
+            (np.zeros(len(cols)), cols.astype(np.int32), indptr.astype(np.int32)),
             shape=(m, 3 * S.n_free),
         )
+        self._views()
+
+    def _views(self) -> None:
+        """J^T and the views of J's values that :meth:`_set` writes the normals into."""
+        nb = self.nb
         self.JT = self.J.T
-        self._normal = None
+        self._body_vals = self.J.data[: 3 * nb].reshape(nb, 3)
+        fib = self.J.data[3 * nb :].reshape(-1, 6)
+        self._a_vals, self._b_vals = fib[:, :3], fib[:, 3:]
+        # the normals J holds now, kept in a box that every copy of these rows shares
+        self._holds = [None]
 
     def moved(self, S: ChainSystem) -> ContactRows:
         """The same rows for the obstacle centres of ``S`` (same candidates, radii and order).
 
-        The Jacobian pattern is kept; its values are copied, so the two objects never share
-        the normals they hold.
+        The Jacobian (pattern and values) is shared with ``self``; the values are rewritten
+        whenever rows are used with normals other than the ones it holds.
         """
         rows = copy.copy(self)
         rows.p_body = S.centers[self._k_body]
-        rows.J = self.J.copy()
-        rows.JT = rows.J.T
-        rows._normal = None
         return rows
 
     def _set(self, normal) -> None:
         """Put the normals ``normal`` (m, 3) into J and J^T (once per array)."""
-        if normal is not self._normal:
-            self.J.data[:] = np.concatenate((normal, -normal), axis=1)[self._mask]
-            self._normal = normal
+        if normal is not self._holds[0]:
+            nb = self.nb
+            self._body_vals[...] = normal[:nb]
+            self._a_vals[...] = normal[nb:]
+            np.multiply(normal[nb:], self._neg_b, out=self._b_vals)
+            self._holds[0] = normal
 
     def gaps(self, X, normals: bool = True):
         """Gaps (m,), and unless ``normals`` is False, unit normals (m, 3) and distances (m,)."""
