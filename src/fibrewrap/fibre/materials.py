@@ -184,17 +184,27 @@ class Funk(Material):
             return self.A * (np.expm1(self.B * e) / self.B - e)
 
     def evaluate(self, e):
-        """Force, stiffness and energy density from one exponential, N each."""
+        """Force, stiffness and energy density from one exponential, N each.
+
+        The exponent is capped at 700 (exp(700) ~ 1e304): a strain that large has a finite,
+        astronomically large energy here instead of inf.
+        """
         e = np.asarray(e, dtype=float)
-        # tension-only: at max(e, 0) the force and energy vanish by themselves for e <= 0
-        ep = np.maximum(e, 0.0) if self.tension_only else e
-        with np.errstate(over="ignore"):
-            em1 = np.expm1(self.B * ep)
-        F = self.A * em1
-        dF = (self.A * self.B) * (em1 + 1.0)
+        t = self.B * e
         if self.tension_only:
-            dF[e <= 0.0] = 0.0
-        return F, dF, self.A * (em1 / self.B - ep)
+            # at max(e, 0) the force and energy vanish by themselves for e <= 0
+            np.maximum(t, 0.0, out=t)
+        np.minimum(t, 700.0, out=t)
+        em1 = np.expm1(t)
+        F = self.A * em1
+        dF = em1 + 1.0
+        dF *= self.A * self.B
+        if self.tension_only:
+            dF *= e > 0.0
+        # W = A (exp(B e) - 1 - B e) / B
+        W = em1 - t
+        W *= self.A / self.B
+        return F, dF, W
 
 
 @dataclass(frozen=True, init=False)

@@ -54,6 +54,8 @@ __all__ = [
 _TAU_MIN = 0.99  # fraction to the boundary
 _KAPPA_SIGMA = 1e10  # multipliers stay within [mu/(k g), k mu/g]
 _ARMIJO = 1e-4
+# mean complementarity below this times its floor (the end game): no predictor step
+_ENDGAME = 10.0
 _MARGIN_COLD, _MARGIN_WARM = 1.2, 0.5  # candidate margins, in units of the largest radius
 _SHELL_COLD, _SHELL_WARM = 4.0, 0.75  # search reach for the move budgets, same unit
 
@@ -288,23 +290,32 @@ def interior_point(
             if delta > 0:
                 delta_last = delta
 
-            # predictor (mu = 0): how far can the affine step go? sigma = (mu_aff / mu)^3
-            dxa = M.solve(-G)
-            Jdx = rows.jdx(normal, dxa)
-            dla = -lam - sigma * Jdx
-            aa = min(_max_step(gap, Jdx, 1.0), _max_step(lam, dla, 1.0))
-            if comp.size:
-                # means as sums / count (what np.mean computes, with less overhead)
-                mu_avg = float(np.add.reduce(comp)) / len(comp)
-                mu_aff = float(np.add.reduce((gap + aa * Jdx) * (lam + aa * dla))) / len(comp)
-                mu = mu_avg * min(1.0, (mu_aff / max(mu_avg, 1e-300)) ** 3)
-            mu = min(max(mu_min, mu), 0.1 * c_scale)
-
-            # Mehrotra's corrector: the second-order term of the complementarity, dg_aff dlam_aff
-            target = mu - Jdx * dla
-            rhs = rows.jt(normal, target / gap) - G
-            dx = M.solve(rhs)
-            grad_phi = G - rows.jt(normal, mu / gap)
+            # means as sums / count (what np.mean computes, with less overhead)
+            mu_avg = float(np.add.reduce(comp)) / len(comp) if comp.size else 0.0
+            grad_phi = None
+            if mu_avg <= _ENDGAME * mu_min:
+                # the end game: complementarity is down at the floor, the step is nearly the
+                # Newton step of the KKT conditions; the predictor would only return mu_min
+                mu = mu_min
+                target = np.full_like(gap, mu)
+                grad_phi = G - rows.jt(normal, mu / gap)
+                dx = M.solve(-grad_phi)
+            else:
+                # predictor (mu = 0): how far can the affine step go? sigma = (mu_aff / mu)^3
+                dxa = M.solve(-G)
+                Jdx = rows.jdx(normal, dxa)
+                dla = -lam - sigma * Jdx
+                aa = min(_max_step(gap, Jdx, 1.0), _max_step(lam, dla, 1.0))
+                if comp.size:
+                    mu_aff = float(np.add.reduce((gap + aa * Jdx) * (lam + aa * dla))) / len(comp)
+                    mu = mu_avg * min(1.0, (mu_aff / max(mu_avg, 1e-300)) ** 3)
+                mu = min(max(mu_min, mu), 0.1 * c_scale)
+                # Mehrotra's corrector: the second-order term of the complementarity,
+                # dg_aff dlam_aff
+                target = mu - Jdx * dla
+                rhs = rows.jt(normal, target / gap) - G
+                dx = M.solve(rhs)
+                grad_phi = G - rows.jt(normal, mu / gap)
             slope = float(grad_phi @ dx)
             if slope >= 0.0:
                 # not a descent direction for phi_mu: the plain barrier step
@@ -362,6 +373,13 @@ def interior_point(
                 if phit <= phi0 + _ARMIJO * alpha * slope or tiny:
                     accepted = True
                     break
+                # the minimiser of the quadratic through phi0, slope and phit, kept within
+                # [0.1, 0.5] of the step (Nocedal & Wright, sec. 3.5)
+                excess = phit - phi0 - slope * alpha
+                if excess > 0.0:
+                    alpha = min(max(-slope * alpha * alpha / (2.0 * excess), 0.1 * alpha),
+                                0.5 * alpha)  # fmt: skip
+                    continue
             alpha *= 0.5
         if not accepted:
             status, message = 2, "line search failed (no acceptable step)"

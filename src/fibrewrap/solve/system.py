@@ -199,7 +199,8 @@ class ChainSystem:
     # -- energy ----------------------------------------------------------------------------
     def spring_geometry(self, X):
         """Segment vectors d (S, 3), lengths L (S,) and strains e (S,) at the nodes X (N, 3)."""
-        d = X[self.seg_b] - X[self.seg_a]
+        # differences of consecutive nodes, less those that join two fibres
+        d = (X[1:] - X[:-1])[self.seg_a]
         L = np.sqrt(np.einsum("ij,ij->i", d, d))
         return d, L, L / self.seg_l0 - 1.0
 
