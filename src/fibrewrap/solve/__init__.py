@@ -47,27 +47,40 @@ def _obstacles(obstacles, obstacle_body):
 
 def _start(S: ChainSystem, x0):
     """(N, 3) start nodes: the straight lines, or ``x0`` with the ends reset to the attachments."""
-    X = S.straight()
     if x0 is None:
-        return X
+        return S.straight()
     if len(x0) != len(S.fibres):
         raise InputError(f"x0: expected {len(S.fibres)} arrays (one per fibre), got {len(x0)}")
-    for i, (f, xi) in enumerate(zip(S.fibres, x0, strict=True)):
-        xi = np.asarray(xi, dtype=float)
-        if xi.shape != (f.n_spheres, 3) or not np.all(np.isfinite(xi)):
+    shapes = [np.shape(xi) for xi in x0]
+    for i, f in enumerate(S.fibres):
+        if shapes[i] != (f.n_spheres, 3):
             raise InputError(f"x0[{i}]: expected finite nodes of shape ({f.n_spheres}, 3)")
-        X[S.offsets[i] + 1 : S.offsets[i + 1] - 1] = xi[1:-1]
+    X = np.concatenate(x0).astype(float, copy=False)
+    if not np.all(np.isfinite(X)):
+        bad = next(i for i, xi in enumerate(x0) if not np.all(np.isfinite(xi)))
+        n = S.fibres[bad].n_spheres
+        raise InputError(f"x0[{bad}]: expected finite nodes of shape ({n}, 3)")
+    # the ends sit on their attachment points
+    X[S.offsets[:-1]] = S._ends[:, 0]
+    X[S.offsets[1:] - 1] = S._ends[:, 1]
     return X
 
 
-def _warm_multipliers(S: ChainSystem, warm):
-    """Candidate keys (sorted) and forces of the contacts of a previous solution ``warm``."""
+def _check_warm(S: ChainSystem, warm) -> None:
+    """Refuse a previous solution ``warm`` of other fibres or obstacles."""
+    if not isinstance(warm, EquilibriumResult):
+        raise InputError(f"warm: expected an EquilibriumResult, got {type(warm).__name__}")
     c = warm.contacts
     same = len(warm.nodes) == len(S.fibres) and all(
         len(x) == f.n_spheres for x, f in zip(warm.nodes, S.fibres, strict=True)
     )
     if not same or (len(c) and int(np.max(c.obstacle)) >= len(S.centers)):
         raise InputError("warm: expected a solution of the same fibres and obstacles")
+
+
+def _warm_multipliers(S: ChainSystem, warm):
+    """Candidate keys (sorted) and forces of the contacts of a previous solution ``warm``."""
+    c = warm.contacts
     off = S.offsets
     a = off[c.fibre_a] + c.node_a
     body = c.kind == 1
@@ -196,11 +209,9 @@ def solve_equilibrium(
         S = ChainSystem(fibres, centers, radii, body, attachment_clearance)
     lam0, carried = None, None
     if warm is not None:
-        if not isinstance(warm, EquilibriumResult):
-            raise InputError(f"warm: expected an EquilibriumResult, got {type(warm).__name__}")
+        _check_warm(S, warm)
         if x0 is None:
             x0 = warm.nodes
-        lam0 = _warm_multipliers(S, warm)
         S.reuse_index(warm.obstacle_index)
     X = _start(S, x0)
     margin = candidate_margin(S, warm=x0 is not None)
@@ -212,18 +223,21 @@ def solve_equilibrium(
     # to a thousandth from a warm one (which is near the solution)
     lift_to = (1e-3 if x0 is not None else 0.1) * float(S.radii.min())
     shell = candidate_shell(S, warm=x0 is not None)
-    X, cs, X_cs = S.lift(
+    X, cs, X_cs, gaps = S.lift(
         X, trigger=0.0, target=lift_to, margin=margin, shell=shell,
         found=None if carried is None else carried.cs,
         X_found=None if carried is None else carried.X_ref,
-        rows=None if carried is None else carried.rows,
+        rows=None if carried is None else carried.rows, return_gaps=True,
     )  # fmt: skip
     if carried is not None and cs is not carried.cs:
         carried = None  # the lift had to search again
+    if warm is not None and carried is None:
+        # the previous contact forces by candidate key, for the new candidates
+        lam0 = _warm_multipliers(S, warm)
     if method == "ipm":
         st = interior_point(
             S, X, cs, X_cs, tol=tol, max_iterations=int(max_iterations), warm=x0 is not None,
-            lam0=lam0, carried=carried,
+            lam0=lam0, carried=carried, gaps0=gaps,
         )  # fmt: skip
         return make_result(
             S,

@@ -84,6 +84,8 @@ class CandidateState:
         The centres of the indexed obstacles (``index.index``) the clearance holds for.
     margin : float
         The candidate margin of the search, length unit.
+    lam : (m,) float
+        The final multipliers of the rows of ``cs`` (N).
     """
 
     cs: ContactSet
@@ -95,6 +97,7 @@ class CandidateState:
     index: ObstacleIndex
     centers: np.ndarray
     margin: float
+    lam: np.ndarray
 
 
 def carry_candidates(S: ChainSystem, state: CandidateState | None,
@@ -119,7 +122,7 @@ def carry_candidates(S: ChainSystem, state: CandidateState | None,
     cs = copy.copy(state.cs)
     object.__setattr__(cs, "clearance", state.cs.clearance - drift)
     return CandidateState(cs, state.X_ref, state.free, state.pos, state.rows.moved(S),
-                          state.scatter, state.index, now, state.margin)  # fmt: skip
+                          state.scatter, state.index, now, state.margin, state.lam)  # fmt: skip
 
 
 @dataclass
@@ -163,6 +166,7 @@ def interior_point(
     warm: bool = False,
     lam0=None,
     carried: CandidateState | None = None,
+    gaps0=None,
 ) -> IPMState:
     """Run the interior-point Newton method from the feasible nodes ``X0`` (N, 3).
 
@@ -188,7 +192,10 @@ def interior_point(
         solution; rows not listed start on the central path.
     carried : CandidateState, optional
         The candidates of a previous solve (:func:`carry_candidates`), used instead of
-        ``cs0`` and ``X_ref0`` together with their node order, rows and matrix scatter.
+        ``cs0`` and ``X_ref0`` together with their node order, rows and matrix scatter; its
+        final multipliers are the initial ones (``lam0`` is not needed).
+    gaps0 : tuple ((m,), (m, 3), (m,)), optional
+        Gaps, normals and distances of ``carried.cs`` at ``X0``, if already computed.
     """
     S = system
     X = X0.copy()
@@ -214,7 +221,7 @@ def interior_point(
     budget, fresh, moved, room = _budgets(cs, free, X, X_ref, margin)
     sp, energy = S.springs_energy(X)
     G = S.free_gradient(sp)
-    gap, normal, dist = rows.gaps(X)
+    gap, normal, dist = rows.gaps(X) if gaps0 is None or carried is None else gaps0
     log_sum = float(np.sum(np.log(gap)))
     f_scale = max(float(np.abs(sp[3]).max()), S.f_ref)
     c_scale = f_scale * S.r_ref
@@ -222,9 +229,12 @@ def interior_point(
     # initial multipliers: the spring force at node a along each normal, given to the node's
     # nearest contacts (weights 1 / gap^2); mu from a tenth of their median complementarity
     # (warm) or a hundredth of the scale (cold)
-    if lam0 is not None:
+    if carried is not None or lam0 is not None:
         # the previous solution's contact forces, where the pair is still a candidate
-        known = _carry(lam0[0], lam0[1], cs.key, np.full(len(cs), -1.0))
+        if carried is not None:
+            known = carried.lam
+        else:
+            known = _carry(lam0[0], lam0[1], cs.key, np.full(len(cs), -1.0))
         real = known > 1e-3 * f_scale
         lam_est = np.where(real, known, 0.0)
     else:
@@ -233,7 +243,10 @@ def interior_point(
         wsum = np.bincount(rows.a_pos, weights=w, minlength=S.n_free)
         lam_est = proj * w / wsum[rows.a_pos]
         real = lam_est > 1e-3 * f_scale
-    mu = float(np.median(lam_est[real] * gap[real])) if real.any() else 0.0
+    # the median, as the middle of the sorted values (np.median costs several times more)
+    c_real = np.sort(lam_est[real] * gap[real])
+    n_real = len(c_real)
+    mu = 0.5 * float(c_real[(n_real - 1) // 2] + c_real[n_real // 2]) if n_real else 0.0
     if warm:
         # a warm start is near the solution: a tenth of that saves about one iteration in 8
         mu *= 0.1
@@ -399,7 +412,7 @@ def interior_point(
     carry = None
     if S.index is not None:
         carry = CandidateState(cs, X_ref, S.free, S.pos, rows, st, S.index,
-                               S.index.current, margin)  # fmt: skip
+                               S.index.current, margin, lam)  # fmt: skip
     return IPMState(
         X, cs, lam, it, cycles, converged, status, message, mu, sp, (gap, normal), energy, carry,
         kkt,

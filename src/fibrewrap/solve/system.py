@@ -431,7 +431,8 @@ class ChainSystem:
 
     # -- a feasible start -------------------------------------------------------------------
     def lift(self, X, trigger: float, target: float, margin: float = 0.0, shell=None,
-             max_rounds: int = 200, found=None, X_found=None, rows=None):  # fmt: skip
+             max_rounds: int = 200, found=None, X_found=None, rows=None,
+             return_gaps: bool = False):  # fmt: skip
         """Move penetrating free nodes out of the obstacles and other fibres.
 
         Each round pushes every node with a gap <= ``trigger`` along the part of its
@@ -447,7 +448,9 @@ class ChainSystem:
         ``X_found``: such candidates (with gap < reach) and their search nodes, from before
         (e.g. a previous step's, see :func:`~fibrewrap.solve.ipm.carry_candidates`); they are
         returned as they are when no node had to search again. ``rows``: the
-        :class:`ContactRows` of ``found``, to evaluate its gaps faster.
+        :class:`ContactRows` of ``found``, to evaluate its gaps faster. ``return_gaps``: also
+        return the gaps, normals and distances of the returned candidates at the lifted nodes
+        (a fourth value).
         """
         X = X.copy()
         if self._side is None:
@@ -472,7 +475,8 @@ class ChainSystem:
             gap, normal, dist = self.gaps(X, found) if rows is None else rows.gaps(X)
             bad = gap <= trigger
             if not np.any(bad):
-                return X, found, X_found
+                return (X, found, X_found, (gap, normal, dist)) if return_gaps else (
+                    X, found, X_found)  # fmt: skip
             cs = self.subset(found, bad)
             gap, normal, dist = gap[bad], normal[bad], dist[bad]
             nb, m = cs.n_body, len(cs)
