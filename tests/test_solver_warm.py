@@ -361,3 +361,24 @@ def test_shallow_overlaps_are_lifted_straight_out():
     assert after.min() >= 5e-4
     step = np.linalg.norm(Y - X, axis=1)
     assert step.max() <= 2 * 0.0505 and np.count_nonzero(step) >= 2
+
+
+def test_an_attachment_swallowed_by_a_moving_sphere_is_refused_on_a_warm_step():
+    # the spheres near the attachment points are remembered while the obstacle index serves;
+    # a sphere of another body that moves over an origin (less than the index's drift limit,
+    # so the index still serves) is still caught
+    fib = Fibre(origin=(-10, 0, 0), insertion=(10, 0, 0), n_spheres=30, radius=0.5,
+                material=Funk(A=2.0, B=20.0), reference_strain=0.01)  # fmt: skip
+    centers = np.array([[0.0, 0.0, -2.0], [-10.0, 0.0, 1.5]])
+    radii, body = np.array([2.2, 0.8]), np.array([0, 1])
+    res = solve_equilibrium([fib], obstacles=(centers, radii), obstacle_body=body)
+    for k in (1, 2):
+        res = solve_equilibrium([fib], obstacles=(centers - [0, 0, 0.02 * k], radii),
+                                obstacle_body=body, warm=res)  # fmt: skip
+        assert res.converged
+    index = res.system.index
+    assert res.system._ends_near[0] is index  # the warm steps test the remembered spheres
+    moved = centers - [[0, 0, 0.04], [0, 0, 0.84]]
+    assert index.update(moved, radii)  # within the drift limit: the index still serves
+    with pytest.raises(InputError, match=r"fibres\[0\]\.origin: no feasible start"):
+        solve_equilibrium([fib], obstacles=(moved, radii), obstacle_body=body, warm=res)

@@ -137,11 +137,11 @@ def gaps_and_normals(X, radii, cs: ContactSet, centers, obst_radii, normals: boo
     # the other point p_j and radius rho_j of each row: obstacle centre or the other node
     p = np.empty((len(cs), 3))
     rho = np.empty(len(cs))
-    p[:nb] = centers[cs.k[:nb]]
+    p[:nb] = centers.take(cs.k[:nb], axis=0)
     rho[:nb] = obst_radii[cs.k[:nb]]
-    p[nb:] = X[cs.b[nb:]]
+    p[nb:] = X.take(cs.b[nb:], axis=0)
     rho[nb:] = radii[cs.b[nb:]]
-    d = X[cs.a] - p
+    d = X.take(cs.a, axis=0) - p
     dist = np.sqrt(np.einsum("ij,ij->i", d, d))
     if not normals:
         return dist - radii[cs.a] - rho
@@ -216,7 +216,7 @@ class ObstacleIndex:
         """
         if len(centers) != self.n_obstacles or not np.array_equal(radii[self.index], self.radii):
             return False
-        self.current = centers[self.index]
+        self.current = centers.take(self.index, axis=0)
         d = self.current - self.built
         self.drift = float(np.sqrt(np.einsum("ij,ij->i", d, d).max())) if len(d) else 0.0
         return self.drift <= self.drift_limit

@@ -96,23 +96,38 @@ def _warm_multipliers(S: ChainSystem, warm):
     return key[order], np.asarray(c.force, float)[order]
 
 
-def _check_ends(fibres, centers, radii, body) -> None:
+def _check_ends(fibres, centers, radii, body, S: ChainSystem | None = None) -> None:
     """Refuse an attachment point inside an obstacle sphere of a body it is not attached to.
 
     A fixed end cannot be lifted, and a fibre starting inside another body has no
     non-penetrating configuration at all; say so at once instead of iterating to the limit.
+    With ``S`` (the solve's system, its obstacle index up to date), the spheres near the
+    attachment points are remembered for as long as that index serves: a later step tests
+    only those.
     """
     if len(radii) == 0:
         return
     points = np.array([p for f in fibres for p in (f.origin, f.insertion)], dtype=float)
     own = np.array([-1 if b is None else b for f in fibres
                     for b in (f.origin_body, f.insertion_body)])  # fmt: skip
-    # squared distances of every attachment point to every centre, as one product
-    # (|c|^2 - 2 c.p + |p|^2); hits are checked again exactly below
-    d2 = points @ (-2.0 * centers.T)
-    d2 += np.einsum("ij,ij->i", points, points)[:, None]
-    d2 += np.einsum("ij,ij->i", centers, centers)
-    hit_p, hit_k = np.nonzero(d2 < radii * radii)
+    index = None if S is None else S.index
+    if index is not None and S._ends_near is not None and S._ends_near[0] is index:
+        # spheres that were within 2 drift limits of a point when the index was new enough:
+        # no other sphere can have reached it since (each moved less than that)
+        hit_p, hit_k = S._ends_near[1]
+        d = points[hit_p] - centers[hit_k]
+        inside = np.einsum("ij,ij->i", d, d) < radii[hit_k] ** 2
+        hit_p, hit_k = hit_p[inside], hit_k[inside]
+    else:
+        # squared distances of every attachment point to every centre, as one product
+        # (|c|^2 - 2 c.p + |p|^2); hits are checked again exactly below
+        d2 = points @ (-2.0 * centers.T)
+        d2 += np.einsum("ij,ij->i", points, points)[:, None]
+        d2 += np.einsum("ij,ij->i", centers, centers)
+        hit_p, hit_k = np.nonzero(d2 < radii * radii)
+        if index is not None and index.covers(points):
+            grow = radii + 2.0 * index.drift_limit + index.drift
+            S._ends_near = (index, np.nonzero(d2 < grow * grow))
     # inside an obstacle sphere of another body (or of any body for an unattached end);
     # the first offender, fibre by fibre, origin first
     bad = (own[hit_p] < 0) | (body[hit_k] != own[hit_p])
@@ -199,7 +214,6 @@ def solve_equilibrium(
     if int(max_iterations) < 1:
         raise InputError(f"max_iterations: expected an integer >= 1, got {max_iterations!r}")
     centers, radii, body = _obstacles(obstacles, obstacle_body)
-    _check_ends(fibres, centers, radii, body)
     prev = getattr(warm, "system", None)
     same = isinstance(prev, ChainSystem) and prev.same_fibres(fibres, attachment_clearance)
     if same:
@@ -213,6 +227,7 @@ def solve_equilibrium(
         if x0 is None:
             x0 = warm.nodes
         S.reuse_index(warm.obstacle_index)
+    _check_ends(fibres, centers, radii, body, S)
     X = _start(S, x0)
     margin = candidate_margin(S, warm=x0 is not None)
     if same and method == "ipm":

@@ -216,6 +216,7 @@ def interior_point(
         cycles = 1
         X_ref = X.copy() if cs0 is None or X_ref0 is None else X_ref0
     free = S.free
+    free3 = (3 * free[:, None] + np.arange(3)).ravel()
     slack_index = S.pos[np.concatenate((S.seg_a, S.seg_b))] + 1  # spring ends, 0 for a fixed node
     # each free node may move 0.45 of its clearance away from X_ref: no unlisted pair can close
     budget, fresh, moved, room = _budgets(cs, free, X, X_ref, margin)
@@ -349,6 +350,7 @@ def interior_point(
                 cs, X_ref = new, X.copy()
                 S.order_nodes(cs)
                 free = S.free
+                free3 = (3 * free[:, None] + np.arange(3)).ravel()
                 slack_index = S.pos[np.concatenate((S.seg_a, S.seg_b))] + 1
                 G = S.free_gradient(sp)
                 rows = ContactRows(S, cs)
@@ -376,7 +378,8 @@ def interior_point(
         accepted = False
         for _ in range(60):
             Xt = X.copy()
-            Xt[free] += alpha * d3
+            # the free nodes' coordinates in the flat array (a 1-d index is the fast path)
+            Xt.ravel()[free3] += alpha * dx
             trial = rows.gaps(Xt)
             if np.all(trial[0] >= (1.0 - tau) * gap):
                 sp_t, energy_t = S.springs_energy(Xt)
@@ -427,7 +430,7 @@ def _budgets(cs, free, X, X_ref, margin):
     and the room it has left.
     """
     budget = 0.45 * cs.clearance[free]
-    moved = X[free] - X_ref[free]
+    moved = X.take(free, axis=0) - X_ref.take(free, axis=0)
     room = budget - np.sqrt(np.einsum("ij,ij->i", moved, moved))
     return budget, np.maximum(budget, 0.45 * margin), moved, room
 

@@ -144,13 +144,13 @@ def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, st
         body=body,
         gap=gap[act],
         force=np.maximum(lam[act], 0.0),
-        normal=normal[act],
+        normal=normal.compress(act, axis=0),
     )
 
     # the ends: the first and last spring pull their attachment towards the fibre, (nf, 2, 3)
     first, last = S.seg_offsets[:-1], S.seg_offsets[1:] - 1
-    ends = np.stack(((F[first] / L[first])[:, None] * d[first],
-                     (-F[last] / L[last])[:, None] * d[last]), axis=1)  # fmt: skip
+    ends = np.stack(((F[first] / L[first])[:, None] * d.take(first, axis=0),
+                     (-F[last] / L[last])[:, None] * d.take(last, axis=0)), axis=1)  # fmt: skip
     # contact forces on fixed end spheres (b of a fibre pair) go to their bodies
     nb = cs.n_body
     fixed_b = np.flatnonzero(~S.is_free[cs.b[nb:]]) + nb
@@ -162,9 +162,12 @@ def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, st
     ends = list(ends)
 
     # per fibre: nodes, and per spring length, strain and tension (copies, split by fibre)
-    nodes = np.split(X.copy(), S.offsets[1:-1])
-    cut = S.seg_offsets[1:-1]
-    lengths, strains, tensions = (np.split(v.copy(), cut) for v in (L, e, F))
+    def split(v, offsets):
+        v = v.copy()
+        return [v[i:j] for i, j in zip(offsets[:-1].tolist(), offsets[1:].tolist(), strict=True)]
+
+    nodes = split(X, S.offsets)
+    lengths, strains, tensions = (split(v, S.seg_offsets) for v in (L, e, F))
     x = X[S.free0_sorted].ravel()
     return EquilibriumResult(
         nodes=nodes,

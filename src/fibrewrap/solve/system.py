@@ -140,6 +140,7 @@ class ChainSystem:
         self._free0, self._pos0 = self.free.copy(), self.pos.copy()
         self._clearance_arg = attachment_clearance
         self._side = None  # each node's fibre's fixed side for the lift (see lift)
+        self._ends_near = None  # (index, spheres near the attachment points), see solve
         self._grad_free = None  # the node order free_gradient's spring indices are for
 
     def same_fibres(self, fibres, attachment_clearance=None) -> bool:
@@ -200,7 +201,8 @@ class ChainSystem:
     def spring_geometry(self, X):
         """Segment vectors d (S, 3), lengths L (S,) and strains e (S,) at the nodes X (N, 3)."""
         # differences of consecutive nodes, less those that join two fibres
-        d = (X[1:] - X[:-1])[self.seg_a]
+        # (take: a row gather several times faster than fancy indexing)
+        d = (X[1:] - X[:-1]).take(self.seg_a, axis=0)
         L = np.sqrt(np.einsum("ij,ij->i", d, d))
         return d, L, L / self.seg_l0 - 1.0
 
@@ -264,7 +266,7 @@ class ChainSystem:
             s_in = self.free - self.fibre_of[self.free] - 1
             self._grad_springs, self._grad_free = (s_in, s_in + 1), self.free
         s_in, s_out = self._grad_springs
-        return (f[s_in] - f[s_out]).ravel()
+        return (f.take(s_in, axis=0) - f.take(s_out, axis=0)).ravel()
 
     # -- contacts --------------------------------------------------------------------------
     def gaps(self, X, cs: ContactSet):
@@ -301,7 +303,8 @@ class ChainSystem:
         shell = margin if shell is None else max(float(shell), margin)
         r_max = float(self.radii.max())
         reach = r_max + shell
-        if self.index is None or reach > self.index.reach or not self.index.covers(X[self.free]):
+        if (self.index is None or reach > self.index.reach
+                or not self.index.covers(X.take(self.free, axis=0))):  # fmt: skip
             self.build_index(X, pad=4.0 * reach, reach=reach)
         # one KD-tree over all nodes serves both searches
         tree = cKDTree(X)
@@ -314,7 +317,7 @@ class ChainSystem:
         for end in (0, 1):
             keep[near] &= ~(self.exempt_end[an, end] & (self.body[kn] == self.end_body[an, end]))
         a, k = a[keep], k[keep]
-        d = X[a] - self.centers[k]
+        d = X.take(a, axis=0) - self.centers.take(k, axis=0)
         g_body = np.sqrt(np.einsum("ij,ij->i", d, d)) - self.radii[a] - self.obst_radii[k]
         # fibre-fibre: nodes of different fibres, at least one free
         pairs = tree.query_pairs(r_max + reach, output_type="ndarray")
@@ -326,7 +329,7 @@ class ChainSystem:
         # let sphere a be a free node
         swap = ~self.is_free[pa]
         pa, pb = np.where(swap, pb, pa), np.where(swap, pa, pb)
-        d = X[pa] - X[pb]
+        d = X.take(pa, axis=0) - X.take(pb, axis=0)
         g_pair = np.sqrt(np.einsum("ij,ij->i", d, d)) - self.radii[pa] - self.radii[pb]
         # list the pairs within the margin; the others bound each node's clearance
         lb, lp = g_body < margin, g_pair < margin
@@ -490,7 +493,7 @@ class ChainSystem:
                 n = np.concatenate((normal, -normal[nb:][pair_free]))
                 need = np.concatenate((need, need[nb:][pair_free]))
                 # across the fibre where possible (the part of n normal to the local direction)
-                t = X[nxt[node]] - X[prev[node]]
+                t = X.take(nxt[node], axis=0) - X.take(prev[node], axis=0)
                 t /= np.sqrt(np.einsum("ij,ij->i", t, t))[:, None]
                 perp = n - np.einsum("ij,ij->i", n, t)[:, None] * t
                 cos = np.sqrt(np.einsum("ij,ij->i", perp, perp))
@@ -581,7 +584,7 @@ class ContactRows:
         m = len(cs)
         self.a, self.bf = cs.a, cs.b[nb:]
         self._k_body = cs.k[:nb]
-        self.p_body = S.centers[self._k_body]
+        self.p_body = S.centers.take(self._k_body, axis=0)
         rho = np.concatenate((S.obst_radii[cs.k[:nb]], S.radii[self.bf]))
         self.rsum = S.radii[cs.a] + rho
         self.n_free = S.n_free
@@ -621,7 +624,7 @@ class ContactRows:
         whenever rows are used with normals other than the ones it holds.
         """
         rows = copy.copy(self)
-        rows.p_body = S.centers[self._k_body]
+        rows.p_body = S.centers.take(self._k_body, axis=0)
         return rows
 
     def _set(self, normal) -> None:
@@ -635,9 +638,9 @@ class ContactRows:
 
     def gaps(self, X, normals: bool = True):
         """Gaps (m,), and unless ``normals`` is False, unit normals (m, 3) and distances (m,)."""
-        d = X[self.a]
+        d = X.take(self.a, axis=0)
         d[: self.nb] -= self.p_body
-        d[self.nb :] -= X[self.bf]
+        d[self.nb :] -= X.take(self.bf, axis=0)
         dist = np.sqrt(np.einsum("ij,ij->i", d, d))
         if not normals:
             return dist - self.rsum
