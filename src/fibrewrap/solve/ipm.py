@@ -217,7 +217,7 @@ def interior_point(
         X_ref = X.copy() if cs0 is None or X_ref0 is None else X_ref0
     free = S.free
     free3 = (3 * free[:, None] + np.arange(3)).ravel()
-    slack_index = S.pos[np.concatenate((S.seg_a, S.seg_b))] + 1  # spring ends, 0 for a fixed node
+    rho_taut = np.full(S.n_free, 1e-8 * S.k_ref)  # the proximal term of a taut node
     # each free node may move 0.45 of its clearance away from X_ref: no unlisted pair can close
     budget, fresh, moved, room = _budgets(cs, free, X, X_ref, margin)
     sp, energy = S.springs_energy(X)
@@ -279,18 +279,21 @@ def interior_point(
             # the Newton matrix: springs + barrier and contact curvature + proximal term
             sigma = lam / gap
             B = S.newton_stack(sp, normal, dist, lam, sigma)
-            # nodes whose springs are all slack get a stronger proximal term
-            K = B[: len(S.seg_a)]
-            tr = K[:, 0] + K[:, 3] + K[:, 5]
-            stiff = np.bincount(
-                slack_index, weights=np.concatenate((tr, tr)), minlength=S.n_free + 1
-            )[1:]
-            rho = S.k_ref * (1e-8 + 1e-2 * (stiff < 1e-3 * S.k_ref))
-            M = st.assemble(B, rho)
-            # inertia correction: add delta I until the matrix is positive definite
+            # nodes whose springs are all slack get a stronger proximal term: the trace of a
+            # spring block is F'/l0 + 2 F / L, summed over the node's two springs
+            tr = sp[4] / S.seg_l0 + 2.0 * sp[3] / sp[1]
+            if tr.min() >= 1e-3 * S.k_ref:
+                rho = rho_taut  # no node can be slack
+            else:
+                s_in, s_out = S.node_springs()
+                stiff = tr.take(s_in) + tr.take(s_out)
+                rho = np.where(stiff < 1e-3 * S.k_ref, 1e-2 * S.k_ref, 0.0) + rho_taut
+            # inertia correction: add delta I until the matrix is positive definite (each try
+            # factors a fresh assembly in place)
             delta = 0.0
             for _ in range(40):
-                if M.factor(delta):
+                M = st.assemble(B, rho)
+                if M.factor(delta, overwrite=True):
                     break
                 if delta == 0.0:
                     # relative to the spring stiffness (the barrier terms can be far larger)
@@ -343,7 +346,7 @@ def interior_point(
             alpha = min(1.0, float(np.min(room * inv)))
             # refresh the candidates when a fresh set would allow a much longer step (a fresh
             # set's clearance is at least the margin, its budget at least 0.45 of it)
-            if attempt == 0 and alpha < 0.7 * min(1.0, float(np.min(fresh * inv))):
+            if attempt == 0 and alpha < 0.7 and alpha < 0.7 * min(1.0, float(np.min(fresh * inv))):
                 new = S.candidates(X, margin, shell)
                 g_new = S.gaps(X, new)[0]
                 lam = _carry(cs.key, lam, new.key, mu / g_new)
@@ -351,7 +354,6 @@ def interior_point(
                 S.order_nodes(cs)
                 free = S.free
                 free3 = (3 * free[:, None] + np.arange(3)).ravel()
-                slack_index = S.pos[np.concatenate((S.seg_a, S.seg_b))] + 1
                 G = S.free_gradient(sp)
                 rows = ContactRows(S, cs)
                 budget, fresh, moved, room = _budgets(cs, free, X, X_ref, margin)

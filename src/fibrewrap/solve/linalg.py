@@ -42,8 +42,9 @@ class BlockMatrix:
     def __init__(self, n: int, banded: bool, u: int, storage: np.ndarray):
         self.n, self.banded, self.u = n, banded, u
         if banded:
-            # upper banded storage: ab[u + i - j, j] = a[i, j]
-            self.ab = storage.reshape(u + 1, n)
+            # upper banded storage: ab[u + i - j, j] = a[i, j], column-major as LAPACK keeps
+            # it (so dpbtrf works in place, without a copy)
+            self.ab = storage.reshape((u + 1, n), order="F")
             self.diag = self.ab[u]
         else:
             self.A = storage.reshape(n, n)
@@ -59,12 +60,17 @@ class BlockMatrix:
         """Mean of the diagonal (a scale for the regularisation)."""
         return float(np.mean(np.abs(self.diag))) if self.n else 1.0
 
-    def factor(self, delta: float) -> bool:
-        """Cholesky factor of the matrix + delta * I; False when it is not positive definite."""
+    def factor(self, delta: float, overwrite: bool = False) -> bool:
+        """Cholesky factor of the matrix + delta * I; False when it is not positive definite.
+
+        ``overwrite``: factor the banded storage in place (no copy); the matrix is then lost,
+        also when the factorisation fails (assemble it again for a retry).
+        """
         if self.banded:
-            # LAPACK dpbtrf on a copy (the matrix is kept for a retry with a larger delta)
-            ab = self.ab.copy()
-            ab[self.u] += delta
+            # LAPACK dpbtrf, on a copy unless told otherwise (a retry needs the matrix)
+            ab = self.ab if overwrite else self.ab.copy(order="F")
+            if delta:
+                ab[self.u] += delta
             c, info = dpbtrf(ab, lower=0, overwrite_ab=1)
             self._fac = c if info == 0 else None
             return info == 0
@@ -130,7 +136,7 @@ class NewtonStructure:
         self.r, self.c = r[self.kept], c[self.kept]
         if self.banded:
             self.size = (self.u + 1) * n
-            flat = (self.u + r - c) * n + c
+            flat = (self.u + r - c) + c * (self.u + 1)  # column-major banded storage
         else:
             # dense: both triangles (the strictly upper entries mirrored)
             self.size = n * n
@@ -219,7 +225,7 @@ class BlockScatter:
         self.n_plus = 6 * len(dp) + 3 * n_free  # the entries before these are added, then minus
         if self.banded:
             self.size = (self.u + 1) * n
-            self.flat = (self.u + r - c) * n + c
+            self.flat = (self.u + r - c) + c * (self.u + 1)  # column-major banded storage
         else:
             # dense: both triangles, the strictly upper entries mirrored after all the others
             self.size = n * n

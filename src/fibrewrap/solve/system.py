@@ -253,6 +253,17 @@ class ChainSystem:
         G[self.seg_a] -= f
         return G
 
+    def node_springs(self):
+        """The springs into and out of each free node, band order: two (n_free,) int arrays.
+
+        A free node is the b end of one spring and the a end of the next.
+        """
+        if self._grad_free is not self.free:
+            # spring j joins global nodes j + i and j + i + 1 of fibre i
+            s_in = self.free - self.fibre_of[self.free] - 1
+            self._grad_springs, self._grad_free = (s_in, s_in + 1), self.free
+        return self._grad_springs
+
     def free_gradient(self, sp) -> np.ndarray:
         """The gradient at the free nodes, band order, flattened (3 n_free,), N.
 
@@ -261,11 +272,7 @@ class ChainSystem:
         """
         d, L, _, F, _ = sp
         f = (F / L)[:, None] * d
-        if self._grad_free is not self.free:
-            # spring j joins global nodes j + i and j + i + 1 of fibre i
-            s_in = self.free - self.fibre_of[self.free] - 1
-            self._grad_springs, self._grad_free = (s_in, s_in + 1), self.free
-        s_in, s_out = self._grad_springs
+        s_in, s_out = self.node_springs()
         return (f.take(s_in, axis=0) - f.take(s_out, axis=0)).ravel()
 
     # -- contacts --------------------------------------------------------------------------
