@@ -235,8 +235,10 @@ def solve_equilibrium(
         carried = carry_candidates(S, warm.candidates, margin)
     # a strictly feasible start: penetrating (or touching) nodes are lifted out, to a tenth of
     # a radius from a cold start (tiny gaps would start the barrier with huge contact forces),
-    # to a thousandth from a warm one (which is near the solution)
-    lift_to = (1e-3 if x0 is not None else 0.1) * float(S.radii.min())
+    # to a hundredth from a warm one: small against a step's motion, and not so small that
+    # the log barrier of the lifted gaps dominates the first line search (at a thousandth,
+    # case (c) of the benchmark wasted its first iteration on a 0.01 step)
+    lift_to = (1e-2 if x0 is not None else 0.1) * float(S.radii.min())
     shell = candidate_shell(S, warm=x0 is not None)
     X, cs, X_cs, gaps = S.lift(
         X, trigger=0.0, target=lift_to, margin=margin, shell=shell,
