@@ -296,3 +296,16 @@ def test_attachment_inside_another_body_is_refused_at_once():
         [fib], obstacles=ball, obstacle_body=np.array([0]), attachment_clearance=4.0
     )
     assert res.converged and res.max_penetration <= 1e-9
+
+
+def test_lift_gives_up_with_a_clear_error():
+    """Nodes still penetrating after the last lifting round raise a one-line InputError."""
+    fib = Fibre(origin=(-10, 0, 0), insertion=(10, 0, 0), n_spheres=30, radius=0.5,
+                material=Funk(A=1.0, B=10.0), reference_strain=0.02)  # fmt: skip
+    S = ChainSystem([fib], np.zeros((1, 3)), np.array([4.0]), np.zeros(1, int))
+    # the straight line runs through the middle of the ball: one round cannot clear it
+    with pytest.raises(InputError, match=r"no feasible start found: .* after 1 lifting rounds"):
+        S.lift(S.straight(), 0.0, 1e-3, 0.5, max_rounds=1)
+    # with its default rounds the same lift succeeds, every gap positive
+    X, cs, _ = S.lift(S.straight(), 0.0, 1e-3, 0.5)
+    assert S.gaps(X, S.candidates(X, 1.0))[0].min() >= 1e-3 - 1e-12

@@ -54,7 +54,8 @@ __all__ = [
 _TAU_MIN = 0.99  # fraction to the boundary
 _KAPPA_SIGMA = 1e10  # multipliers stay within [mu/(k g), k mu/g]
 _ARMIJO = 1e-4
-# mean complementarity below this times its floor (the end game): no predictor step
+# mean complementarity below this times its floor, and stationarity below 1000 tol (the end
+# game): no predictor step
 _ENDGAME = 10.0
 _MARGIN_COLD, _MARGIN_WARM = 1.2, 0.5  # candidate margins, in units of the largest radius
 _SHELL_COLD, _SHELL_WARM = 4.0, 0.75  # search reach for the move budgets, same unit
@@ -310,9 +311,10 @@ def interior_point(
             # means as sums / count (what np.mean computes, with less overhead)
             mu_avg = float(np.add.reduce(comp)) / len(comp) if comp.size else 0.0
             grad_phi = None
-            if mu_avg <= _ENDGAME * mu_min:
-                # the end game: complementarity is down at the floor, the step is nearly the
-                # Newton step of the KKT conditions; the predictor would only return mu_min
+            if mu_avg <= _ENDGAME * mu_min and err_d <= 1e3 * tol:
+                # the end game: complementarity is down at its floor and the iterate nearly
+                # stationary (a set that changes needs the corrector); the predictor would
+                # only return mu_min
                 mu = mu_min
                 target = np.full_like(gap, mu)
                 grad_phi = G - rows.jt(normal, mu / gap)
