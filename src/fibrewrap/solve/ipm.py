@@ -25,7 +25,8 @@ Specific to fibres: the unknowns are ordered by reverse Cuthill-McKee on the spr
 pairs so the matrix is banded (banded Cholesky); each node moves at most 0.45 of its clearance
 (the smallest gap of its pairs outside the candidate set) from where the set was found, so no
 fibre can pass through an obstacle between iterates; candidate contacts are refreshed inside
-the loop when a fresh set would allow a much longer step (a refresh is a "cycle"); rho is a
+the loop when a fresh set would allow a much longer step (a refresh is a "cycle"), and a warm
+step of the same fibres starts from the previous step's set (:func:`carry_candidates`); rho is a
 proximal-point term (Rockafellar 1976) centred at the current iterate, larger on nodes whose
 springs are all slack, so a slack tension-only fibre stays near its start shape. rho only
 damps the step: it does not change the stationary points.
@@ -310,7 +311,6 @@ def interior_point(
 
             # means as sums / count (what np.mean computes, with less overhead)
             mu_avg = float(np.add.reduce(comp)) / len(comp) if comp.size else 0.0
-            grad_phi = None
             if mu_avg <= _ENDGAME * mu_min and err_d <= 1e3 * tol:
                 # the end game: complementarity is down at its floor and the iterate nearly
                 # stationary (a set that changes needs the corrector); the predictor would

@@ -491,8 +491,8 @@ class ChainSystem:
             gap, normal, dist = gap[bad], normal[bad], dist[bad]
             nb, m = cs.n_body, len(cs)
             if gap.min() > -0.25 * r_min:
-                # shallow overlaps only (a warm start after the obstacles moved): straight out
-                # along the normals, half each for two free spheres of a pair
+                # shallow overlaps only (a warm start after the obstacles moved): each node
+                # moves out by its overlap (half each for two free spheres of a pair)
                 pair_free = self.is_free[cs.b[nb:]] if m > nb else np.zeros(0, bool)
                 need = (target - gap) * 1.01
                 need[nb:] *= np.where(pair_free, 0.5, 1.0)
