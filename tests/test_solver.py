@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from fibrewrap import Fibre, Funk, InputError, Polynomial, solve_equilibrium
+from fibrewrap import Blankevoort, Fibre, Funk, InputError, Polynomial, solve_equilibrium
 from fibrewrap.fibre import chain_gradient
 from fibrewrap.solve import ChainSystem
 from fibrewrap.solve.examples import bumpy_surface, fibres_over_surface
@@ -309,3 +309,40 @@ def test_lift_gives_up_with_a_clear_error():
     # with its default rounds the same lift succeeds, every gap positive
     X, cs, _ = S.lift(S.straight(), 0.0, 1e-3, 0.5)
     assert S.gaps(X, S.candidates(X, 1.0))[0].min() >= 1e-3 - 1e-12
+
+
+def test_linearised_fibre_keeps_geometry_and_takes_the_slope_at_zero():
+    fib = Fibre(origin=(0, 0, 0), insertion=(10, 0, 0), n_spheres=12, radius=0.4, name="f",
+                material=Funk(A=2.0, B=30.0), reference_strain=0.03, origin_body=1)  # fmt: skip
+    lin = fib.linearised()
+    assert isinstance(lin.material, Polynomial) and lin.material.coefficients == (60.0,)
+    assert lin.material.tension_only and lin.rest_length == fib.rest_length
+    np.testing.assert_array_equal(lin.radii, fib.radii)
+    assert (lin.n_spheres, lin.origin_body, lin.name) == (12, 1, "f")
+    # the two laws agree to first order at small strains
+    e = np.array([1e-6, -1e-6])
+    np.testing.assert_allclose(lin.material.force(e), fib.material.force(e), rtol=1e-4)
+    blank = Fibre(origin=(0, 0, 0), insertion=(10, 0, 0), material=Blankevoort(stiffness=500.0))
+    assert blank.linearised().material.coefficients == (500.0,)
+    linear = Fibre(origin=(0, 0, 0), insertion=(10, 0, 0), material=Polynomial((5.0,)))
+    assert linear.linearised() is linear
+
+
+@pytest.mark.parametrize("height", [1.0, 0.5])
+def test_cold_start_through_a_ridge_converges_with_the_linear_presolve(height):
+    """Straight lines through a ridge, lifted out: the linear stand-in finds the wrap first.
+
+    From the lifted lines the exponential law meets strains of 2 or more (forces ~1e35 N);
+    the presolve starts the real solve from the linear equilibrium instead.
+    """
+    fibres = fibres_over_surface((-3.3, -1.1, 1.1, 3.3), n_spheres=40, height=height)
+    obstacles = bumpy_surface()
+    res = solve_equilibrium(fibres, obstacles=obstacles)
+    assert res.converged and res.max_penetration == 0.0
+    assert max(s.max() for s in res.strains) < 0.1  # no fibre left stretched over the ridge
+    assert res.kkt_residual <= 1e-6 * max(t.max() for t in res.tensions)
+    if height == 1.0:
+        # where the solve without it converges too, both find the same equilibrium
+        direct = solve_equilibrium(fibres, obstacles=obstacles, presolve=False, max_iterations=300)
+        assert direct.converged
+        assert direct.energy == pytest.approx(res.energy, rel=1e-7)

@@ -222,6 +222,8 @@ def test_warm_step_reuses_the_fibre_arrays_with_the_same_result():
 
     fibres = fibres_over_surface((-1.1, 1.1), n_spheres=20)
     first = solve_equilibrium(fibres, obstacles=bumpy_surface(half_width=12.0))
+    # (without the carried candidates, which test_carried_candidates_... covers)
+    first = dataclasses.replace(first, candidates=None)
     moved = bumpy_surface(half_width=12.0, shift=0.2)
     reused = solve_equilibrium(fibres, obstacles=moved, warm=first)
     fresh = solve_equilibrium(fibres, obstacles=moved, warm=dataclasses.replace(first, system=None))

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
-from .materials import Material
+from .materials import Material, Polynomial
 
 __all__ = ["Fibre", "spring_terms", "chain_energy", "chain_gradient", "chain_hessian"]
 
@@ -117,6 +117,18 @@ class Fibre:
     def rest_segment_length(self) -> float:
         """l0 of each of the n - 1 springs, length unit."""
         return self.rest_length / (self.n_spheres - 1)
+
+    def linearised(self) -> Fibre:
+        """This fibre with its law replaced by the linear one of ``material.linear_stiffness()``
+        (the same tension-only behaviour, geometry and rest length); itself when the law has
+        no linear stand-in."""
+        k = self.material.linear_stiffness()
+        if k is None:
+            return self
+        return Fibre(origin=self.origin, insertion=self.insertion, n_spheres=self.n_spheres,
+                     radius=self.radii, material=Polynomial((k,), self.material.tension_only),
+                     rest_length=self.rest_length, name=self.name, origin_body=self.origin_body,
+                     insertion_body=self.insertion_body)  # fmt: skip
 
     def straight_nodes(self) -> np.ndarray:
         """(n, 3) nodes evenly spaced on the straight line from origin to insertion."""

@@ -92,6 +92,12 @@ class Material:
         F, dF = self.force_stiffness(e)
         return F, dF, self.energy_density(e)
 
+    def linear_stiffness(self) -> float | None:
+        """The slope k (N per unit strain) of a linear law F = k e close to this one at small
+        strains, for a stiffening law (see ``solve_equilibrium(presolve=...)``); None for a
+        law that needs no such stand-in."""
+        return None
+
     def energy_density(self, e):
         """W(e) = integral_0^e F(s) ds, N (energy per unit rest length)."""
         return self._eval(self._w, e, 1.0)
@@ -183,6 +189,10 @@ class Funk(Material):
         with np.errstate(over="ignore"):
             return self.A * (np.expm1(self.B * e) / self.B - e)
 
+    def linear_stiffness(self) -> float:
+        """A B, the slope of the law at zero strain, N."""
+        return self.A * self.B
+
     def evaluate(self, e):
         """Force, stiffness and energy density from one exponential, N each.
 
@@ -247,6 +257,10 @@ class Blankevoort(Material):
     @property
     def k(self) -> float:
         """The linear-region stiffness, N per unit strain."""
+        return self.stiffness_
+
+    def linear_stiffness(self) -> float:
+        """k, the slope of the linear region, N."""
         return self.stiffness_
 
     def _f(self, e):

@@ -152,6 +152,7 @@ def solve_equilibrium(
     attachment_clearance=None,
     method: str = "ipm",
     warm=None,
+    presolve: bool = True,
 ) -> EquilibriumResult:
     """Frictionless equilibrium of fibres with fixed ends over obstacle spheres.
 
@@ -190,6 +191,13 @@ def solve_equilibrium(
         e.g. the previous quasi-static step: its nodes are the start unless ``x0`` is given,
         and (for ``ipm``) its contact forces are the initial multipliers, so that a small
         change takes a few iterations.
+    presolve : bool
+        For a cold ``ipm`` solve (no ``x0``, no ``warm``) of stiffening fibres (Funk,
+        Blankevoort): first solve with their linear stand-ins (:meth:`Fibre.linearised`) and
+        start from that equilibrium (default True). The lifted straight lines can stretch a
+        spring several times over, where an exponential law's forces are astronomical; the
+        linear problem finds the wrap without them. ``iterations`` and ``cycles`` count both
+        solves; ``max_iterations`` applies to each.
 
     Returns
     -------
@@ -214,6 +222,17 @@ def solve_equilibrium(
     if int(max_iterations) < 1:
         raise InputError(f"max_iterations: expected an integer >= 1, got {max_iterations!r}")
     centers, radii, body = _obstacles(obstacles, obstacle_body)
+    pre = None
+    if presolve and method == "ipm" and x0 is None and warm is None:
+        soft = [f.linearised() for f in fibres]
+        if any(s is not f for s, f in zip(soft, fibres, strict=True)):
+            pre = solve_equilibrium(
+                soft, obstacles=(centers, radii), obstacle_body=body, tol=tol,
+                max_iterations=max_iterations, attachment_clearance=attachment_clearance,
+                presolve=False,
+            )  # fmt: skip
+            # its last iterate is feasible and free of the huge forces even when it stopped early
+            x0 = pre.nodes
     prev = getattr(warm, "system", None)
     same = isinstance(prev, ChainSystem) and prev.same_fibres(fibres, attachment_clearance)
     if same:
@@ -261,8 +280,8 @@ def solve_equilibrium(
             st.X,
             st.cs,
             st.lam,
-            iterations=st.iterations,
-            cycles=st.cycles,
+            iterations=st.iterations + (pre.iterations if pre is not None else 0),
+            cycles=st.cycles + (pre.cycles if pre is not None else 0),
             converged=st.converged,
             status=st.status,
             message=st.message,

@@ -293,7 +293,7 @@ def interior_point(
             # inertia correction: add delta I until the matrix is positive definite (each try
             # factors a fresh assembly in place)
             delta = 0.0
-            for _ in range(40):
+            for attempt_pd in range(40):
                 M = st.assemble(B, rho)
                 if M.factor(delta, overwrite=True):
                     break
@@ -302,7 +302,9 @@ def interior_point(
                     scale = S.k_ref
                     delta = 1e-4 * scale if delta_last == 0 else max(1e-20 * scale, delta_last / 3)
                 else:
-                    delta *= 8.0
+                    # faster after ten tries: a badly stretched start has entries far above the
+                    # nominal stiffness
+                    delta *= 8.0 if attempt_pd < 10 else 1e4
             else:
                 status, message = 2, "the Newton matrix could not be made positive definite"
                 break
