@@ -6,7 +6,8 @@ a  1 fibre x 40 spheres over one sphere obstacle, cold start.
 b  4 fibres x 40 spheres side by side over a bumpy surface of 39 x 39 = 1521 spheres, cold.
 c  8 warm-started quasi-static steps of (b): the surface slides 0.1 along x per step, each
    method starting from its own previous solution (``warm=previous result``: the nodes for
-   all methods; fibrewrap also starts its multipliers from the previous contact forces).
+   all methods; fibrewrap also starts its multipliers and candidate contacts from it). The
+   sequence runs ``--repeat`` times from the same start; the median pools all its solves.
 
 For each method: median wall time per solve (ms), median iterations, the energy (last
 solve), max penetration, KKT residual (N), and the ratio of its time and energy to fibrewrap's.
@@ -99,20 +100,23 @@ def run(methods, repeat: int, slsqp_maxiter: int):
     # c: quasi-static steps of b, each method warm-started from its own previous solution
     fibres = four_fibres()
     start = solve_equilibrium(fibres, obstacles=bumpy_surface())
+    surfaces = [bumpy_surface(shift=0.1 * k) for k in range(1, 9)]
     for method in methods:
-        x0, prev, times, cpus, results = start.nodes, start, [], [], []
+        times, cpus, results = [], [], []
         steps = 1 if method == "slsqp" else 8
-        for k in range(1, steps + 1):
-            limit = slsqp_maxiter if method == "slsqp" else 500
-            res, ms, cpu = _solve(
-                fibres, bumpy_surface(shift=0.1 * k), method, x0=x0, max_iterations=limit,
-                warm=prev,
-            )  # fmt: skip
-            x0, prev = res.nodes, res
-            times.append(ms)
-            cpus.append(cpu)
-            results.append(res)
-        note = "first step only" if method == "slsqp" else "8 steps"
+        # the whole sequence `repeat` times (each pass from the same start), all solves pooled
+        for _ in range(1 if method == "slsqp" else repeat):
+            x0, prev = start.nodes, start
+            for k in range(steps):
+                limit = slsqp_maxiter if method == "slsqp" else 500
+                res, ms, cpu = _solve(
+                    fibres, surfaces[k], method, x0=x0, max_iterations=limit, warm=prev
+                )  # fmt: skip
+                x0, prev = res.nodes, res
+                times.append(ms)
+                cpus.append(cpu)
+                results.append(res)
+        note = "first step only" if method == "slsqp" else f"8 steps x {repeat}"
         rows.append(_row("c", method, times, cpus, results, note))
     # ratios to fibrewrap (ipm) in the same case; for c the energies compare at the same step
     for row in rows:
@@ -163,7 +167,9 @@ def main(argv=None) -> int:
     p.add_argument("--json", action="store_true", help="print the rows as JSON")
     p.add_argument("--skip-slsqp", action="store_true", help="leave SLSQP out (slow)")
     p.add_argument("--skip-ipopt", action="store_true", help="leave IPOPT out")
-    p.add_argument("--repeat", type=int, default=5, help="cold solves per case (default 5)")
+    p.add_argument(
+        "--repeat", type=int, default=5, help="cold solves per case, passes of c (default 5)"
+    )
     p.add_argument("--slsqp-maxiter", type=int, default=400, help="SLSQP iteration limit")
     args = p.parse_args(argv)
     methods = ["ipm"]
