@@ -206,12 +206,9 @@ class ChainSystem:
         L = np.sqrt(np.einsum("ij,ij->i", d, d))
         return d, L, L / self.seg_l0 - 1.0
 
-    def springs(self, X, geometry=None):
-        """Segment vectors d (S, 3), lengths L, strains e, forces F and stiffnesses dF (S,).
-
-        ``geometry``: ``(d, L, e)`` of :meth:`spring_geometry` at X, if already computed.
-        """
-        d, L, e = self.spring_geometry(X) if geometry is None else geometry
+    def springs(self, X):
+        """Segment vectors d (S, 3), lengths L, strains e, forces F and stiffnesses dF (S,)."""
+        d, L, e = self.spring_geometry(X)
         if len(self.groups) == 1:
             F, dF = self.groups[0][0].force_stiffness(e)
             return d, L, e, F, dF
