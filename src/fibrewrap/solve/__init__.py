@@ -240,6 +240,9 @@ def solve_equilibrium(
         S = prev.with_obstacles(centers, radii, body)
     else:
         S = ChainSystem(fibres, centers, radii, body, attachment_clearance)
+        if pre is not None:
+            # the presolve searched the same obstacles: its index serves while it covers
+            S.reuse_index(pre.obstacle_index)
     lam0, carried = None, None
     if warm is not None:
         _check_warm(S, warm)
