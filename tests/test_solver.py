@@ -31,7 +31,9 @@ def test_wrap_over_sphere_tends_to_the_geodesic():
         assert res.converged and res.success and res.status == 0
         assert res.max_penetration <= 1e-9
         errors[n] = abs(res.lengths[0].sum() - geodesic) / geodesic
-    assert errors[40] < 2e-4
+    # the capsule chain circumscribes the arc of radius R + r (its segments, not only its
+    # nodes, stay outside): about twice the excess of an inscribed polygon
+    assert errors[40] < 3e-4
     # second order: halving the spacing divides the error by about four
     assert 3.0 < errors[20] / errors[40] < 5.5
 
@@ -47,12 +49,15 @@ def test_wrap_over_a_row_of_spheres_follows_the_cylinder_geodesic():
     res = solve_equilibrium([fib], obstacles=(centers, np.full(len(ys), R)))
     assert res.converged and res.max_penetration <= 1e-9
     geodesic = np.hypot(_tangent_arc_length(20.0, R + r), 16.0)
-    assert abs(res.lengths[0].sum() - geodesic) / geodesic < 2e-4
-    # the wrapped nodes sit on the cylinder of radius R + r around the y axis
+    assert abs(res.lengths[0].sum() - geodesic) / geodesic < 3e-4  # circumscribed, see above
+    # the wrapped segments are tangent to the cylinder of radius R + r around the y axis:
+    # their nodes sit just outside it, by at most the sagitta of a segment
     x = res.nodes[0]
-    on = np.hypot(x[:, 0], x[:, 2]) < R + r + 1e-3
+    sag = res.lengths[0].max() ** 2 / (8 * (R + r))
+    rho = np.hypot(x[:, 0], x[:, 2])
+    on = rho < R + r + sag + 1e-3
     assert on.sum() >= 3
-    np.testing.assert_allclose(np.hypot(x[on, 0], x[on, 2]), R + r, atol=1e-3)
+    assert np.all(rho >= R + r - 1e-3)
 
 
 def test_no_tunnelling_through_the_centre_of_an_obstacle():
@@ -95,11 +100,17 @@ def test_no_tunnelling_when_an_obstacle_sweeps_through_in_steps():
         res = solve_equilibrium(
             [fib], obstacles=(np.array([[0.0, 0.0, z]]), np.array([4.0])), x0=x0
         )
-        assert res.converged and res.max_penetration <= 1e-9
+        assert res.converged and res.max_penetration <= 1e-9 and res.pierced == 0
+        assert res.min_curvature >= -1e-6 * abs(res.min_curvature) - 1e-9
         x0 = res.nodes
         mid = res.nodes[0][np.abs(res.nodes[0][:, 0]) < 1.0]
-        if z > -4.5:
+        # the fibre never passes through the sphere: it stays on the side it started on
+        # until the centre crosses its line, then rolls off round the sphere (over the top
+        # is a saddle once the centre is above the ends' line: the second-order test)
+        if z <= 0:
             assert np.all(mid[:, 2] > z)
+        else:
+            assert np.all(mid[:, 2] < z)
 
 
 def test_two_fibres_pressed_together_are_symmetric():
@@ -159,12 +170,19 @@ def test_kkt_conditions_hold_at_the_solution():
         -chain_gradient(x, f.rest_segment_length, f.material)
         for x, f in zip(res.nodes, fibres, strict=True)
     ]
-    for kind, fa, na, fb, nb, f, nrm in zip(
-        c.kind, c.fibre_a, c.node_a, c.fibre_b, c.node_b, c.force, c.normal, strict=True
-    ):
-        force[fa][na] += f * nrm
+    for kind, fa, na, fb, nb, f, nrm, seg, s in zip(
+        c.kind, c.fibre_a, c.node_a, c.fibre_b, c.node_b, c.force, c.normal, c.segment,
+        c.segment_s, strict=True,
+    ):  # fmt: skip
+        if seg:
+            # a capsule contact: the force on the segment is shared by its two nodes
+            force[fa][na] += (1.0 - s) * f * nrm
+            force[fa][na + 1] += s * f * nrm
+        else:
+            force[fa][na] += f * nrm
         if kind == 0:
             force[fb][nb] -= f * nrm
+    assert np.any(c.segment)  # the fibres also touch between their nodes
     scale = max(t.max() for t in res.tensions)
     worst = max(np.abs(fr[1:-1]).max() for fr in force)
     assert worst <= 1e-6 * scale

@@ -94,6 +94,7 @@ def test_crossing_fibres_keep_a_narrow_band_after_reordering():
     b_rev = Fibre(origin=(10, 0, 0.6), insertion=(-10, 0, 0.6), **kw)
     S = ChainSystem([a, b_rev], np.zeros((0, 3)), np.zeros(0), np.zeros(0, int))
     X, cs, _ = S.lift(S.straight(), 0.0, 1e-3, 1.2)
+    cs = _node_rows(cs)  # NewtonStructure holds the node rows' blocks
     wide = S.newton_structure(cs)
     assert not wide.banded
     # the same contributions, assembled densely in the old order and banded in the new one
@@ -124,6 +125,11 @@ def test_crossing_fibres_keep_a_narrow_band_after_reordering():
     np.testing.assert_array_equal(S.pos[S.free], np.arange(S.n_free))
 
 
+def _node_rows(cs):
+    """The node rows of a candidate set (its segment rows dropped)."""
+    return cs.subset(np.r_[np.ones(len(cs), bool), np.zeros(len(cs.seg), bool)])
+
+
 def _wrapped_on_a_ball(center):
     fib = Fibre(origin=(-12, 0, 0), insertion=(12, 0, 0), n_spheres=25, radius=0.5,
                 material=Funk(A=5.0, B=40.0), reference_strain=0.02, origin_body=0,
@@ -136,7 +142,10 @@ def test_nodes_touching_a_moving_body_ride_with_it():
     # a fibre over a ball (body 1); the ball rises into it, the ends stay
     fib, ball = _wrapped_on_a_ball((0.0, 0.0, -1.5))
     res = solve_equilibrium([fib], obstacles=ball, obstacle_body=[1])
-    touching = res.contacts.node_a[res.contacts.kind == 1]
+    # nodes and segments (capsule contacts) on the ball
+    c = res.contacts
+    body = c.kind == 1
+    touching = np.unique(np.r_[c.node_a[body], c.node_a[body & c.segment] + 1])
     assert len(touching) >= 3
     old = np.stack([np.eye(4), np.eye(4)])
     new = old.copy()
@@ -173,6 +182,7 @@ def test_one_scatter_assembly_equals_the_block_structure(reorder):
     obstacles = np.array([[0.0, 0.0, -3.0]]), np.array([2.0])
     S = ChainSystem([a, b_rev], *obstacles, np.zeros(1, int))
     X, cs, _ = S.lift(S.straight(), 0.0, 1e-3, 1.2)
+    cs = _node_rows(cs)  # NewtonStructure holds the node rows' blocks
     assert cs.n_body > 0 and len(cs) > cs.n_body
     if reorder:
         S.order_nodes(cs)
@@ -205,14 +215,18 @@ def test_contact_rows_jacobian_is_the_gap_derivative_and_its_transpose():
     assert cs.n_body > 0 and np.any(S.pos[cs.b[cs.n_body :]] < 0)
     S.order_nodes(cs)
     rows = ContactRows(S, cs)
-    gap, normal, _ = rows.gaps(X)
+    assert rows.q > 0  # segment rows too (node-segment and segment-body)
+    gap, geo = rows.gaps(X)
     rng = np.random.default_rng(3)
     dx = rng.standard_normal(3 * S.n_free)
     h = 1e-6
-    fd = (rows.gaps(S.set_free(X, X[S.free] + h * dx.reshape(-1, 3)), normals=False) - gap) / h
-    np.testing.assert_allclose(rows.jdx(normal, dx), fd, atol=1e-5)
-    w = rng.standard_normal(len(cs))
-    assert np.isclose(w @ rows.jdx(normal, dx), rows.jt(normal, w) @ dx, rtol=1e-12)
+    def at(t):
+        return rows.gaps(S.set_free(X, X[S.free] + t * dx.reshape(-1, 3)), normals=False)
+
+    fd = (at(h) - at(-h)) / (2 * h)
+    np.testing.assert_allclose(rows.jdx(geo, dx), fd, atol=1e-5)
+    w = rng.standard_normal(cs.n_rows)
+    assert np.isclose(w @ rows.jdx(geo, dx), rows.jt(geo, w) @ dx, rtol=1e-12)
 
 
 def test_warm_step_reuses_the_fibre_arrays_with_the_same_result():
@@ -317,7 +331,7 @@ def test_carried_clearance_drops_by_the_obstacle_drift():
     # the two share one Jacobian: each writes its normals into it before a product
     X = np.concatenate(second.nodes)
     n_new, n_old = out.rows.gaps(X)[1], state.rows.gaps(X)[1]
-    w = np.linspace(0.1, 1.0, len(out.cs))
+    w = np.linspace(0.1, 1.0, out.cs.n_rows)
     a = out.rows.jt(n_new, w).copy()
     b = state.rows.jt(n_old, w).copy()
     assert not np.allclose(a, b)
@@ -356,10 +370,10 @@ def test_shallow_overlaps_are_lifted_straight_out():
     moved = centers + [0.0, 0.0, 0.05]
     S = ChainSystem([fib], moved, radii, np.zeros(1, dtype=int))
     X = np.concatenate(res.nodes)
-    before = S.gaps(X, S.candidates(X, 0.0))[0]
-    assert before.min() < -0.04  # the contact nodes overlap by up to the move
+    before = S.all_gaps(X, S.candidates(X, 0.0))
+    assert before.min() < -0.04  # the contact segments overlap by up to the move
     Y = S.lift(X, trigger=0.0, target=5e-4, margin=0.25, shell=0.5)[0]
-    after = S.gaps(Y, S.candidates(Y, 1.0))[0]
+    after = S.all_gaps(Y, S.candidates(Y, 1.0))
     assert after.min() >= 5e-4
     step = np.linalg.norm(Y - X, axis=1)
     assert step.max() <= 2 * 0.0505 and np.count_nonzero(step) >= 2

@@ -193,13 +193,16 @@ def ride_bodies(x0, previous, contacts, old_poses, new_poses):
     rides = np.zeros(len(prev), bool)
     kind, force = np.asarray(contacts.kind), np.asarray(contacts.force)
     node_a = offsets[np.asarray(contacts.fibre_a)] + np.asarray(contacts.node_a)
+    segment = np.asarray(contacts.segment, bool)
     rows = np.flatnonzero((kind == 1) & (force > 0))
-    # ascending force: the hardest pressing body is applied last and wins
+    # ascending force: the hardest pressing body is applied last and wins; a capsule
+    # contact (a segment on the body) carries both nodes of its segment
     for j in rows[np.argsort(force[rows], kind="stable")]:
-        a, b = node_a[j], int(contacts.body[j])
+        b = int(contacts.body[j])
         rel = new_poses[b] @ np.linalg.inv(old_poses[b])
-        move[a] = rel[:3, :3] @ prev[a] + rel[:3, 3] - prev[a]
-        rides[a] = True
+        for a in (node_a[j], node_a[j] + 1) if segment[j] else (node_a[j],):
+            move[a] = rel[:3, :3] @ prev[a] + rel[:3, 3] - prev[a]
+            rides[a] = True
     # groups of nodes joined by fibre-fibre contacts (between free nodes) move together
     pair = np.flatnonzero((kind == 0) & (force > 0))
     node_b = offsets[np.asarray(contacts.fibre_b)[pair]] + np.asarray(contacts.node_b)[pair]

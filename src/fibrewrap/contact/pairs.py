@@ -12,12 +12,17 @@ Candidates are the pairs whose gap is below a margin, found with ``scipy.spatial
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .capsules import SegmentSet
+
 __all__ = ["Contacts", "ContactSet", "ObstacleIndex", "gaps_and_normals"]
+
+# segment-row keys follow every node-row key (those stay below (N + 1)^2 (M + 1) + ...)
+_SEG_KEY_OFFSET = np.int64(1) << np.int64(60)
 
 
 @dataclass(frozen=True)
@@ -43,6 +48,12 @@ class Contacts:
     normal : (k, 3) float
         Unit normal from b (or the obstacle centre) to a. The force on sphere a is
         ``+force * normal``; on b (or the body) it is ``-force * normal``.
+    segment_s : (k,) float
+        0 for a node contact; for a contact of the segment from node a to node a + 1 (a
+        capsule contact), the parameter s in [0, 1] of the touching point
+        (1 - s) x_a + s x_{a+1}: the force on the fibre is shared (1 - s), s by the two nodes.
+    segment : (k,) bool
+        True for a capsule contact (the segment from node a), False for a node contact.
     """
 
     kind: np.ndarray
@@ -55,6 +66,8 @@ class Contacts:
     gap: np.ndarray
     force: np.ndarray
     normal: np.ndarray
+    segment_s: np.ndarray
+    segment: np.ndarray
 
     def __len__(self) -> int:
         return len(self.kind)
@@ -70,6 +83,10 @@ class ContactSet:
     ``clearance`` (N,) float or None: a lower bound, per node, on the gap of every pair with
     that node that is *not* listed (from the search that built the set): while each node
     moves less than half its clearance, no unlisted pair can close.
+    ``seg``: the candidate segment rows (:class:`~fibrewrap.contact.capsules.SegmentSet`),
+    which keep obstacles and other fibres' nodes off the fibre between its nodes; their
+    rows follow the node rows in every stacked array (gaps, multipliers). ``len`` counts the
+    node rows only; :attr:`n_rows` counts both.
     """
 
     a: np.ndarray
@@ -78,13 +95,24 @@ class ContactSet:
     key: np.ndarray
     n_body: int
     clearance: np.ndarray | None = None
+    seg: SegmentSet = field(default_factory=SegmentSet.empty)
 
     def __len__(self) -> int:
         return len(self.a)
 
+    @property
+    def n_rows(self) -> int:
+        """Node rows and segment rows together."""
+        return len(self.a) + len(self.seg)
+
+    @property
+    def keys(self) -> np.ndarray:
+        """(n_rows,) int64 keys of the node rows, then of the segment rows (offset apart)."""
+        return np.concatenate((self.key, _SEG_KEY_OFFSET + self.seg.key))
+
     @staticmethod
     def build(a_body, k_body, a_pair, b_pair, n_nodes: int, n_obstacles: int,
-              clearance=None) -> ContactSet:  # fmt: skip
+              clearance=None, seg: SegmentSet | None = None) -> ContactSet:  # fmt: skip
         """Stack body rows (node, obstacle) and fibre rows (node a, node b), each sorted by key."""
         kb = a_body.astype(np.int64) * (n_obstacles + 1) + k_body
         kf = a_pair.astype(np.int64) * (n_nodes + 1) + b_pair
@@ -98,6 +126,7 @@ class ContactSet:
             key=np.concatenate([kb[ob], offset + kf[of]]),
             n_body=len(ob),
             clearance=clearance,
+            seg=SegmentSet.empty() if seg is None else seg,
         )
 
     def union(self, other: ContactSet) -> ContactSet:
@@ -108,7 +137,16 @@ class ContactSet:
         k = np.concatenate([self.k, other.k])[idx]
         body = k >= 0
         order = np.concatenate((np.flatnonzero(body), np.flatnonzero(~body)))
-        return ContactSet(a[order], b[order], k[order], key[order], int(body.sum()))
+        return ContactSet(a[order], b[order], k[order], key[order], int(body.sum()),
+                          seg=self.seg.union(other.seg))  # fmt: skip
+
+    def subset(self, mask) -> ContactSet:
+        """The rows where ``mask`` (n_rows,) is True (node rows, then segment rows)."""
+        m = len(self.a)
+        node = np.asarray(mask[:m], bool)
+        nb = int(node[: self.n_body].sum())
+        return ContactSet(self.a[node], self.b[node], self.k[node], self.key[node], nb,
+                          seg=self.seg.subset(mask[m:]))  # fmt: skip
 
 
 def gaps_and_normals(X, radii, cs: ContactSet, centers, obst_radii, normals: bool = True):

@@ -4,15 +4,20 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..contact.pairs import _SEG_KEY_OFFSET
 from ..errors import InputError
 from ..fibre.chain import Fibre
 from .ipm import candidate_margin, candidate_shell, carry_candidates, interior_point
 from .result import EquilibriumResult, make_result
+from .second_order import CURVATURE_TOL, second_order
+from .start import sweep_start
 from .system import ChainSystem
 
 __all__ = ["solve_equilibrium", "EquilibriumResult", "ChainSystem"]
 
 METHODS = ("ipm", "slsqp", "ipopt")
+TOL_MAX = 1e-2  # a looser stopping test would not certify an equilibrium
+MAX_ESCAPES = 8  # saddle escapes (steps along negative curvature) per solve
 
 
 def _obstacles(obstacles, obstacle_body):
@@ -79,19 +84,24 @@ def _check_warm(S: ChainSystem, warm) -> None:
 
 
 def _warm_multipliers(S: ChainSystem, warm):
-    """Candidate keys (sorted) and forces of the contacts of a previous solution ``warm``."""
+    """Candidate keys (sorted) and forces of the contacts of a previous solution ``warm``.
+
+    The keys are those of :attr:`ContactSet.keys` (node rows, and segment rows offset apart).
+    """
     c = warm.contacts
     off = S.offsets
     a = off[c.fibre_a] + c.node_a
     body = c.kind == 1
     b = np.where(body, 0, off[np.maximum(c.fibre_b, 0)] + c.node_b)
     M, N = len(S.centers), S.n_nodes
-    # the keys of ContactSet.build: body rows a (M + 1) + k, fibre rows offset + a (N + 1) + b
+    # the keys of ContactSet.build and SegmentSet.build: body rows a (M + 1) + k, fibre rows
+    # offset + a (N + 1) + b (b the other fibre's node of a segment row)
     key = np.where(
         body,
         a.astype(np.int64) * (M + 1) + c.obstacle,
         np.int64(N + 1) * np.int64(M + 1) + a.astype(np.int64) * (N + 1) + b,
     )
+    key = np.where(c.segment, _SEG_KEY_OFFSET + key, key)
     order = np.argsort(key)
     return key[order], np.asarray(c.force, float)[order]
 
@@ -217,8 +227,10 @@ def solve_equilibrium(
         raise InputError("fibres: expected a non-empty list of Fibre")
     if method not in METHODS:
         raise InputError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
-    if not (np.isfinite(tol) and tol > 0):
-        raise InputError(f"tol: expected a number > 0, got {tol!r}")
+    if isinstance(tol, bool) or not isinstance(tol, int | float | np.floating | np.integer) or not (
+        np.isfinite(tol) and 0 < tol <= TOL_MAX
+    ):
+        raise InputError(f"tol: expected a number in (0, {TOL_MAX:g}], got {tol!r}")
     if int(max_iterations) < 1:
         raise InputError(f"max_iterations: expected an integer >= 1, got {max_iterations!r}")
     centers, radii, body = _obstacles(obstacles, obstacle_body)
@@ -262,6 +274,9 @@ def solve_equilibrium(
     # case (c) of the benchmark wasted its first iteration on a 0.01 step)
     lift_to = (1e-2 if x0 is not None else 0.1) * float(S.radii.min())
     shell = candidate_shell(S, warm=x0 is not None)
+    if x0 is None:
+        # cold: each fibre moved out of the obstacles as a whole (see fibrewrap.solve.start)
+        X = sweep_start(S, lift_to)
     X, cs, X_cs, gaps = S.lift(
         X, trigger=0.0, target=lift_to, margin=margin, shell=shell,
         found=None if carried is None else carried.cs,
@@ -278,13 +293,32 @@ def solve_equilibrium(
             S, X, cs, X_cs, tol=tol, max_iterations=int(max_iterations), warm=x0 is not None,
             lam0=lam0, carried=carried, gaps0=gaps,
         )  # fmt: skip
+        iterations, cycles = st.iterations, st.cycles
+        curvature = float("nan")
+        for _ in range(MAX_ESCAPES + 1):
+            if not st.converged:
+                break
+            curvature, scale, v = second_order(S, st.X, st.cs, st.lam, vector=True)
+            if curvature >= -CURVATURE_TOL * scale:
+                break
+            # a saddle: step along the negative curvature and solve again from there
+            escaped = _escape(S, st, v, tol, int(max_iterations))
+            if escaped is None:
+                st.converged, st.status = False, 2
+                st.message = "saddle point: no step along the negative curvature lowers the energy"
+                break
+            st, spent = escaped
+            iterations, cycles = iterations + spent[0], cycles + spent[1]
+        else:
+            st.converged, st.status = False, 2
+            st.message = f"still a saddle point after {MAX_ESCAPES} escapes"
         return make_result(
             S,
             st.X,
             st.cs,
             st.lam,
-            iterations=st.iterations + (pre.iterations if pre is not None else 0),
-            cycles=st.cycles + (pre.cycles if pre is not None else 0),
+            iterations=iterations + (pre.iterations if pre is not None else 0),
+            cycles=cycles + (pre.cycles if pre is not None else 0),
             converged=st.converged,
             status=st.status,
             message=st.message,
@@ -295,9 +329,42 @@ def solve_equilibrium(
             energy=st.energy,
             candidates=st.candidates,
             kkt=st.kkt,
+            min_curvature=curvature,
+            tol=tol,
         )
     from .backends import solve_generic
 
     return solve_generic(
         S, X, cs, margin, method=method, tol=tol, max_iterations=int(max_iterations)
     )
+
+
+def _escape(S: ChainSystem, st, v, tol: float, max_iterations: int):
+    """Leave the saddle ``st`` along the eigenvector ``v`` (band order of the free nodes).
+
+    Tries both signs and growing lengths (from a tenth of the mean radius); each feasible
+    move (every gap positive, a fresh search) is lifted and solved again warm. Returns the
+    first solve that converges to a lower energy than the saddle's, with the iterations and
+    cycles it spent, or None.
+    """
+    d = v.reshape(-1, 3)
+    d = d / max(float(np.abs(d).max()), 1e-300)
+    e0 = float(st.energy)
+    spent = [0, 0]
+    lift_to = 1e-2 * float(S.radii.min())
+    margin, shell = candidate_margin(S, warm=True), candidate_shell(S, warm=True)
+    for length in S.r_ref * np.array([0.1, 0.3, 1.0, 3.0]):
+        for sign in (1.0, -1.0):
+            X = st.X.copy()
+            X[S.free] += sign * length * d
+            g = S.all_gaps(X, S.candidates(X, 0.0))
+            if g.size and g.min() <= 0:
+                continue
+            X, cs, X_cs = S.lift(X, trigger=0.0, target=lift_to, margin=margin, shell=shell)
+            new = interior_point(S, X, cs, X_cs, tol=tol, max_iterations=max_iterations,
+                                 warm=True)  # fmt: skip
+            spent[0] += new.iterations
+            spent[1] += new.cycles
+            if new.converged and new.energy < e0 - 1e-12 * max(1.0, abs(e0)):
+                return new, spent
+    return None

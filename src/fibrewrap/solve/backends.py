@@ -15,7 +15,7 @@ import numpy as np
 
 from ..errors import InputError
 from .result import EquilibriumResult, make_result
-from .system import ChainSystem
+from .system import ChainSystem, ContactRows
 
 __all__ = ["solve_generic"]
 
@@ -23,20 +23,33 @@ _MAX_CYCLES = 10
 
 
 class _Formulation:
-    """Energy, constraints and their derivatives over the flat free coordinates x (3 n_free,)."""
+    """Energy, constraints and their derivatives over the flat free coordinates x (3 n_free,).
+
+    The constraints are all rows of the candidate set, node rows and segment rows, with the
+    Jacobian of :class:`ContactRows` and the Hessian of the Lagrangian assembled like the
+    interior-point method's Newton matrix (sigma = 0) and handed over in its band (or dense)
+    storage as a fixed lower-triangle pattern.
+    """
 
     def __init__(self, S: ChainSystem, X: np.ndarray, cs):
         self.S, self.X, self.cs = S, X.copy(), cs
-        self.st = S.newton_structure(cs)
-        nb, m = cs.n_body, len(cs)
-        pos = S.pos
-        # Jacobian rows: +n at node a (3 entries); -n at node b of a fibre pair when b is free
-        fb = np.arange(nb, m)
-        self.b_rows = fb[pos[cs.b[nb:]] >= 0]
-        rows = np.r_[np.repeat(np.arange(m), 3), np.repeat(self.b_rows, 3)]
-        cols_a = (3 * pos[cs.a])[:, None] + np.arange(3)
-        cols_b = (3 * pos[cs.b[self.b_rows]])[:, None] + np.arange(3)
-        self.jac_rows, self.jac_cols = rows, np.r_[cols_a.ravel(), cols_b.ravel()]
+        self.rows = ContactRows(S, cs)
+        self.st = S.newton_scatter(cs)
+        J = self.rows.J.tocoo()
+        self.jac_rows, self.jac_cols = J.row, J.col
+        n = 3 * S.n_free
+        if self.st.banded:
+            u = self.st.u
+            # storage ab[u + i - j, j] = a[i, j] for i <= j, column-major: (row j, col i) below
+            k, j = np.divmod(np.arange((u + 1) * n), u + 1)[::-1]
+            i = k + j - u  # j is the column, k the band row
+            keep = i >= 0
+            self._sel = np.flatnonzero(keep)
+            self.h_rows, self.h_cols = j[keep], i[keep]
+        else:
+            r, c = np.tril_indices(n)
+            self._sel = r * n + c
+            self.h_rows, self.h_cols = r, c
 
     def nodes(self, x) -> np.ndarray:
         return self.S.set_free(self.X, np.asarray(x).reshape(-1, 3))
@@ -48,31 +61,36 @@ class _Formulation:
         return self.S.energy_gradient(self.nodes(x))[self.S.free].ravel()
 
     def constraints(self, x) -> np.ndarray:
-        return self.S.gaps(self.nodes(x), self.cs)[0]
+        return self.rows.gaps(self.nodes(x), normals=False)
+
+    def _jacobian_matrix(self, x):
+        geo = self.rows.gaps(self.nodes(x))[1]
+        self.rows._set(geo)
+        return self.rows.J
 
     def jacobian(self, x) -> np.ndarray:
-        normal = self.S.gaps(self.nodes(x), self.cs)[1]
-        return np.r_[normal.ravel(), -normal[self.b_rows].ravel()]
+        J = self._jacobian_matrix(x).tocoo()
+        return J.data.copy()
 
     def jacobian_dense(self, x) -> np.ndarray:
-        J = np.zeros((len(self.cs), 3 * self.S.n_free))
-        np.add.at(J, (self.jac_rows, self.jac_cols), self.jacobian(x))
-        return J
+        return self._jacobian_matrix(x).toarray()
 
     def hessianstructure(self):
-        # lower triangle: the structure's upper entries (r <= c) transposed
-        return self.st.c, self.st.r
+        return self.h_rows, self.h_cols
 
     def hessian(self, x, lagrange, obj_factor) -> np.ndarray:
         # IPOPT's Lagrangian is obj_factor * E + sum lagrange_j g_j: our lam = -lagrange
         X = self.nodes(x)
-        S = self.S
+        S, rows = self.S, self.rows
         sp = S.springs(X)
-        _, normal, dist = S.gaps(X, self.cs)
-        Bd, Bo = S.hessian_blocks(
-            sp, self.cs, normal, dist, -np.asarray(lagrange), np.zeros(len(self.cs)), obj_factor
-        )
-        return self.st.values(Bd, Bo)
+        gap, geo = rows.gaps(X)
+        lam = -np.asarray(lagrange)
+        m, zero = rows.m, np.zeros(len(gap))
+        B = S.newton_stack(sp, geo.normal[:m], geo.dist[:m], lam[:m], zero[:m], obj_factor)
+        slot = rows.slot_blocks(geo, lam[m:], zero[m:]) if rows.q else None
+        M = self.st.assemble(B, np.zeros(S.n_free), slot)
+        flat = M.ab.ravel(order="F") if M.banded else M.A.ravel()
+        return flat[self._sel]
 
 
 def _ipopt(F: _Formulation, x0, tol, max_iterations):
@@ -106,7 +124,7 @@ def _ipopt(F: _Formulation, x0, tol, max_iterations):
             count[0] = iter_count
             return True
 
-    m = len(F.cs)
+    m = F.cs.n_rows
     nlp = cyipopt.Problem(
         n=len(x0),
         m=m,
@@ -136,7 +154,8 @@ def _slsqp(F: _Formulation, x0, tol, max_iterations):
         options={"maxiter": int(max_iterations), "ftol": float(tol) * 1e-2},
     )
     lam = getattr(res, "multipliers", None)
-    lam = np.zeros(len(F.cs)) if lam is None else np.maximum(np.asarray(lam)[: len(F.cs)], 0.0)
+    m = F.cs.n_rows
+    lam = np.zeros(m) if lam is None else np.maximum(np.asarray(lam)[:m], 0.0)
     return res.x, lam, int(res.nit), bool(res.success), str(res.message)
 
 
@@ -149,7 +168,7 @@ def solve_generic(
     method starts from.
     """
     run = {"ipopt": _ipopt, "slsqp": _slsqp}[method]
-    iterations, ok, msg, lam = 0, False, "", np.zeros(len(cs))
+    iterations, ok, msg, lam = 0, False, "", np.zeros(cs.n_rows)
     for cycle in range(1, _MAX_CYCLES + 1):  # noqa: B007 - the count is reported
         F = _Formulation(S, X, cs)
         x, lam, nit, ok, msg = run(F, X[S.free].ravel(), tol, max_iterations)
@@ -157,7 +176,7 @@ def solve_generic(
         X = F.nodes(x)
         # pairs the solution penetrates that were not constraints: add them and solve again
         missed = S.candidates(X, 0.0)
-        if np.all(np.isin(missed.key, cs.key)):
+        if np.all(np.isin(missed.keys, cs.keys)):
             break
         cs = cs.union(S.candidates(X, margin))
     else:
@@ -173,4 +192,5 @@ def solve_generic(
         status=0 if ok else 2,
         message=str(msg),
         method=method,
+        tol=tol,
     )

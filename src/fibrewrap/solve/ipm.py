@@ -52,9 +52,12 @@ __all__ = [
     "candidate_shell",
 ]
 
+import os
+_DEBUG = bool(os.environ.get("FW_DEBUG"))
 _TAU_MIN = 0.99  # fraction to the boundary
 _KAPPA_SIGMA = 1e10  # multipliers stay within [mu/(k g), k mu/g]
 _ARMIJO = 1e-4
+_CONTACT_GAP = 1e-3  # rows with a gap below this times the mean radius count as contacts
 # mean complementarity below this times its floor, and stationarity below 1000 tol (the end
 # game): no predictor step
 _ENDGAME = 10.0
@@ -224,7 +227,7 @@ def interior_point(
     budget, fresh, moved, room = _budgets(cs, free, X, X_ref, margin)
     sp, energy = S.springs_energy(X)
     G = S.free_gradient(sp)
-    gap, normal, dist = rows.gaps(X) if gaps0 is None or carried is None else gaps0
+    gap, geo = rows.gaps(X) if gaps0 is None or carried is None else gaps0
     log_sum = float(np.sum(np.log(gap)))
     f_scale = max(float(np.abs(sp[3]).max()), S.f_ref)
     c_scale = f_scale * S.r_ref
@@ -237,14 +240,18 @@ def interior_point(
         if carried is not None:
             known = carried.lam
         else:
-            known = _carry(lam0[0], lam0[1], cs.key, np.full(len(cs), -1.0))
+            known = _carry(lam0[0], lam0[1], cs.keys, np.full(cs.n_rows, -1.0))
         real = known > 1e-3 * f_scale
         lam_est = np.where(real, known, 0.0)
     else:
+        # node rows only; segment rows start on the central path
+        m = rows.m
+        normal = geo.normal[:m]
         proj = np.maximum(np.einsum("ij,ij->i", G.reshape(-1, 3)[rows.a_pos], normal), 0.0)
-        w = 1.0 / (gap + 1e-6 * S.r_ref) ** 2
+        w = 1.0 / (gap[:m] + 1e-6 * S.r_ref) ** 2
         wsum = np.bincount(rows.a_pos, weights=w, minlength=S.n_free)
-        lam_est = proj * w / wsum[rows.a_pos]
+        lam_est = np.zeros(len(gap))
+        lam_est[:m] = proj * w / wsum[rows.a_pos]
         real = lam_est > 1e-3 * f_scale
     # the median, as the middle of the sorted values (np.median costs several times more)
     c_real = np.sort(lam_est[real] * gap[real])
@@ -263,9 +270,14 @@ def interior_point(
     for it in range(max_iterations + 1):  # noqa: B007 - the count is reported
         f_scale = max(float(np.abs(sp[3]).max()), S.f_ref)
         c_scale = f_scale * S.r_ref
-        mu_min = 0.1 * tol * c_scale
+        # the barrier's floor: lam = mu / g must fall below the stopping test on every row
+        # that is not a contact (a slack fibre near an obstacle has nothing to balance the
+        # barrier's push), so the floor shrinks with the smallest such gap
+        far = gap[gap > _CONTACT_GAP * S.r_ref]
+        near = min(1.0, float(far.min()) / S.r_ref) if far.size else 1.0
+        mu_min = 0.1 * tol * c_scale * max(near, _CONTACT_GAP)
         # residuals of the KKT conditions
-        r_d = G - rows.jt(normal, lam)
+        r_d = G - rows.jt(geo, lam)
         err_d = float(np.abs(r_d).max()) / f_scale if r_d.size else 0.0
         comp = lam * gap
         err_0 = max(err_d, float(comp.max()) / c_scale if comp.size else 0.0)
@@ -280,7 +292,9 @@ def interior_point(
         for attempt in range(2):
             # the Newton matrix: springs + barrier and contact curvature + proximal term
             sigma = lam / gap
-            B = S.newton_stack(sp, normal, dist, lam, sigma)
+            m = rows.m
+            B = S.newton_stack(sp, geo.normal[:m], geo.dist[:m], lam[:m], sigma[:m])
+            slot = rows.slot_blocks(geo, lam[m:], sigma[m:]) if rows.q else None
             # nodes whose springs are all slack get a stronger proximal term: the trace of a
             # spring block is F'/l0 + 2 F / L, summed over the node's two springs
             tr = sp[4] / S.seg_l0 + 2.0 * sp[3] / sp[1]
@@ -294,7 +308,7 @@ def interior_point(
             # factors a fresh assembly in place)
             delta = 0.0
             for attempt_pd in range(40):
-                M = st.assemble(B, rho)
+                M = st.assemble(B, rho, slot)
                 if M.factor(delta, overwrite=True):
                     break
                 if delta == 0.0:
@@ -319,12 +333,12 @@ def interior_point(
                 # only return mu_min
                 mu = mu_min
                 target = np.full_like(gap, mu)
-                grad_phi = G - rows.jt(normal, mu / gap)
+                grad_phi = G - rows.jt(geo, mu / gap)
                 dx = M.solve(-grad_phi)
             else:
                 # predictor (mu = 0): how far can the affine step go? sigma = (mu_aff / mu)^3
                 dxa = M.solve(-G)
-                Jdx = rows.jdx(normal, dxa)
+                Jdx = rows.jdx(geo, dxa)
                 dla = -lam - sigma * Jdx
                 aa = min(_max_step(gap, Jdx, 1.0), _max_step(lam, dla, 1.0))
                 if comp.size:
@@ -334,9 +348,9 @@ def interior_point(
                 # Mehrotra's corrector: the second-order term of the complementarity,
                 # dg_aff dlam_aff
                 target = mu - Jdx * dla
-                rhs = rows.jt(normal, target / gap) - G
+                rhs = rows.jt(geo, target / gap) - G
                 dx = M.solve(rhs)
-                grad_phi = G - rows.jt(normal, mu / gap)
+                grad_phi = G - rows.jt(geo, mu / gap)
             slope = float(grad_phi @ dx)
             if slope >= 0.0:
                 # not a descent direction for phi_mu: the plain barrier step
@@ -352,8 +366,8 @@ def interior_point(
             # set's clearance is at least the margin, its budget at least 0.45 of it)
             if attempt == 0 and alpha < 0.7 and alpha < 0.7 * min(1.0, float(np.min(fresh * inv))):
                 new = S.candidates(X, margin, shell)
-                g_new = S.gaps(X, new)[0]
-                lam = _carry(cs.key, lam, new.key, mu / g_new)
+                g_new = S.all_gaps(X, new)
+                lam = _carry(cs.keys, lam, new.keys, mu / g_new)
                 cs, X_ref = new, X.copy()
                 S.order_nodes(cs)
                 free = S.free
@@ -363,7 +377,7 @@ def interior_point(
                 budget, fresh, moved, room = _budgets(cs, free, X, X_ref, margin)
                 st = S.newton_scatter(cs)
                 cycles += 1
-                gap, normal, dist = rows.gaps(X)
+                gap, geo = rows.gaps(X)
                 log_sum = float(np.sum(np.log(gap)))
                 comp = lam * gap
                 continue
@@ -374,7 +388,7 @@ def interior_point(
 
         # fraction to the boundary for lam, and for the gaps: g is convex (a distance), so
         # g(x + alpha dx) >= g + alpha J dx >= (1 - tau) g holds for the linearised step length
-        Jdx = rows.jdx(normal, dx)
+        Jdx = rows.jdx(geo, dx)
         dlam = target / gap - lam - sigma * Jdx
         alpha_lam = _max_step(lam, dlam, tau)
         alpha = min(alpha, _max_step(gap, Jdx, tau))
@@ -387,6 +401,8 @@ def interior_point(
             # the free nodes' coordinates in the flat array (a 1-d index is the fast path)
             Xt.ravel()[free3] += alpha * dx
             trial = rows.gaps(Xt)
+            if rows.q:
+                trial = _correct_segments(S, rows, Xt, trial, (1.0 - tau) * gap)
             if np.all(trial[0] >= (1.0 - tau) * gap):
                 sp_t, energy_t = S.springs_energy(Xt)
                 log_t = float(np.sum(np.log(trial[0])))
@@ -407,12 +423,15 @@ def interior_point(
             status, message = 2, "line search failed (no acceptable step)"
             break
 
+        if _DEBUG:
+            print(f"it {it} err_d {err_d:.2e} comp {float(comp.max()) / c_scale:.2e} mu {mu:.2e} alpha {alpha:.2e} budget {float(np.min(room * inv)):.2e} delta {delta:.1e} m {len(gap)} q {rows.q} E {energy_t:.6g}")
+        # the step taken (a second-order correction may have moved the trial point off the line)
+        moved += Xt.take(free, axis=0) - X.take(free, axis=0) if rows.q else alpha * d3
         X, sp, energy, log_sum = Xt, sp_t, energy_t, log_t
-        moved += alpha * d3
         room = budget - np.sqrt(np.einsum("ij,ij->i", moved, moved))
         lam += alpha_lam * dlam
         G = S.free_gradient(sp)
-        gap, normal, dist = trial
+        gap, geo = trial
         # keep the multipliers within a factor of the central path (W&B eq. 16)
         central = mu / gap
         np.maximum(lam, central * (1.0 / _KAPPA_SIGMA), out=lam)
@@ -423,9 +442,32 @@ def interior_point(
         carry = CandidateState(cs, X_ref, S.free, S.pos, rows, st, S.index,
                                S.index.current, margin, lam)  # fmt: skip
     return IPMState(
-        X, cs, lam, it, cycles, converged, status, message, mu, sp, (gap, normal), energy, carry,
+        X, cs, lam, it, cycles, converged, status, message, mu, sp, (gap, geo), energy, carry,
         kkt,
     )  # fmt: skip
+
+
+def _correct_segments(S: ChainSystem, rows: ContactRows, Xt, trial, floor, rounds: int = 3):
+    """A second-order correction of a trial point for the segment rows, in place.
+
+    A segment row is not convex (a segment turning about the point where it touches a sphere
+    moves into it at second order), so the fraction-to-boundary rule on the linearised gaps
+    does not keep it above ``floor`` (n_rows,). Where only segment rows fall below their
+    floor, their nodes are pushed back out along the rows' normals
+    (:meth:`ChainSystem.push_segment_rows`), at most ``rounds`` times; the corrected point
+    is then judged like any other. Returns the gaps and geometry at ``Xt``.
+    """
+    m = rows.m
+    for _ in range(rounds):
+        low = trial[0] < floor
+        if not low.any() or low[:m].any():
+            break
+        j = np.flatnonzero(low[m:])
+        geo = trial[1]
+        S.push_segment_rows(Xt, rows.seg, j, geo.s[j], geo.normal[m + j],
+                            floor[m + j] + 0.01 * np.abs(floor[m + j]) - trial[0][m + j])
+        trial = rows.gaps(Xt)
+    return trial
 
 
 def _budgets(cs, free, X, X_ref, margin):

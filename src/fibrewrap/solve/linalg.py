@@ -195,7 +195,8 @@ class BlockScatter:
         Number of rows of the stacked blocks (see :meth:`assemble`).
     """
 
-    def __init__(self, n_free: int, diag_pos, diag_src, off_i, off_j, off_src, n_src: int):
+    def __init__(self, n_free: int, diag_pos, diag_src, off_i, off_j, off_src, n_src: int,
+                 slots=None):  # fmt: skip
         self.n_free, n = n_free, 3 * n_free
         self.n = n
         # contributions touching a fixed node are dropped
@@ -204,6 +205,18 @@ class BlockScatter:
         ko = (off_i >= 0) & (off_j >= 0)
         lo, hi, os_ = np.minimum(off_i, off_j)[ko], np.maximum(off_i, off_j)[ko], off_src[ko]
         self.u = int(3 * (hi - lo).max() + 2) if len(lo) else 2
+        # full 9 x 9 blocks over three node slots (segment rows), (q, 3) free positions or -1
+        slots = np.zeros((0, 3), np.intp) if slots is None else np.asarray(slots, np.intp)
+        self.n_slots = len(slots)
+        if len(slots):
+            pi = np.repeat(slots, 3, axis=1)  # (q, 9): the node of each of the nine unknowns
+            R = np.where(pi >= 0, 3 * pi + np.tile(np.arange(3), 3), -1)
+            valid = (R[:, :, None] >= 0) & (R[:, None, :] >= 0)
+            Rr = np.broadcast_to(R[:, :, None], valid.shape)
+            Cc = np.broadcast_to(R[:, None, :], valid.shape)
+            span = np.abs(Rr - Cc)[valid]
+            if span.size:
+                self.u = max(self.u, int(span.max()))
         self.banded = self.u < max(8, _BAND_FRACTION * n)
         unknowns = np.arange(n)  # node p's diagonal shift goes to unknowns 3 p .. 3 p + 2
         # (row, col, source value) of every entry: the upper six of each diagonal block, then
@@ -233,14 +246,28 @@ class BlockScatter:
             self.flat = np.concatenate((r * n + c, c[strict] * n + r[strict]))
             self.src = np.concatenate((self.src, self.src[strict]))
             self._minus = np.concatenate((np.arange(len(r)) >= self.n_plus, strict >= self.n_plus))
+        if len(slots):
+            # the entries of the full blocks that land in the storage: both unknowns free,
+            # and (banded) on or above the diagonal
+            keep = valid & (Rr <= Cc) if self.banded else valid
+            self.slot_sel = np.flatnonzero(keep.ravel())
+            rr, cc = Rr[keep], Cc[keep]
+            if self.banded:
+                self.slot_flat = (self.u + rr - cc) + cc * (self.u + 1)
+            else:
+                self.slot_flat = rr * n + cc
+            self.flat = np.concatenate((self.flat, self.slot_flat))
 
-    def assemble(self, blocks, shift) -> BlockMatrix:
+    def assemble(self, blocks, shift, slot_blocks=None) -> BlockMatrix:
         """The matrix from ``blocks`` (n_src, 6), symmetric 3x3 blocks as their upper triangles
-        (xx, xy, xz, yy, yz, zz), and ``shift`` (n_free,) added to each node's diagonal."""
+        (xx, xy, xz, yy, yz, zz), ``shift`` (n_free,) added to each node's diagonal, and the
+        full symmetric ``slot_blocks`` (q, 9, 9) over the node slots given at construction."""
         w = np.concatenate((blocks.ravel(), shift))[self.src]
         if self.banded:
             np.negative(w[self.n_plus :], out=w[self.n_plus :])
         else:
             np.negative(w, out=w, where=self._minus)
+        if self.n_slots:
+            w = np.concatenate((w, slot_blocks.reshape(-1).take(self.slot_sel)))
         A = np.bincount(self.flat, weights=w, minlength=self.size)
         return BlockMatrix(self.n, self.banded, self.u, A)

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..contact.pairs import Contacts
-from .system import ChainSystem, _scatter
+from .system import ChainSystem, ContactRows, _scatter
 
 __all__ = ["EquilibriumResult", "make_result"]
 
@@ -50,6 +50,16 @@ class EquilibriumResult:
         on the end spheres.
     method : str
         The back end: ``ipm``, ``slsqp`` or ``ipopt``.
+    max_link_ratio : float
+        The largest |x_{i+1} - x_i| / (r_i + r_{i+1}) over all segments (for information: a
+        ratio above 1 leaves gaps between the spheres, which the segment rows cover).
+    pierced : int
+        Segments whose axis enters an obstacle sphere or a sphere of another fibre (a fresh
+        search at the solution, attachment exemptions applied); 0 at every converged result.
+    min_curvature : float
+        The smallest eigenvalue of the Hessian of the Lagrangian on the tangent space of the
+        strongly active constraints, N / length unit (the second-order test; >= 0 up to
+        round-off at a minimum, negative at a saddle; NaN where it was not computed).
     obstacle_index : ObstacleIndex or None
         The obstacle search structure of this solve; a warm-started solve
         (``solve_equilibrium(..., warm=this)``) reuses it while the obstacles moved little.
@@ -78,6 +88,9 @@ class EquilibriumResult:
     contacts: Contacts
     end_forces: list
     method: str = "ipm"
+    max_link_ratio: float = float("nan")
+    pierced: int = 0
+    min_curvature: float = float("nan")
     obstacle_index: object = field(default=None, repr=False, compare=False)
     system: object = field(default=None, repr=False, compare=False)
     candidates: object = field(default=None, repr=False, compare=False)
@@ -98,40 +111,85 @@ class EquilibriumResult:
         return self.converged
 
 
+def contact_forces(S: ChainSystem, X, cs, lam, geo=None) -> np.ndarray:
+    """(N, 3) force of the contact rows on every node, fixed ones included: sum lam grad g, N.
+
+    ``geo``: the :class:`~fibrewrap.solve.system.RowGeometry` of ``cs`` at X (computed here
+    when None).
+    """
+    rows = ContactRows(S, cs)
+    if geo is None:
+        geo = rows.gaps(X)[1]
+    nb, m = cs.n_body, len(cs)
+    f = lam[:m, None] * geo.normal[:m]
+    idx = [cs.a, cs.b[nb:]]
+    val = [f, -f[nb:]]
+    seg = cs.seg
+    if len(seg):
+        snb = seg.n_body
+        fs = lam[m:, None] * geo.normal[m:]
+        w = geo.w
+        idx += [seg.p[snb:], seg.a, seg.a + 1]
+        val += [w[snb:, 0, None] * fs[snb:], w[:, 1, None] * fs, w[:, 2, None] * fs]
+    return _scatter(np.concatenate(idx), np.concatenate(val), S.n_nodes)
+
+
 def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, status, message,
                 method, complete=False, springs=None, gaps=None,
-                energy=None, candidates=None, kkt=None) -> EquilibriumResult:  # fmt: skip
+                energy=None, candidates=None, kkt=None, min_curvature=float("nan"),
+                tol=None) -> EquilibriumResult:  # fmt: skip
     """Collect per-fibre quantities and the certificate at the nodes ``X`` (N, 3).
 
     ``complete``: ``cs`` is known to hold every pair that could penetrate at X (the
     interior-point method's refresh rule guarantees it), so the penetration check uses it;
     otherwise a fresh search over all obstacles and fibre pairs is made. ``springs``
-    (``S.springs(X)``), ``gaps`` (gaps (m,) and unit normals (m, 3) of ``cs`` at X) and
+    (``S.springs(X)``), ``gaps`` (gaps (n_rows,) and the RowGeometry of ``cs`` at X),
     ``energy`` (``S.energy(X)``) and ``kkt`` (max |grad E - J^T lam| over the free
     coordinates, N) are computed here unless the caller already has them.
+    ``min_curvature``: the second-order test's smallest eigenvalue (N / length unit).
+    ``tol``: with ``converged``, the certificate is checked here too: a result is
+    converged only when no segment is pierced and nothing penetrates (to tol times the
+    mean radius, at least 1e-8 of it: what IPOPT leaves).
     """
     sp = S.springs(X) if springs is None else springs
     d, L, e, F, _ = sp
-    gap, normal = S.gaps(X, cs)[:2] if gaps is None else gaps
-    # certificate 1: the largest violation of any constraint
-    g_all = gap if complete else S.gaps(X, S.candidates(X, 0.0))[0]
+    if gaps is None or gaps[1] is None:
+        gap, geo = ContactRows(S, cs).gaps(X)
+    else:
+        gap, geo = gaps
+    # certificate 1: the largest violation of any constraint (node and segment rows)
+    g_all = gap if complete else S.all_gaps(X, S.candidates(X, 0.0))
     max_pen = float(max(0.0, -g_all.min())) if g_all.size else 0.0
     # certificate 2: stationarity of the Lagrangian at the free nodes, grad E - J^T lam
+    Fc = contact_forces(S, X, cs, lam, geo)
     if kkt is None:
-        G = S.energy_gradient(X, sp)
-        # J^T lam: +lam n on node a, -lam n on node b (fixed nodes dropped below)
-        nb = cs.n_body
-        f = lam[:, None] * normal
-        F_c = _scatter(np.concatenate((cs.a, cs.b[nb:])), np.concatenate((f, -f[nb:])),
-                       S.n_nodes)  # fmt: skip
-        R = (G - F_c)[S.free]
+        R = (S.energy_gradient(X, sp) - Fc)[S.free]
         kkt = float(np.abs(R).max()) if R.size else 0.0
+    # certificate 3: continuity, from a fresh search (see pierced_segments)
+    n_pierced = pierced_segments(S, X)
+    r_link = S.radii[S.seg_a] + S.radii[S.seg_b]
+    link = float(np.max(L / r_link)) if len(L) else 0.0
+    if converged and tol is not None:
+        if n_pierced or max_pen > max(tol, 1e-8) * S.r_ref:
+            converged, status = False, 2
+            message = (f"certificate failed: {n_pierced} pierced segments, max penetration "
+                       f"{max_pen:.3g}")  # fmt: skip
 
     # active contacts: a multiplier above noise, or touching
     f_scale = max(float(np.abs(F).max()), S.f_ref)
     act = (lam > 1e-6 * f_scale) | (gap < 1e-6 * S.r_ref)
-    a, b, k = cs.a[act], cs.b[act], cs.k[act]
+    m = len(cs)
+    seg = cs.seg
+    act_n, act_s = act[:m], act[m:]
     fib = S.fibre_of
+    # node rows: node a against an obstacle or node b; segment rows: segment (a, a + 1) at
+    # parameter s against an obstacle or the node p of another fibre (as node b)
+    a = np.concatenate((cs.a[act_n], seg.a[act_s]))
+    b = np.concatenate((cs.b[act_n], seg.p[act_s]))
+    k = np.concatenate((cs.k[act_n], seg.k[act_s]))
+    t = np.concatenate((np.zeros(int(act_n.sum())), geo.s[act_s]))
+    # normals from the obstacle (or b) to the fibre of a (a segment row's point is b)
+    normal = np.concatenate((geo.normal[:m][act_n], geo.normal[m:][act_s]))
     body = np.full(len(k), -1, dtype=np.intp)
     body[k >= 0] = S.body[k[k >= 0]]
     contacts = Contacts(
@@ -144,21 +202,18 @@ def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, st
         body=body,
         gap=gap[act],
         force=np.maximum(lam[act], 0.0),
-        normal=normal.compress(act, axis=0),
+        normal=normal,
+        segment_s=t,
+        segment=np.arange(len(a)) >= int(act_n.sum()),
     )
 
-    # the ends: the first and last spring pull their attachment towards the fibre, (nf, 2, 3)
+    # the ends: the first and last spring pull their attachment towards the fibre, (nf, 2, 3),
+    # plus the contact forces on the fixed end spheres, which their bodies take
     first, last = S.seg_offsets[:-1], S.seg_offsets[1:] - 1
     ends = np.stack(((F[first] / L[first])[:, None] * d.take(first, axis=0),
                      (-F[last] / L[last])[:, None] * d.take(last, axis=0)), axis=1)  # fmt: skip
-    # contact forces on fixed end spheres (b of a fibre pair) go to their bodies
-    nb = cs.n_body
-    fixed_b = np.flatnonzero(~S.is_free[cs.b[nb:]]) + nb
-    if len(fixed_b):
-        node = cs.b[fixed_b]
-        fib = S.fibre_of[node]
-        which = (node == S.offsets[1:][fib] - 1).astype(int)  # 0 origin, 1 insertion
-        np.add.at(ends, (fib, which), -lam[fixed_b, None] * normal[fixed_b])
+    ends[:, 0] += Fc[S.offsets[:-1]]
+    ends[:, 1] += Fc[S.offsets[1:] - 1]
     ends = list(ends)
 
     # per fibre: nodes, and per spring length, strain and tension (copies, split by fibre)
@@ -186,7 +241,26 @@ def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, st
         contacts=contacts,
         end_forces=ends,
         method=method,
+        max_link_ratio=link,
+        pierced=int(n_pierced),
+        min_curvature=float(min_curvature),
         obstacle_index=S.index,
         system=S,
         candidates=candidates,
     )
+
+
+def pierced_segments(S: ChainSystem, X) -> int:
+    """Number of segments whose axis enters an obstacle sphere or a sphere of another fibre.
+
+    A fresh search at the nodes X (N, 3), independent of any candidate set: the segment rows
+    with a negative capsule gap, kept where the axis itself is inside (distance below the
+    obstacle's or the other node's radius). The attachment exemptions apply.
+    """
+    seg = S.candidates(X, 0.0).seg
+    if len(seg) == 0:
+        return 0
+    _, _, _, dist = S.segment_gaps(X, seg)
+    snb = seg.n_body
+    rho = np.concatenate((S.obst_radii[seg.k[:snb]], S.radii[seg.p[snb:]]))
+    return int(len(np.unique(seg.a[dist < rho])))

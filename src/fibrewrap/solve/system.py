@@ -16,6 +16,13 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 from scipy.spatial import cKDTree
 
+from ..contact.capsules import (
+    SegmentSet,
+    point_segment_distance,
+    segment_geometry,
+    segment_hessians,
+    segment_weights,
+)
 from ..contact.pairs import ContactSet, ObstacleIndex, gaps_and_normals
 from ..errors import InputError
 from .linalg import SYM_DIAG, SYM_I, SYM_J, BlockScatter, NewtonStructure
@@ -176,8 +183,11 @@ class ChainSystem:
         keeps the band of the Newton matrix narrow in both cases. Sets ``free`` and ``pos``.
         """
         nb = cs.n_body
-        pi = self.pos[np.concatenate((self.seg_a, cs.a[nb:]))]
-        pj = self.pos[np.concatenate((self.seg_b, cs.b[nb:]))]
+        seg = cs.seg
+        sp = seg.p[seg.n_body :]
+        sa = seg.a[seg.n_body :]
+        pi = self.pos[np.concatenate((self.seg_a, cs.a[nb:], sp, sp))]
+        pj = self.pos[np.concatenate((self.seg_b, cs.b[nb:], sa, sa + 1))]
         keep = (pi >= 0) & (pj >= 0)
         n = self.n_free
         r, c = np.concatenate((pi[keep], pj[keep])), np.concatenate((pj[keep], pi[keep]))
@@ -277,6 +287,24 @@ class ChainSystem:
         """Gaps (m,), unit normals (m, 3) and centre distances (m,) of the candidates."""
         return gaps_and_normals(X, self.radii, cs, self.centers, self.obst_radii)
 
+    def segment_gaps(self, X, seg: SegmentSet):
+        """Gaps (q,), closest-point parameters s (q,), normals (q, 3) (from the point to the
+        segment) and distances (q,) of the segment rows ``seg`` at X (N, 3)."""
+        snb = seg.n_body
+        Y = np.concatenate((self.centers.take(seg.k[:snb], axis=0),
+                            X.take(seg.p[snb:], axis=0)))  # fmt: skip
+        s, n, d, _ = segment_geometry(Y, X.take(seg.a, axis=0), X.take(seg.a + 1, axis=0))
+        rho = np.concatenate((self.obst_radii[seg.k[:snb]], self.radii[seg.p[snb:]]))
+        r_seg = np.minimum(self.radii[seg.a], self.radii[seg.a + 1])
+        return d - rho - r_seg, s, n, d
+
+    def all_gaps(self, X, cs: ContactSet) -> np.ndarray:
+        """(n_rows,) gaps of the node rows and then the segment rows of ``cs`` at X."""
+        g = gaps_and_normals(X, self.radii, cs, self.centers, self.obst_radii, normals=False)
+        if len(cs.seg) == 0:
+            return g
+        return np.concatenate((g, self.segment_gaps(X, cs.seg)[0]))
+
     def build_index(self, X, pad: float, reach: float):
         """(Re)build the obstacle KD-trees for nodes staying within ``pad`` of X's bounding box.
 
@@ -341,9 +369,60 @@ class ChainSystem:
         np.minimum.at(clearance, a[~lb], g_body[~lb])
         np.minimum.at(clearance, pa[~lp], g_pair[~lp])
         np.minimum.at(clearance, pb[~lp], g_pair[~lp])
+        seg = self._segment_candidates(X, tree, reach, margin, clearance)
         return ContactSet.build(
-            a[lb], k[lb], pa[lp], pb[lp], self.n_nodes, len(self.centers), clearance
+            a[lb], k[lb], pa[lp], pb[lp], self.n_nodes, len(self.centers), clearance, seg
         )
+
+    def _segment_candidates(self, X, tree, reach: float, margin: float, clearance):
+        """Segment rows (see :mod:`fibrewrap.contact.capsules`) with gap < ``margin`` at X.
+
+        Inner segments only (both nodes free). Searched from the segments' midpoints out to
+        ``reach`` plus half the longest segment;
+        the gaps of the rows found but not listed lower ``clearance`` (N,) in place, for all
+        three nodes of a row (a node moving by delta moves the segment or point by at most
+        delta).
+        """
+        # the inner segments: an end segment starts at a fixed attachment point, which may
+        # lie on another body's surface; its free node's rows cover it
+        sa = self.seg_a[self.is_free[self.seg_a] & self.is_free[self.seg_b]]
+        if len(sa) == 0:
+            return SegmentSet.empty()
+        mid = 0.5 * (X.take(sa, axis=0) + X.take(sa + 1, axis=0))
+        half = 0.5 * float(self.spring_geometry(X)[1].max())
+        mtree = cKDTree(mid)
+        r_seg = np.minimum(self.radii[sa], self.radii[sa + 1])
+        # segment-body: every segment against the obstacles near its midpoint
+        j, k = self.index.near_tree(mtree, reach + half)
+        if len(j):
+            keep = np.ones(len(j), bool)
+            # exempt where either end node is exempt from that body (near an attachment)
+            for node in (sa[j], sa[j] + 1):
+                for end in (0, 1):
+                    keep &= ~(self.exempt_end[node, end] & (self.body[k] == self.end_body[node, end]))
+            j, k = j[keep], k[keep]
+        a = sa[j]
+        g_body = point_segment_distance(
+            self.centers.take(k, axis=0), X.take(a, axis=0), X.take(a + 1, axis=0)
+        ) - self.obst_radii[k] - r_seg[j]
+        # node-segment: nodes of other fibres near a segment's midpoint
+        r_max = float(self.radii.max())
+        pairs = tree.sparse_distance_matrix(mtree, r_max + reach + half, output_type="ndarray")
+        p, js = pairs["i"].astype(np.intp), pairs["j"].astype(np.intp)
+        an = sa[js]
+        keep = self.fibre_of[p] != self.fibre_of[an]
+        p, js, an = p[keep], js[keep], an[keep]
+        keep = ~(self._shared_attachment(p, an) | self._shared_attachment(p, an + 1))
+        p, js, an = p[keep], js[keep], an[keep]
+        g_node = point_segment_distance(
+            X.take(p, axis=0), X.take(an, axis=0), X.take(an + 1, axis=0)
+        ) - self.radii[p] - r_seg[js]
+        lb, ln = g_body < margin, g_node < margin
+        for nodes, g in ((a, g_body), (a + 1, g_body), (p, g_node), (an, g_node),
+                         (an + 1, g_node)):  # fmt: skip
+            lst = lb if g is g_body else ln
+            np.minimum.at(clearance, nodes[~lst], g[~lst])
+        return SegmentSet.build(a[lb], k[lb], an[ln], p[ln], self.n_nodes, len(self.centers))
 
     def _shared_attachment(self, pa, pb) -> np.ndarray:
         """Pairs of nodes both next to attachment points that are within their clearances."""
@@ -362,9 +441,8 @@ class ChainSystem:
 
     @staticmethod
     def subset(cs: ContactSet, mask) -> ContactSet:
-        """The rows of ``cs`` where ``mask`` (m,) is True."""
-        nb = int(mask[: cs.n_body].sum())
-        return ContactSet(cs.a[mask], cs.b[mask], cs.k[mask], cs.key[mask], nb)
+        """The rows of ``cs`` where ``mask`` (n_rows,) is True."""
+        return cs.subset(mask)
 
     def newton_structure(self, cs: ContactSet) -> NewtonStructure:
         """Block positions of the Hessian for the candidates ``cs`` (see :meth:`hessian_blocks`)."""
@@ -391,7 +469,11 @@ class ChainSystem:
         off_i = np.concatenate((pos[self.seg_a], pos[cs.a[nb:]]))
         off_j = np.concatenate((pos[self.seg_b], pos[cs.b[nb:]]))
         off_src = np.concatenate((springs, fib))
-        return BlockScatter(self.n_free, diag, diag_src, off_i, off_j, off_src, ns + m)
+        seg = cs.seg
+        snb = seg.n_body
+        slots = np.stack((np.concatenate((np.full(snb, -1), pos[seg.p[snb:]])), pos[seg.a],
+                          pos[seg.a + 1]), axis=1) if len(seg) else None  # fmt: skip
+        return BlockScatter(self.n_free, diag, diag_src, off_i, off_j, off_src, ns + m, slots)
 
     def newton_stack(self, sp, normal, dist, lam, sigma, spring_factor=1.0) -> np.ndarray:
         """The spring blocks K (S, 6) and contact blocks W (m, 6) stacked, (S + m, 6).
@@ -479,12 +561,16 @@ class ChainSystem:
                 np.linalg.norm(X - X_found, axis=1) >= 0.45 * found.clearance
             ):
                 found, X_found, rows = self.candidates(X, reach, shell), X.copy(), None
-            gap, normal, dist = self.gaps(X, found) if rows is None else rows.gaps(X)
+            gap, normal, dist = self.gaps(X, found)
             bad = gap <= trigger
             if not np.any(bad):
-                return (X, found, X_found, (gap, normal, dist)) if return_gaps else (
-                    X, found, X_found)  # fmt: skip
-            cs = self.subset(found, bad)
+                # the node rows are clear: now the segments (the fibre between its nodes)
+                if self._lift_segments(X, found.seg, trigger, target):
+                    continue
+                if not return_gaps:
+                    return X, found, X_found
+                return X, found, X_found, (None if rows is None else rows.gaps(X))
+            cs = self.subset(found, np.concatenate((bad, np.zeros(len(found.seg), bool))))
             gap, normal, dist = gap[bad], normal[bad], dist[bad]
             nb, m = cs.n_body, len(cs)
             if gap.min() > -0.25 * r_min:
@@ -562,6 +648,45 @@ class ChainSystem:
             "lie outside the obstacles or set origin_body / insertion_body)"
         )
 
+    def _lift_segments(self, X, seg: SegmentSet, trigger: float, target: float) -> bool:
+        """One round of lifting for the segment rows with gap <= ``trigger``; False if none.
+
+        Each violated row is opened to ``target`` by :meth:`push_segment_rows`; ``X``
+        (N, 3) is moved in place.
+        """
+        if len(seg) == 0:
+            return False
+        gap, sv, n, _ = self.segment_gaps(X, seg)
+        bad = np.flatnonzero(gap <= trigger)
+        if len(bad) == 0:
+            return False
+        self.push_segment_rows(X, seg, bad, sv[bad], n[bad], target - gap[bad])
+        return True
+
+    def push_segment_rows(self, X, seg: SegmentSet, rows, s, normal, need) -> None:
+        """Open the segment rows ``rows`` (r,) of ``seg`` by ``need`` (r,), moving X in place.
+
+        Each row moves its free nodes along its normal (r, 3) by the least-norm change that
+        opens the linearised gap by ``need`` (times 1.01): node i of the row by w_i t n with
+        t = need / sum w_i^2 over the free slots (w = (-1, 1 - s, s), see
+        :mod:`fibrewrap.contact.capsules`); a node in several rows takes the mean of their
+        moves.
+        """
+        w = segment_weights(s)
+        p = seg.p[rows]
+        nodes = np.stack((np.where(p >= 0, p, 0), seg.a[rows], seg.a[rows] + 1), axis=1)
+        free = self.is_free[nodes]
+        free[:, 0] &= p >= 0
+        w = w * free
+        wsum = np.einsum("ij,ij->i", w, w)
+        ok = wsum > 0
+        t = np.where(ok, need * 1.01 / np.where(ok, wsum, 1.0), 0.0)
+        move = (w * t[:, None])[:, :, None] * normal[:, None, :]  # (r, 3, 3)
+        count = np.bincount(nodes.ravel(), weights=free.ravel(), minlength=self.n_nodes)
+        X += _scatter(nodes.ravel(), move.reshape(-1, 3), self.n_nodes) / np.maximum(
+            count, 1.0
+        )[:, None]
+
     @staticmethod
     def _push(dirn, n, dist, need):
         """Displacements s * dirn (q, 3) that increase a centre distance by ``need`` (q,).
@@ -574,18 +699,42 @@ class ChainSystem:
         return s[:, None] * dirn
 
 
+class RowGeometry:
+    """The geometry of all candidate rows at one set of nodes (see :meth:`ContactRows.gaps`).
+
+    Attributes
+    ----------
+    normal : (n_rows, 3) float
+        Unit normals: node rows from the obstacle (or node b) to node a; segment rows from the
+        point (obstacle centre or other fibre's node) to the segment.
+    dist : (n_rows,) float
+        Centre distances (node rows) and point-segment distances (segment rows).
+    s, u, w : (q,) float, (q, 3) float, (q, 3) float
+        Segment rows: the closest point's parameter, the segment vector and the gradient
+        weights of the slots (point, x_a, x_{a+1}).
+    """
+
+    __slots__ = ("normal", "dist", "s", "u", "w")
+
+    def __init__(self, normal, dist, s, u, w):
+        self.normal, self.dist, self.s, self.u, self.w = normal, dist, s, u, w
+
+
 class ContactRows:
     """The candidate constraints in the free coordinates, with their index arrays precomputed.
 
     Gradients and steps live in the band order of the free nodes, flattened (3 n_free,).
-    The Jacobian J (m, 3 n_free) is a ``scipy.sparse`` CSR matrix whose pattern is fixed
-    for the candidate set; its values (+n_j at node a, -n_j at a free node b) are refreshed
-    from the normals when they change. J^T is its transpose view (CSC, the same values).
+    The Jacobian J (n_rows, 3 n_free) is a ``scipy.sparse`` CSR matrix whose pattern is fixed
+    for the candidate set; its values (+n_j at node a, -n_j at a free node b; w_i n_j at the
+    three slots of a segment row) are refreshed from the geometry when it changes. J^T is its
+    transpose view (CSC, the same values).
     """
 
     def __init__(self, S: ChainSystem, cs):
         nb = self.nb = cs.n_body
-        m = len(cs)
+        m = self.m = len(cs)
+        seg = self.seg = cs.seg
+        self.q = len(seg)
         self.a, self.bf = cs.a, cs.b[nb:]
         self._k_body = cs.k[:nb]
         self.p_body = S.centers.take(self._k_body, axis=0)
@@ -593,69 +742,119 @@ class ContactRows:
         self.rsum = S.radii[cs.a] + rho
         self.n_free = S.n_free
         self.a_pos = S.pos[cs.a]
+        # segment rows: the point (obstacle centre or node), the segment's nodes, radii
+        snb = seg.n_body
+        self.s_a, self.s_p = seg.a, seg.p[snb:]
+        self._k_seg = seg.k[:snb]
+        self.p_seg_body = S.centers.take(self._k_seg, axis=0)
+        r_seg = np.minimum(S.radii[seg.a], S.radii[seg.a + 1])
+        self.s_rsum = r_seg + np.concatenate((S.obst_radii[self._k_seg], S.radii[self.s_p]))
+        # free positions of the slots (point, x_a, x_{a+1}), -1 for a fixed node or obstacle
+        self.slots = np.stack(
+            (np.concatenate((np.full(snb, -1), S.pos[self.s_p])), S.pos[seg.a], S.pos[seg.a + 1]),
+            axis=1,
+        ) if self.q else np.zeros((0, 3), np.intp)  # fmt: skip
         # the Jacobian pattern, row by row: three entries for node a, and for a fibre pair three
-        # for node b (a fixed b: three zeros in column 0, so that every fibre row has six)
+        # for node b (a fixed b: three zeros in column 0, so that every fibre row has six);
+        # nine for a segment row (a fixed slot: three zeros in column 0)
         b_pos = S.pos[self.bf]
         c3 = np.arange(3)
         cols_body = (3 * self.a_pos[:nb])[:, None] + c3
         cols_b = np.where((b_pos >= 0)[:, None], (3 * b_pos)[:, None] + c3, 0)
         cols_fib = np.concatenate(((3 * self.a_pos[nb:])[:, None] + c3, cols_b), axis=1)
-        indptr = np.concatenate((3 * np.arange(nb + 1), 3 * nb + 6 * np.arange(1, m - nb + 1)))
-        cols = np.concatenate((cols_body.ravel(), cols_fib.ravel()))
+        cols_seg = np.where(np.repeat(self.slots >= 0, 3, axis=1),
+                            3 * np.repeat(self.slots, 3, axis=1) + np.tile(c3, 3), 0)  # fmt: skip
+        indptr = np.concatenate((3 * np.arange(nb + 1), 3 * nb + 6 * np.arange(1, m - nb + 1),
+                                 3 * nb + 6 * (m - nb) + 9 * np.arange(1, self.q + 1)))  # fmt: skip
+        cols = np.concatenate((cols_body.ravel(), cols_fib.ravel(), cols_seg.ravel()))
         # the sign of node b's entries: -1 for a free b, 0 for the dummy entries
         self._neg_b = np.where(b_pos >= 0, -1.0, 0.0)[:, None]
+        self._slot_free = (self.slots >= 0).astype(float)
         # J and J^T share the values: J^T w and J dx are one product each
         self.J = csr_matrix(
             (np.zeros(len(cols)), cols.astype(np.int32), indptr.astype(np.int32)),
-            shape=(m, 3 * S.n_free),
+            shape=(m + self.q, 3 * S.n_free),
         )
         self._views()
 
     def _views(self) -> None:
         """J^T and the views of J's values that :meth:`_set` writes the normals into."""
-        nb = self.nb
+        nb, m = self.nb, self.m
         self.JT = self.J.T
         self._body_vals = self.J.data[: 3 * nb].reshape(nb, 3)
-        fib = self.J.data[3 * nb :].reshape(-1, 6)
+        end = 3 * nb + 6 * (m - nb)
+        fib = self.J.data[3 * nb : end].reshape(-1, 6)
         self._a_vals, self._b_vals = fib[:, :3], fib[:, 3:]
-        # the normals J holds now, kept in a box that every copy of these rows shares
+        self._seg_vals = self.J.data[end:].reshape(-1, 3, 3)
+        # the geometry J holds now, kept in a box that every copy of these rows shares
         self._holds = [None]
 
     def moved(self, S: ChainSystem) -> ContactRows:
         """The same rows for the obstacle centres of ``S`` (same candidates, radii and order).
 
         The Jacobian (pattern and values) is shared with ``self``; the values are rewritten
-        whenever rows are used with normals other than the ones it holds.
+        whenever rows are used with a geometry other than the one it holds.
         """
         rows = copy.copy(self)
         rows.p_body = S.centers.take(self._k_body, axis=0)
+        rows.p_seg_body = S.centers.take(self._k_seg, axis=0)
         return rows
 
-    def _set(self, normal) -> None:
-        """Put the normals ``normal`` (m, 3) into J and J^T (once per array)."""
-        if normal is not self._holds[0]:
-            nb = self.nb
+    def _set(self, geo: RowGeometry) -> None:
+        """Put the normals (and segment weights) of ``geo`` into J and J^T (once per geometry)."""
+        if geo is not self._holds[0]:
+            nb, m = self.nb, self.m
+            normal = geo.normal
             self._body_vals[...] = normal[:nb]
-            self._a_vals[...] = normal[nb:]
-            np.multiply(normal[nb:], self._neg_b, out=self._b_vals)
-            self._holds[0] = normal
+            self._a_vals[...] = normal[nb:m]
+            np.multiply(normal[nb:m], self._neg_b, out=self._b_vals)
+            if self.q:
+                w = geo.w * self._slot_free
+                np.multiply(w[:, :, None], normal[m:, None, :], out=self._seg_vals)
+            self._holds[0] = geo
 
     def gaps(self, X, normals: bool = True):
-        """Gaps (m,), and unless ``normals`` is False, unit normals (m, 3) and distances (m,)."""
+        """Gaps (n_rows,) and, unless ``normals`` is False, their :class:`RowGeometry`."""
         d = X.take(self.a, axis=0)
         d[: self.nb] -= self.p_body
         d[self.nb :] -= X.take(self.bf, axis=0)
         dist = np.sqrt(np.einsum("ij,ij->i", d, d))
+        if self.q:
+            Y = np.concatenate((self.p_seg_body, X.take(self.s_p, axis=0)))
+            s, n_s, d_s, u = segment_geometry(Y, X.take(self.s_a, axis=0),
+                                              X.take(self.s_a + 1, axis=0))  # fmt: skip
+            gap = np.concatenate((dist - self.rsum, d_s - self.s_rsum))
+        else:
+            gap = dist - self.rsum
         if not normals:
-            return dist - self.rsum
-        return dist - self.rsum, d / dist[:, None], dist
+            return gap
+        normal = d / dist[:, None]
+        if self.q:
+            geo = RowGeometry(np.concatenate((normal, n_s)), np.concatenate((dist, d_s)),
+                              s, u, segment_weights(s))  # fmt: skip
+        else:
+            geo = RowGeometry(normal, dist, np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
+        return gap, geo
 
-    def jt(self, normal, w) -> np.ndarray:
-        """J^T w in the free coordinates (3 n_free,): +w n at node a, -w n at node b."""
-        self._set(normal)
+    def jt(self, geo: RowGeometry, w) -> np.ndarray:
+        """J^T w in the free coordinates (3 n_free,)."""
+        self._set(geo)
         return self.JT @ w
 
-    def jdx(self, normal, dx) -> np.ndarray:
-        """J dx (m,): the linearised change of each gap for the step ``dx`` (3 n_free,)."""
-        self._set(normal)
+    def jdx(self, geo: RowGeometry, dx) -> np.ndarray:
+        """J dx (n_rows,): the linearised change of each gap for the step ``dx`` (3 n_free,)."""
+        self._set(geo)
         return self.J @ dx
+
+    def slot_blocks(self, geo: RowGeometry, lam, sigma) -> np.ndarray:
+        """(q, 9, 9) Newton blocks of the segment rows: sigma J_r^T J_r - lam H_r.
+
+        ``lam``, ``sigma`` (q,) are the segment rows' multipliers and barrier weights.
+        """
+        m = self.m
+        n = geo.normal[m:]
+        H = segment_hessians(geo.s, n, geo.dist[m:], geo.u)
+        g = (geo.w[:, :, None] * n[:, None, :]).reshape(-1, 9)  # the gradient of each row
+        H *= -lam[:, None, None]
+        H += sigma[:, None, None] * g[:, :, None] * g[:, None, :]
+        return H

@@ -1,0 +1,161 @@
+"""Capsule contact: a fibre segment's axis kept away from obstacle spheres and other fibres' nodes.
+
+A fibre is continuous material, not a string of beads: between two nodes x_a, x_{a+1} its
+centre line is the segment q(s) = x_a + s u, u = x_{a+1} - x_a, s in [0, 1], and the fibre is
+the capsule of radius r around it. A *segment row* keeps a point y outside that capsule:
+
+    g = |q(s*) - y| - (r_seg + rho) >= 0,   s* = clamp((y - x_a).u / |u|^2, 0, 1),
+
+with y an obstacle centre (rho = R_k; "segment-body" rows) or a node of another fibre
+(rho = its radius; "node-segment" rows) and r_seg = min(r_a, r_{a+1}). The distance from a point
+to a segment is continuously differentiable (envelope theorem): with n = (q - y) / |q - y|
+(from the point to the segment), the gradient is (1 - s) n at x_a, s n at x_{a+1} and -n at y.
+Its Hessian is, for the slots z = (y, x_a, x_{a+1}) and weights w = (-1, 1 - s, s),
+
+    H = (w w^T) kron P / d                                   (s clamped at 0 or 1)
+    H = (w w^T) kron P / d - (d / |u|^2) c c^T,  c = w kron u / d - (0, n, -n)   (0 < s < 1)
+
+with P = I - n n^T and d = |q - y| (the second term from eliminating s: H = f_zz - f_zs f_sz /
+f_ss, f_ss = |u|^2 / d at the minimiser). Segment rows complement the node rows of
+:mod:`fibrewrap.contact.pairs` (a segment row with s clamped is the node row of that end); with
+both, no obstacle sphere and no sphere of another fibre can enter a fibre between its nodes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["SegmentSet", "segment_geometry", "segment_hessians", "point_segment_distance"]
+
+
+@dataclass(frozen=True)
+class SegmentSet:
+    """Candidate segment rows over the stacked nodes of all fibres.
+
+    Attributes
+    ----------
+    a : (q,) int
+        Global index of the segment's first node (the second is ``a + 1``).
+    k : (q,) int
+        Obstacle index of a segment-body row, -1 for a node-segment row.
+    p : (q,) int
+        Global index of the other fibre's node of a node-segment row, -1 for a body row.
+    key : (q,) int64
+        Identifies a row across refreshes (body rows first, each group sorted).
+    n_body : int
+        Number of segment-body rows (they come first).
+    """
+
+    a: np.ndarray
+    k: np.ndarray
+    p: np.ndarray
+    key: np.ndarray
+    n_body: int
+
+    def __len__(self) -> int:
+        return len(self.a)
+
+    @staticmethod
+    def empty() -> SegmentSet:
+        z = np.zeros(0, np.intp)
+        return SegmentSet(z, z, z, np.zeros(0, np.int64), 0)
+
+    @staticmethod
+    def build(a_body, k_body, a_node, p_node, n_nodes: int, n_obstacles: int) -> SegmentSet:
+        """Stack body rows (segment, obstacle) and node rows (segment, node), sorted by key."""
+        kb = a_body.astype(np.int64) * (n_obstacles + 1) + k_body
+        kn = np.int64(n_nodes + 1) * np.int64(n_obstacles + 1) + (
+            a_node.astype(np.int64) * (n_nodes + 1) + p_node
+        )
+        ob, on = np.argsort(kb), np.argsort(kn)
+        return SegmentSet(
+            a=np.concatenate((a_body[ob], a_node[on])).astype(np.intp),
+            k=np.concatenate((k_body[ob], np.full(len(on), -1))).astype(np.intp),
+            p=np.concatenate((np.full(len(ob), -1), p_node[on])).astype(np.intp),
+            key=np.concatenate((kb[ob], kn[on])),
+            n_body=len(ob),
+        )
+
+    def subset(self, mask) -> SegmentSet:
+        """The rows where ``mask`` (q,) is True."""
+        mask = np.asarray(mask, bool)
+        return SegmentSet(self.a[mask], self.k[mask], self.p[mask], self.key[mask],
+                          int(mask[: self.n_body].sum()))  # fmt: skip
+
+    def union(self, other: SegmentSet) -> SegmentSet:
+        """The rows of both sets, without duplicates."""
+        key, idx = np.unique(np.concatenate((self.key, other.key)), return_index=True)
+        a = np.concatenate((self.a, other.a))[idx]
+        k = np.concatenate((self.k, other.k))[idx]
+        p = np.concatenate((self.p, other.p))[idx]
+        body = k >= 0
+        order = np.concatenate((np.flatnonzero(body), np.flatnonzero(~body)))
+        return SegmentSet(a[order], k[order], p[order], key[order], int(body.sum()))
+
+
+def segment_geometry(Y, P0, P1):
+    """Closest points of segments to points, vectorised.
+
+    Parameters
+    ----------
+    Y, P0, P1 : (q, 3) float
+        The points and the segments' first and second ends.
+
+    Returns
+    -------
+    s : (q,) float
+        Parameter of the closest point q = P0 + s (P1 - P0), in [0, 1].
+    normal : (q, 3) float
+        Unit vector from the point to the segment (any unit vector where they coincide).
+    d : (q,) float
+        Distance |q - y|.
+    u : (q, 3) float
+        Segment vectors P1 - P0.
+    """
+    u = P1 - P0
+    uu = np.einsum("ij,ij->i", u, u)
+    t = np.einsum("ij,ij->i", Y - P0, u)
+    s = np.clip(t / np.where(uu > 0, uu, 1.0), 0.0, 1.0)
+    v = P0 + s[:, None] * u - Y
+    d = np.sqrt(np.einsum("ij,ij->i", v, v))
+    normal = v / np.where(d > 0, d, 1.0)[:, None]
+    normal[d == 0] = (1.0, 0.0, 0.0)
+    return s, normal, d, u
+
+
+def point_segment_distance(Y, P0, P1) -> np.ndarray:
+    """(q,) distances of the points Y (q, 3) to the segments [P0, P1] (q, 3 each)."""
+    return segment_geometry(Y, P0, P1)[2]
+
+
+def segment_weights(s) -> np.ndarray:
+    """(q, 3) gradient weights of the slots (y, x_a, x_{a+1}): (-1, 1 - s, s)."""
+    return np.stack((-np.ones_like(s), 1.0 - s, s), axis=1)
+
+
+def segment_hessians(s, normal, d, u) -> np.ndarray:
+    """(q, 9, 9) Hessians of the segment distances over the slots (y, x_a, x_{a+1}).
+
+    See the module docstring; where the closest point is interior (0 < s < 1) the
+    elimination term of the segment parameter is included, elsewhere (an end is closest) the
+    distance is that of two points.
+    """
+    q = len(s)
+    w = segment_weights(s)
+    dd = np.where(d > 0, d, 1.0)
+    P = np.eye(3)[None] - normal[:, :, None] * normal[:, None, :]  # (q, 3, 3)
+    # (w w^T) kron P / d
+    H = (w[:, :, None, None, None] * w[:, None, None, :, None] * (P / dd[:, None, None])[:, None, :, None, :])
+    H = H.reshape(q, 9, 9)
+    inner = (s > 0.0) & (s < 1.0)
+    if np.any(inner):
+        i = np.flatnonzero(inner)
+        uu = np.einsum("ij,ij->i", u[i], u[i])
+        c = (w[i][:, :, None] * u[i][:, None, :]) / dd[i][:, None, None]  # (r, 3, 3)
+        c[:, 1] -= normal[i]
+        c[:, 2] += normal[i]
+        c = c.reshape(-1, 9)
+        H[i] -= (d[i] / uu)[:, None, None] * c[:, :, None] * c[:, None, :]
+    return H

@@ -1,0 +1,87 @@
+"""The second-order test at a KKT point: the Lagrangian's curvature on the active tangent space.
+
+A KKT point is a local minimum (not a saddle) when the Hessian of the Lagrangian
+H_L = H_E - sum_j lam_j H(g_j) is positive semidefinite on the tangent space
+T = {v : J_A v = 0} of the strongly active constraints A (lam_j > 0) (Nocedal & Wright,
+Numerical Optimization, 2nd ed., Theorems 12.5 and 12.6). Its smallest eigenvalue there is
+found from the penalised matrix K = H_L + rho J_A^T J_A: for rho large, the eigenvalues of K
+split into those of Z^T H_L Z (Z a basis of T) and ones of order rho (Debreu's lemma), so the
+smallest eigenvalue of K is that of the reduced Hessian, less O(|H|^2 / rho). K has the band
+of the Newton matrix, and LAPACK's banded eigensolver (``scipy.linalg.eig_banded``, dsbevx)
+finds its smallest eigenvalue without forming Z.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import eig_banded, eigh
+
+from .system import ChainSystem, ContactRows
+
+__all__ = ["second_order", "PENALTY", "CURVATURE_TOL", "ACTIVE"]
+
+PENALTY = 1e7  # rho of K = H_L + rho J_A^T J_A, in units of H_L's largest diagonal entry
+CURVATURE_TOL = 1e-6  # a smallest eigenvalue below -this * that entry is negative curvature
+ACTIVE = 1e-6  # strongly active: lam_j > this * the force scale
+
+
+def second_order(S: ChainSystem, X, cs, lam, rows: ContactRows | None = None,
+                 vector: bool = False):  # fmt: skip
+    """Smallest eigenvalue of the Lagrangian's Hessian on the active tangent space.
+
+    Parameters
+    ----------
+    S : ChainSystem
+        With the node order (``S.pos``) that ``rows`` were built for.
+    X : (N, 3) float
+        A KKT point.
+    cs : ContactSet
+        The candidate rows, with multipliers ``lam`` (n_rows,), N.
+    rows : ContactRows, optional
+        The rows of ``cs`` in the order of ``S`` (built here when None).
+    vector : bool
+        Also return the eigenvector, in the band order of the free coordinates (3 n_free,).
+
+    Returns
+    -------
+    value : float
+        The smallest eigenvalue, N / length unit.
+    scale : float
+        max(H_L's largest diagonal entry, ``S.k_ref``) (N / length unit): ``value < -CURVATURE_TOL * scale``
+        is negative curvature.
+    v : (3 n_free,) float
+        Only with ``vector``: the eigenvector, unit length.
+    """
+    if S.n_free == 0:
+        return (0.0, 1.0, np.zeros(0)) if vector else (0.0, 1.0)
+    rows = ContactRows(S, cs) if rows is None else rows
+    st = S.newton_scatter(cs)
+    gap, geo = rows.gaps(X)
+    sp = S.springs(X)
+    f_scale = max(float(np.abs(sp[3]).max()), S.f_ref)
+    active = (lam > ACTIVE * f_scale).astype(float)
+    m = rows.m
+    zero = np.zeros(S.n_free)
+
+    def assemble(rho):
+        sigma = rho * active
+        B = S.newton_stack(sp, geo.normal[:m], geo.dist[:m], lam[:m], sigma[:m])
+        slot = rows.slot_blocks(geo, lam[m:], sigma[m:]) if rows.q else None
+        return st.assemble(B, zero, slot)
+
+    H = assemble(0.0)
+    # the stiffness scale: the largest diagonal entry, at least the nominal spring stiffness
+    # (a slack fibre has almost none, and round-off must not read as negative curvature)
+    scale = max(float(np.abs(H.diag).max()), S.k_ref)
+    K = assemble(PENALTY * scale)
+    if K.banded:
+        if vector:
+            w, v = eig_banded(K.ab, lower=False, select="i", select_range=(0, 0))
+            return float(w[0]), scale, v[:, 0]
+        w = eig_banded(K.ab, lower=False, eigvals_only=True, select="i", select_range=(0, 0))
+        return float(w[0]), scale
+    A = K.A  # the dense assembly holds both triangles
+    if vector:
+        w, v = eigh(A, subset_by_index=[0, 0])
+        return float(w[0]), scale, v[:, 0]
+    return float(eigh(A, eigvals_only=True, subset_by_index=[0, 0])[0]), scale
