@@ -220,6 +220,7 @@ def test_contact_rows_jacobian_is_the_gap_derivative_and_its_transpose():
     rng = np.random.default_rng(3)
     dx = rng.standard_normal(3 * S.n_free)
     h = 1e-6
+
     def at(t):
         return rows.gaps(S.set_free(X, X[S.free] + t * dx.reshape(-1, 3)), normals=False)
 

@@ -4,8 +4,9 @@ Each step puts every body at its pose, moves the fibre attachments with their bo
 starts from the previous step's equilibrium (the first step from the straight line,
 which the solver lifts out of the bodies), solves, and records lengths, tensions,
 contacts and the resultant force and moment that the fibres put on each body.  A step
-that fails is recorded as not converged with its reason, and the next step starts
-from the last converged one.
+that fails warm is solved again from a cold start of its pose; one that still fails is
+recorded as not converged with its reason, and the next step starts from the last
+converged one.
 """
 
 from __future__ import annotations
@@ -55,6 +56,11 @@ class StepResult:
         Elastic energy, N * scene unit.
     max_penetration, kkt_residual : float
         The certificate: largest constraint violation (scene unit), stationarity residual (N).
+    pierced : int
+        Segments whose axis enters an obstacle or another fibre's sphere (0 when converged).
+    max_link_ratio, min_curvature : float
+        The largest segment length over the sum of its spheres' radii; the second-order
+        test's smallest eigenvalue (N / scene unit, >= 0 at a minimum).
     nodes : tuple of (n_i, 3) float
         Fibre nodes, world frame, scene unit.
     radii : tuple of (n_i,) float
@@ -79,6 +85,9 @@ class StepResult:
     energy: float
     max_penetration: float
     kkt_residual: float
+    pierced: int
+    max_link_ratio: float
+    min_curvature: float
     nodes: tuple
     radii: tuple
     lengths: tuple
@@ -290,6 +299,9 @@ def _failed_step(step, time_s, message, n_bodies, sizes) -> StepResult:
         energy=float("nan"),
         max_penetration=float("nan"),
         kkt_residual=float("nan"),
+        pierced=0,
+        max_link_ratio=float("nan"),
+        min_curvature=float("nan"),
         nodes=empty,
         radii=tuple(np.full(n, np.nan) for n in sizes),
         lengths=seg,
@@ -381,6 +393,13 @@ def iter_steps(
                 warm=last_res,
                 **options,
             )
+            if not res.converged and x0 is not None:
+                # a warm step that failed is solved again from a cold start of the same pose
+                # before it is reported (a failed step is never the next step's start)
+                cold = solve_equilibrium(fibres, obstacles=(centers, radii),
+                                         obstacle_body=owner, **options)  # fmt: skip
+                if cold.converged:
+                    res = cold
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
             # A failed step is recorded with its reason; the run goes on.
             yield _failed_step(step, time.perf_counter() - t0, str(exc), n_bodies, sizes)
@@ -398,6 +417,9 @@ def iter_steps(
             energy=float(res.energy),
             max_penetration=float(res.max_penetration),
             kkt_residual=float(res.kkt_residual),
+            pierced=int(res.pierced),
+            max_link_ratio=float(res.max_link_ratio),
+            min_curvature=float(res.min_curvature),
             nodes=tuple(np.asarray(x) for x in res.nodes),
             radii=tuple(np.full(n, f.radius) for n, f in zip(sizes, scene.fibres, strict=True)),
             lengths=tuple(np.asarray(v) for v in res.lengths),

@@ -147,7 +147,11 @@ def segment_hessians(s, normal, d, u) -> np.ndarray:
     dd = np.where(d > 0, d, 1.0)
     P = np.eye(3)[None] - normal[:, :, None] * normal[:, None, :]  # (q, 3, 3)
     # (w w^T) kron P / d
-    H = (w[:, :, None, None, None] * w[:, None, None, :, None] * (P / dd[:, None, None])[:, None, :, None, :])
+    H = (
+        w[:, :, None, None, None]
+        * w[:, None, None, :, None]
+        * (P / dd[:, None, None])[:, None, :, None, :]
+    )
     H = H.reshape(q, 9, 9)
     inner = (s > 0.0) & (s < 1.0)
     if np.any(inner):

@@ -3,7 +3,8 @@
 Files (all in the output folder; lengths in the scene unit, forces in N):
 
 - ``steps.csv``: step, time_s, cycles, iterations, converged, energy, max_penetration,
-  kkt_residual, contacts_fibre_fibre, contacts_fibre_body, message
+  kkt_residual, pierced, max_link_ratio, min_curvature, contacts_fibre_fibre,
+  contacts_fibre_body, message
 - ``nodes.csv``: step, fibre, node, x, y, z, radius, contact_fibre, contact_body (world frame)
 - ``segments.csv``: step, fibre, segment, length, strain, force
 - ``fibres.csv``: step, fibre, length, straight_length, max_force
@@ -31,6 +32,9 @@ COLUMNS = {
         "energy",
         "max_penetration",
         "kkt_residual",
+        "pierced",
+        "max_link_ratio",
+        "min_curvature",
         "contacts_fibre_fibre",
         "contacts_fibre_body",
         "message",
@@ -121,6 +125,9 @@ class StepTables:
                 _g(r.energy),
                 _g(r.max_penetration),
                 _g(r.kkt_residual),
+                r.pierced,
+                _g(r.max_link_ratio),
+                _g(r.min_curvature),
                 r.contacts_fibre_fibre,
                 r.contacts_fibre_body,
                 r.message,

@@ -227,8 +227,10 @@ def solve_equilibrium(
         raise InputError("fibres: expected a non-empty list of Fibre")
     if method not in METHODS:
         raise InputError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
-    if isinstance(tol, bool) or not isinstance(tol, int | float | np.floating | np.integer) or not (
-        np.isfinite(tol) and 0 < tol <= TOL_MAX
+    if (
+        isinstance(tol, bool)
+        or not isinstance(tol, int | float | np.floating | np.integer)
+        or not (np.isfinite(tol) and 0 < tol <= TOL_MAX)
     ):
         raise InputError(f"tol: expected a number in (0, {TOL_MAX:g}], got {tol!r}")
     if int(max_iterations) < 1:

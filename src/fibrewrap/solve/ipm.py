@@ -52,8 +52,7 @@ __all__ = [
     "candidate_shell",
 ]
 
-import os
-_DEBUG = bool(os.environ.get("FW_DEBUG"))
+
 _TAU_MIN = 0.99  # fraction to the boundary
 _KAPPA_SIGMA = 1e10  # multipliers stay within [mu/(k g), k mu/g]
 _ARMIJO = 1e-4
@@ -423,8 +422,6 @@ def interior_point(
             status, message = 2, "line search failed (no acceptable step)"
             break
 
-        if _DEBUG:
-            print(f"it {it} err_d {err_d:.2e} comp {float(comp.max()) / c_scale:.2e} mu {mu:.2e} alpha {alpha:.2e} budget {float(np.min(room * inv)):.2e} delta {delta:.1e} m {len(gap)} q {rows.q} E {energy_t:.6g}")
         # the step taken (a second-order correction may have moved the trial point off the line)
         moved += Xt.take(free, axis=0) - X.take(free, axis=0) if rows.q else alpha * d3
         X, sp, energy, log_sum = Xt, sp_t, energy_t, log_t
@@ -464,8 +461,14 @@ def _correct_segments(S: ChainSystem, rows: ContactRows, Xt, trial, floor, round
             break
         j = np.flatnonzero(low[m:])
         geo = trial[1]
-        S.push_segment_rows(Xt, rows.seg, j, geo.s[j], geo.normal[m + j],
-                            floor[m + j] + 0.01 * np.abs(floor[m + j]) - trial[0][m + j])
+        S.push_segment_rows(
+            Xt,
+            rows.seg,
+            j,
+            geo.s[j],
+            geo.normal[m + j],
+            floor[m + j] + 0.01 * np.abs(floor[m + j]) - trial[0][m + j],
+        )
         trial = rows.gaps(Xt)
     return trial
 

@@ -47,8 +47,8 @@ def second_order(S: ChainSystem, X, cs, lam, rows: ContactRows | None = None,
     value : float
         The smallest eigenvalue, N / length unit.
     scale : float
-        max(H_L's largest diagonal entry, ``S.k_ref``) (N / length unit): ``value < -CURVATURE_TOL * scale``
-        is negative curvature.
+        max(H_L's largest diagonal entry, ``S.k_ref``) (N / length unit):
+        ``value < -CURVATURE_TOL * scale`` is negative curvature.
     v : (3 n_free,) float
         Only with ``vector``: the eigenvector, unit length.
     """

@@ -399,12 +399,18 @@ class ChainSystem:
             # exempt where either end node is exempt from that body (near an attachment)
             for node in (sa[j], sa[j] + 1):
                 for end in (0, 1):
-                    keep &= ~(self.exempt_end[node, end] & (self.body[k] == self.end_body[node, end]))
+                    keep &= ~(
+                        self.exempt_end[node, end] & (self.body[k] == self.end_body[node, end])
+                    )
             j, k = j[keep], k[keep]
         a = sa[j]
-        g_body = point_segment_distance(
-            self.centers.take(k, axis=0), X.take(a, axis=0), X.take(a + 1, axis=0)
-        ) - self.obst_radii[k] - r_seg[j]
+        g_body = (
+            point_segment_distance(
+                self.centers.take(k, axis=0), X.take(a, axis=0), X.take(a + 1, axis=0)
+            )
+            - self.obst_radii[k]
+            - r_seg[j]
+        )
         # node-segment: nodes of other fibres near a segment's midpoint
         r_max = float(self.radii.max())
         pairs = tree.sparse_distance_matrix(mtree, r_max + reach + half, output_type="ndarray")
@@ -414,9 +420,11 @@ class ChainSystem:
         p, js, an = p[keep], js[keep], an[keep]
         keep = ~(self._shared_attachment(p, an) | self._shared_attachment(p, an + 1))
         p, js, an = p[keep], js[keep], an[keep]
-        g_node = point_segment_distance(
-            X.take(p, axis=0), X.take(an, axis=0), X.take(an + 1, axis=0)
-        ) - self.radii[p] - r_seg[js]
+        g_node = (
+            point_segment_distance(X.take(p, axis=0), X.take(an, axis=0), X.take(an + 1, axis=0))
+            - self.radii[p]
+            - r_seg[js]
+        )
         lb, ln = g_body < margin, g_node < margin
         for nodes, g in ((a, g_body), (a + 1, g_body), (p, g_node), (an, g_node),
                          (an + 1, g_node)):  # fmt: skip
@@ -683,9 +691,10 @@ class ChainSystem:
         t = np.where(ok, need * 1.01 / np.where(ok, wsum, 1.0), 0.0)
         move = (w * t[:, None])[:, :, None] * normal[:, None, :]  # (r, 3, 3)
         count = np.bincount(nodes.ravel(), weights=free.ravel(), minlength=self.n_nodes)
-        X += _scatter(nodes.ravel(), move.reshape(-1, 3), self.n_nodes) / np.maximum(
-            count, 1.0
-        )[:, None]
+        X += (
+            _scatter(nodes.ravel(), move.reshape(-1, 3), self.n_nodes)
+            / np.maximum(count, 1.0)[:, None]
+        )
 
     @staticmethod
     def _push(dirn, n, dist, need):

@@ -1,0 +1,83 @@
+"""Trustworthy equilibria: hard cold starts through obstacles, saddles, and the certificate.
+
+Every case starts from the straight line a user gives (through the obstacles) and asserts
+the physics from the output: no pierced segment, no penetration, a local minimum
+(min_curvature >= 0 up to round-off), bounded tensions.
+"""
+
+import numpy as np
+import pytest
+
+from fibrewrap import Fibre, Funk, InputError, solve_equilibrium
+from fibrewrap.solve.examples import bed_of_spheres, dome_sheet, octree_ball, sphere_sweep
+from fibrewrap.solve.result import pierced_segments
+from fibrewrap.solve.system import ChainSystem
+
+
+def _certified(res):
+    assert res.converged, res.message
+    assert res.pierced == 0 and res.max_penetration <= 1e-8
+    assert res.min_curvature >= -1e-6 * max(1.0, abs(res.min_curvature))
+    scale = max(float(t.max()) for t in res.tensions)
+    assert res.kkt_residual <= 1e-6 * max(scale, 1.0)
+
+
+def _bodies(obstacles):
+    return np.zeros(len(obstacles[1]), int)
+
+
+def test_bed_of_spheres_from_a_straight_start():
+    fibres, obstacles = bed_of_spheres()
+    res = solve_equilibrium(fibres, obstacles=obstacles, obstacle_body=_bodies(obstacles))
+    _certified(res)
+    assert set(np.unique(res.contacts.kind)) == {0, 1}  # fibre-fibre and fibre-body
+    assert max(float(t.max()) for t in res.tensions) < 100.0
+
+
+@pytest.mark.parametrize("kw", [{}, {"B": 1000.0}, {"radius": 100.0, "fibre_radius": 30.0}])
+def test_octree_ball_is_wrapped_not_threaded(kw):
+    fibres, obstacles = octree_ball(**kw)
+    res = solve_equilibrium(fibres, obstacles=obstacles)
+    _certified(res)
+    assert max(float(s.max()) for s in res.strains) < 1.0
+
+
+def test_dome_sheet_finds_a_side_no_worse_than_the_taut_string_over_it():
+    fibres, obstacles = dome_sheet()
+    res = solve_equilibrium(fibres, obstacles=obstacles)
+    _certified(res)
+    # the taut string: the straight line lifted over the dome, then tightened
+    t = np.linspace(0.0, 1.0, 40)
+    over = fibres[0].straight_nodes() + np.c_[0 * t, 0 * t, 16 * np.sin(np.pi * t)]
+    ref = solve_equilibrium(fibres, obstacles=obstacles, x0=[over])
+    _certified(ref)
+    assert res.energy <= ref.energy * (1 + 1e-9)
+
+
+def test_a_sphere_sweeping_through_the_fibre_never_sticks_on_a_saddle():
+    fib, centers, R = sphere_sweep()
+    prev, lengths = None, []
+    for c in centers:
+        res = solve_equilibrium([fib], obstacles=(c[None], np.array([R])), warm=prev)
+        _certified(res)
+        lengths.append(float(res.lengths[0].sum()))
+        prev = res
+    jumps = np.abs(np.diff(lengths))
+    assert jumps.max() <= 3 * np.median(jumps) + 1e-9
+
+
+def test_the_certificate_flags_a_pierced_chain():
+    # a coarse chain whose segment passes straight through a sphere between two nodes
+    fib = Fibre(origin=(-3, 0, 0), insertion=(3, 0, 0), n_spheres=4, radius=0.2,
+                material=Funk(A=1.0, B=10.0))  # fmt: skip
+    S = ChainSystem([fib], np.array([[0.0, 0.0, 0.0]]), np.array([0.5]), np.zeros(1, int))
+    X = fib.straight_nodes()  # nodes at x = -3, -1, 1, 3: all outside the sphere
+    S.build_index(X, pad=5.0, reach=2.0)
+    assert pierced_segments(S, X) == 1
+
+
+@pytest.mark.parametrize("tol", [1e300, 0.0, -1.0, float("nan"), "1e-8", True])
+def test_tolerances_are_checked(tol):
+    fib = Fibre(origin=(-5, 0, 0), insertion=(5, 0, 0), n_spheres=5, material=Funk())
+    with pytest.raises(InputError, match="tol"):
+        solve_equilibrium([fib], tol=tol)
