@@ -69,8 +69,8 @@ class _Formulation:
         return self.rows.J
 
     def jacobian(self, x) -> np.ndarray:
-        J = self._jacobian_matrix(x).tocoo()
-        return J.data.copy()
+        # the CSR values, in the order of the pattern's COO (row, col) pairs
+        return self._jacobian_matrix(x).data.copy()
 
     def jacobian_dense(self, x) -> np.ndarray:
         return self._jacobian_matrix(x).toarray()

@@ -117,9 +117,8 @@ def contact_forces(S: ChainSystem, X, cs, lam, geo=None) -> np.ndarray:
     ``geo``: the :class:`~fibrewrap.solve.system.RowGeometry` of ``cs`` at X (computed here
     when None).
     """
-    rows = ContactRows(S, cs)
     if geo is None:
-        geo = rows.gaps(X)[1]
+        geo = ContactRows(S, cs).gaps(X)[1]
     nb, m = cs.n_body, len(cs)
     f = lam[:m, None] * geo.normal[:m]
     idx = [cs.a, cs.b[nb:]]

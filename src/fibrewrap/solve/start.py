@@ -42,68 +42,31 @@ def _profile(t, tau):
     return x * x * (3.0 - 2.0 * x)
 
 
-class _Clearance:
-    """Does a chain of fibre ``f`` clear the obstacles and the fibres placed so far?"""
+def _clears(S: ChainSystem, tree: cKDTree, r_obst_max: float, f: int, P, target: float) -> bool:
+    """True when every capsule of the chain P (n, 3) of fibre ``f`` clears the obstacles.
 
-    def __init__(self, S: ChainSystem, tree: cKDTree, r_obst_max: float, target: float):
-        self.S, self.tree, self.r_obst_max, self.target = S, tree, r_obst_max, target
-        self.placed = np.zeros(0, np.intp)  # global nodes of the fibres placed so far
-        self.X = None
-
-    def ok(self, f: int, P: np.ndarray) -> bool:
-        S, tgt = self.S, self.target
-        lo, hi = S.offsets[f], S.offsets[f + 1]
-        nodes = np.arange(lo, hi)
-        r = S.radii[lo:hi]
-        r_seg = np.minimum(r[:-1], r[1:])
-        A, B = P[:-1], P[1:]
-        mid = 0.5 * (A + B)
-        half = 0.5 * float(np.sqrt(np.einsum("ij,ij->i", B - A, B - A)).max())
-        if len(S.centers):
-            hits = self.tree.query_ball_point(mid, half + float(r.max()) + tgt + self.r_obst_max)
-            j = np.repeat(np.arange(len(mid)), [len(h) for h in hits])
-            if len(j):
-                k = np.concatenate(hits).astype(np.intp)
-                # the attachment exemption: either end node exempt from that body
-                keep = np.ones(len(j), bool)
-                for node in (nodes[j], nodes[j] + 1):
-                    for end in (0, 1):
-                        keep &= ~(S.exempt_end[node, end] & (S.body[k] == S.end_body[node, end]))
-                j, k = j[keep], k[keep]
-                g = point_segment_distance(S.centers[k], A[j], B[j]) - S.obst_radii[k] - r_seg[j]
-                if np.any(g < tgt):
-                    return False
-        if len(self.placed):
-            Q = self.X[self.placed]
-            # nodes of the placed fibres against this chain's segments, and the other way
-            reach = half + float(r.max()) + float(S.radii.max()) + tgt
-            qt = cKDTree(Q)
-            hits = qt.query_ball_point(mid, reach)
-            j = np.repeat(np.arange(len(mid)), [len(h) for h in hits])
-            if len(j):
-                q = self.placed[np.concatenate(hits).astype(np.intp)]
-                keep = ~(S._shared_attachment(q, nodes[j]) | S._shared_attachment(q, nodes[j] + 1))
-                j, q = j[keep], q[keep]
-                g = point_segment_distance(self.X[q], A[j], B[j]) - S.radii[q] - r_seg[j]
-                if np.any(g < tgt):
-                    return False
-            # this chain's nodes against the placed fibres' segments
-            pa = S.seg_a[np.isin(S.seg_a, self.placed)]
-            if len(pa):
-                qmid = 0.5 * (self.X[pa] + self.X[pa + 1])
-                qhalf = 0.5 * float(np.linalg.norm(self.X[pa + 1] - self.X[pa], axis=1).max())
-                hits = cKDTree(qmid).query_ball_point(P, qhalf + 2 * float(S.radii.max()) + tgt)
-                i = np.repeat(np.arange(len(P)), [len(h) for h in hits])
-                if len(i):
-                    sa = pa[np.concatenate(hits).astype(np.intp)]
-                    keep = ~(S._shared_attachment(nodes[i], sa)
-                             | S._shared_attachment(nodes[i], sa + 1))  # fmt: skip
-                    i, sa = i[keep], sa[keep]
-                    rs = np.minimum(S.radii[sa], S.radii[sa + 1])
-                    g = point_segment_distance(P[i], self.X[sa], self.X[sa + 1]) - r[i] - rs
-                    if np.any(g < tgt):
-                        return False
+    Segment-sphere distances (covering the nodes) of at least R + r + ``target``, the
+    attachment exemptions applied (a segment with an end node exempt from a body is).
+    """
+    lo, hi = S.offsets[f], S.offsets[f + 1]
+    nodes = np.arange(lo, hi)
+    r = S.radii[lo:hi]
+    r_seg = np.minimum(r[:-1], r[1:])
+    A, B = P[:-1], P[1:]
+    mid = 0.5 * (A + B)
+    half = 0.5 * float(np.sqrt(np.einsum("ij,ij->i", B - A, B - A)).max())
+    hits = tree.query_ball_point(mid, half + float(r.max()) + target + r_obst_max)
+    j = np.repeat(np.arange(len(mid)), [len(h) for h in hits])
+    if len(j) == 0:
         return True
+    k = np.concatenate(hits).astype(np.intp)
+    keep = np.ones(len(j), bool)
+    for node in (nodes[j], nodes[j] + 1):
+        for end in (0, 1):
+            keep &= ~(S.exempt_end[node, end] & (S.body[k] == S.end_body[node, end]))
+    j, k = j[keep], k[keep]
+    g = point_segment_distance(S.centers[k], A[j], B[j]) - S.obst_radii[k] - r_seg[j]
+    return not np.any(g < target)
 
 
 def sweep_start(S: ChainSystem, target: float) -> np.ndarray:
@@ -113,22 +76,19 @@ def sweep_start(S: ChainSystem, target: float) -> np.ndarray:
     ----------
     S : ChainSystem
     target : float
-        The clearance every capsule of the start keeps from obstacles and placed fibres,
-        length unit (e.g. a tenth of the smallest fibre radius).
+        The clearance every capsule of the start keeps from the obstacles, length unit
+        (e.g. a tenth of the smallest fibre radius).
     """
     X = S.straight()
-    tree = cKDTree(S.centers) if len(S.centers) else None
-    r_obst = float(S.obst_radii.max()) if len(S.centers) else 0.0
-    check = _Clearance(S, tree, r_obst, target)
-    check.X = X
-    if len(S.centers):
-        span = float(np.max(S.centers.max(axis=0) - S.centers.min(axis=0))) + 2 * r_obst
-    else:
-        span = 0.0
+    if len(S.centers) == 0:
+        return X
+    tree = cKDTree(S.centers)
+    r_obst = float(S.obst_radii.max())
+    span = float(np.max(S.centers.max(axis=0) - S.centers.min(axis=0))) + 2 * r_obst
     for f, fib in enumerate(S.fibres):
         lo, hi = S.offsets[f], S.offsets[f + 1]
         P0 = X[lo:hi].copy()
-        if not check.ok(f, P0):
+        if not _clears(S, tree, r_obst, f, P0, target):
             chord = fib.insertion - fib.origin
             length = float(np.linalg.norm(chord))
             e1 = _perpendicular(chord / length)
@@ -147,7 +107,7 @@ def sweep_start(S: ChainSystem, target: float) -> np.ndarray:
                         curve = float(np.sqrt(np.einsum("ij,ij->i", d, d)).sum())
                         if curve >= best_len:
                             break  # higher only gets longer
-                        if check.ok(f, P):
+                        if _clears(S, tree, r_obst, f, P, target):
                             best, best_len = P, curve
                             break
                         h *= HEIGHT_RATIO

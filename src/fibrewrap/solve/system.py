@@ -426,10 +426,10 @@ class ChainSystem:
             - r_seg[js]
         )
         lb, ln = g_body < margin, g_node < margin
-        for nodes, g in ((a, g_body), (a + 1, g_body), (p, g_node), (an, g_node),
-                         (an + 1, g_node)):  # fmt: skip
-            lst = lb if g is g_body else ln
-            np.minimum.at(clearance, nodes[~lst], g[~lst])
+        for node in (a[~lb], a[~lb] + 1):
+            np.minimum.at(clearance, node, g_body[~lb])
+        for node in (p[~ln], an[~ln], an[~ln] + 1):
+            np.minimum.at(clearance, node, g_node[~ln])
         return SegmentSet.build(a[lb], k[lb], an[ln], p[ln], self.n_nodes, len(self.centers))
 
     def _shared_attachment(self, pa, pb) -> np.ndarray:
