@@ -56,6 +56,7 @@ __all__ = [
 _TAU_MIN = 0.99  # fraction to the boundary
 _KAPPA_SIGMA = 1e10  # multipliers stay within [mu/(k g), k mu/g]
 _ARMIJO = 1e-4
+_MAX_CORRECTED = 200  # rows a second-order correction restores at most (else: backtrack)
 _CONTACT_GAP = 1e-3  # rows with a gap below this times the mean radius count as contacts
 # mean complementarity below this times its floor, and stationarity below 1000 tol (the end
 # game): no predictor step
@@ -401,7 +402,8 @@ def interior_point(
             Xt.ravel()[free3] += alpha * dx
             trial = rows.gaps(Xt)
             if rows.q:
-                trial = _correct_segments(S, rows, Xt, trial, (1.0 - tau) * gap)
+                planned = np.maximum(gap + alpha * Jdx, (1.0 - tau) * gap)
+                trial = _correct_segments(rows, Xt, free3, trial, planned)
             if np.all(trial[0] >= (1.0 - tau) * gap):
                 sp_t, energy_t = S.springs_energy(Xt)
                 log_t = float(np.sum(np.log(trial[0])))
@@ -444,31 +446,30 @@ def interior_point(
     )  # fmt: skip
 
 
-def _correct_segments(S: ChainSystem, rows: ContactRows, Xt, trial, floor, rounds: int = 3):
-    """A second-order correction of a trial point for the segment rows, in place.
+def _correct_segments(rows: ContactRows, Xt, free3, trial, target, rounds: int = 3):
+    """A second-order correction of a trial point for the non-convex segment rows, in place.
 
-    A segment row is not convex (a segment turning about the point where it touches a sphere
-    moves into it at second order), so the fraction-to-boundary rule on the linearised gaps
-    does not keep it above ``floor`` (n_rows,). Where only segment rows fall below their
-    floor, their nodes are pushed back out along the rows' normals
-    (:meth:`ChainSystem.push_segment_rows`), at most ``rounds`` times; the corrected point
+    A segment row is not convex (a segment sliding along a sphere it touches moves into it at
+    second order), so its gap at the trial point falls short of the linearised prediction
+    that the Newton step and the fraction-to-boundary rule planned with. The segment rows
+    whose gap falls below 0.9 of their ``target`` (n_rows,: the prediction, at least the
+    fraction-to-boundary floor) are restored together by the least-norm move of the free
+    coordinates that opens each linearised gap to its target (Delta = J_L^T (J_L J_L^T)^-1
+    need, J_L the rows' Jacobian at the trial point; rows side by side, like the two leaf
+    spheres of a crease, are served at once), at most ``rounds`` times; the corrected point
     is then judged like any other. Returns the gaps and geometry at ``Xt``.
     """
     m = rows.m
     for _ in range(rounds):
-        low = trial[0] < floor
-        if not low.any() or low[:m].any():
+        low = m + np.flatnonzero(trial[0][m:] < 0.9 * target[m:])
+        if len(low) == 0 or len(low) > _MAX_CORRECTED:
             break
-        j = np.flatnonzero(low[m:])
-        geo = trial[1]
-        S.push_segment_rows(
-            Xt,
-            rows.seg,
-            j,
-            geo.s[j],
-            geo.normal[m + j],
-            floor[m + j] + 0.01 * np.abs(floor[m + j]) - trial[0][m + j],
-        )
+        rows._set(trial[1])
+        JL = rows.J[low]
+        need = target[low] - trial[0][low]
+        A = (JL @ JL.T).toarray()
+        A[np.diag_indices_from(A)] += 1e-12 * max(1.0, float(np.trace(A)))
+        Xt.ravel()[free3] += JL.T @ np.linalg.solve(A, need)
         trial = rows.gaps(Xt)
     return trial
 

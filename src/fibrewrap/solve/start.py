@@ -25,6 +25,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..contact.capsules import point_segment_distance
+from ..contact.pairs import ObstacleIndex
 from .system import ChainSystem, _perpendicular
 
 __all__ = ["sweep_start", "N_DIRECTIONS", "PROFILES", "HEIGHT_RATIO"]
@@ -42,11 +43,12 @@ def _profile(t, tau):
     return x * x * (3.0 - 2.0 * x)
 
 
-def _clears(S: ChainSystem, tree: cKDTree, r_obst_max: float, f: int, P, target: float) -> bool:
+def _clears(S: ChainSystem, index: ObstacleIndex, f: int, P, target: float) -> bool:
     """True when every capsule of the chain P (n, 3) of fibre ``f`` clears the obstacles.
 
     Segment-sphere distances (covering the nodes) of at least R + r + ``target``, the
     attachment exemptions applied (a segment with an end node exempt from a body is).
+    ``index`` searches the obstacles by radius class.
     """
     lo, hi = S.offsets[f], S.offsets[f + 1]
     nodes = np.arange(lo, hi)
@@ -55,11 +57,9 @@ def _clears(S: ChainSystem, tree: cKDTree, r_obst_max: float, f: int, P, target:
     A, B = P[:-1], P[1:]
     mid = 0.5 * (A + B)
     half = 0.5 * float(np.sqrt(np.einsum("ij,ij->i", B - A, B - A)).max())
-    hits = tree.query_ball_point(mid, half + float(r.max()) + target + r_obst_max)
-    j = np.repeat(np.arange(len(mid)), [len(h) for h in hits])
+    j, k = index.near_tree(cKDTree(mid), half + float(r.max()) + target)
     if len(j) == 0:
         return True
-    k = np.concatenate(hits).astype(np.intp)
     keep = np.ones(len(j), bool)
     for node in (nodes[j], nodes[j] + 1):
         for end in (0, 1):
@@ -72,6 +72,9 @@ def _clears(S: ChainSystem, tree: cKDTree, r_obst_max: float, f: int, P, target:
 def sweep_start(S: ChainSystem, target: float) -> np.ndarray:
     """(N, 3) start nodes: each fibre's straight line, or the shortest swept curve that clears.
 
+    Heights go up to twice the chord plus the extent of the obstacles within a chord of its
+    midpoint (a fibre is never lifted farther than that).
+
     Parameters
     ----------
     S : ChainSystem
@@ -82,6 +85,41 @@ def sweep_start(S: ChainSystem, target: float) -> np.ndarray:
     X = S.straight()
     if len(S.centers) == 0:
         return X
+    C, R = S.centers, S.obst_radii
+    index = ObstacleIndex(C, R, C.min(axis=0), C.max(axis=0), reach=0.0)
+    for f, fib in enumerate(S.fibres):
+        lo, hi = S.offsets[f], S.offsets[f + 1]
+        P0 = X[lo:hi].copy()
+        if _clears(S, index, f, P0, target):
+            continue
+        chord = fib.insertion - fib.origin
+        length = float(np.linalg.norm(chord))
+        e1 = _perpendicular(chord / length)
+        e2 = np.cross(chord / length, e1)
+        near = np.linalg.norm(C - 0.5 * (fib.origin + fib.insertion), axis=1) < length + R
+        extent = float(np.max(C[near].max(axis=0) - C[near].min(axis=0)) + 2 * R[near].max()
+                       ) if near.any() else 0.0  # fmt: skip
+        h_max = 2.0 * (length + extent)
+        t = np.linspace(0.0, 1.0, hi - lo)
+        best, best_len = None, np.inf
+        for tau in PROFILES:
+            phi = _profile(t, tau)[:, None]
+            for ang in 2 * np.pi * np.arange(N_DIRECTIONS) / N_DIRECTIONS:
+                v = np.cos(ang) * e1 + np.sin(ang) * e2
+                h = 0.25 * float(S.radii[lo:hi].min())
+                while h <= h_max:
+                    P = P0 + h * phi * v
+                    d = np.diff(P, axis=0)
+                    curve = float(np.sqrt(np.einsum("ij,ij->i", d, d)).sum())
+                    if curve >= best_len:
+                        break  # higher only gets longer
+                    if _clears(S, index, f, P, target):
+                        best, best_len = P, curve
+                        break
+                    h *= HEIGHT_RATIO
+        if best is not None:
+            X[lo:hi] = best
+    return X
     tree = cKDTree(S.centers)
     r_obst = float(S.obst_radii.max())
     span = float(np.max(S.centers.max(axis=0) - S.centers.min(axis=0))) + 2 * r_obst
