@@ -146,20 +146,19 @@ def segment_hessians(s, normal, d, u) -> np.ndarray:
     w = segment_weights(s)
     dd = np.where(d > 0, d, 1.0)
     P = np.eye(3)[None] - normal[:, :, None] * normal[:, None, :]  # (q, 3, 3)
-    # (w w^T) kron P / d
-    H = (
-        w[:, :, None, None, None]
-        * w[:, None, None, :, None]
-        * (P / dd[:, None, None])[:, None, :, None, :]
-    )
+    P /= dd[:, None, None]
+    # (w w^T) kron P / d, as (q, 3, 3, 3, 3) = (row slot, row axis, column slot, column axis)
+    ww = w[:, :, None] * w[:, None, :]
+    H = ww[:, :, None, :, None] * P[:, None, :, None, :]
     H = H.reshape(q, 9, 9)
-    inner = (s > 0.0) & (s < 1.0)
-    if np.any(inner):
-        i = np.flatnonzero(inner)
-        uu = np.einsum("ij,ij->i", u[i], u[i])
-        c = (w[i][:, :, None] * u[i][:, None, :]) / dd[i][:, None, None]  # (r, 3, 3)
-        c[:, 1] -= normal[i]
-        c[:, 2] += normal[i]
-        c = c.reshape(-1, 9)
-        H[i] -= (d[i] / uu)[:, None, None] * c[:, :, None] * c[:, None, :]
+    # the elimination term on every row, weighted 0 where an end is closest
+    uu = np.einsum("ij,ij->i", u, u)
+    inner = (s > 0.0) & (s < 1.0) & (uu > 0.0)
+    coef = np.where(inner, d / np.where(uu > 0, uu, 1.0), 0.0)
+    c = (w[:, :, None] * u[:, None, :]) / dd[:, None, None]  # (q, 3, 3)
+    c[:, 1] -= normal
+    c[:, 2] += normal
+    c = c.reshape(q, 9)
+    cw = c * coef[:, None]
+    H -= cw[:, :, None] * c[:, None, :]
     return H

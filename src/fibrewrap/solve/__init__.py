@@ -300,7 +300,11 @@ def solve_equilibrium(
         for _ in range(MAX_ESCAPES + 1):
             if not st.converged:
                 break
-            curvature, scale, v = second_order(S, st.X, st.cs, st.lam, vector=True)
+            last = st.candidates  # the final rows and matrix scatter, in S's node order
+            curvature, scale, v = second_order(
+                S, st.X, st.cs, st.lam, rows=None if last is None else last.rows,
+                scatter=None if last is None else last.scatter, vector=True,
+            )  # fmt: skip
             if curvature >= -CURVATURE_TOL * scale:
                 break
             # a saddle: step along the negative curvature and solve again from there

@@ -461,13 +461,12 @@ def _correct_segments(rows: ContactRows, Xt, free3, trial, target, rounds: int =
     """
     m = rows.m
     for _ in range(rounds):
-        low = m + np.flatnonzero(trial[0][m:] < 0.9 * target[m:])
+        low = np.flatnonzero(trial[0][m:] < 0.9 * target[m:])
         if len(low) == 0 or len(low) > _MAX_CORRECTED:
             break
-        rows._set(trial[1])
-        JL = rows.J[low]
-        need = target[low] - trial[0][low]
-        A = (JL @ JL.T).toarray()
+        JL = rows.segment_jacobian(trial[1], low)
+        need = target[m + low] - trial[0][m + low]
+        A = JL @ JL.T
         A[np.diag_indices_from(A)] += 1e-12 * max(1.0, float(np.trace(A)))
         Xt.ravel()[free3] += JL.T @ np.linalg.solve(A, need)
         trial = rows.gaps(Xt)

@@ -8,13 +8,17 @@ found from the penalised matrix K = H_L + rho J_A^T J_A: for rho large, the eige
 split into those of Z^T H_L Z (Z a basis of T) and ones of order rho (Debreu's lemma), so the
 smallest eigenvalue of K is that of the reduced Hessian, less O(|H|^2 / rho). K has the band
 of the Newton matrix, and LAPACK's banded eigensolver (``scipy.linalg.eig_banded``, dsbevx)
-finds its smallest eigenvalue without forming Z.
+finds its smallest eigenvalue without forming Z where it is negative; the test itself is
+one banded Cholesky factorisation (see :func:`second_order`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 from scipy.linalg import eig_banded, eigh
+from scipy.linalg.blas import dsbmv
+from scipy.linalg.lapack import dpbtrf, dpbtrs
+from scipy.sparse.linalg import LinearOperator, eigsh
 
 from .system import ChainSystem, ContactRows
 
@@ -26,7 +30,7 @@ ACTIVE = 1e-6  # strongly active: lam_j > this * the force scale
 
 
 def second_order(S: ChainSystem, X, cs, lam, rows: ContactRows | None = None,
-                 vector: bool = False):  # fmt: skip
+                 scatter=None, vector: bool = False):  # fmt: skip
     """Smallest eigenvalue of the Lagrangian's Hessian on the active tangent space.
 
     Parameters
@@ -37,10 +41,11 @@ def second_order(S: ChainSystem, X, cs, lam, rows: ContactRows | None = None,
         A KKT point.
     cs : ContactSet
         The candidate rows, with multipliers ``lam`` (n_rows,), N.
-    rows : ContactRows, optional
-        The rows of ``cs`` in the order of ``S`` (built here when None).
+    rows, scatter : ContactRows, BlockScatter, optional
+        The rows and matrix scatter of ``cs`` in the order of ``S`` (built here when None).
     vector : bool
-        Also return the eigenvector, in the band order of the free coordinates (3 n_free,).
+        Also return an eigenvector where the curvature is negative (else None), in the band
+        order of the free coordinates (3 n_free,).
 
     Returns
     -------
@@ -49,13 +54,21 @@ def second_order(S: ChainSystem, X, cs, lam, rows: ContactRows | None = None,
     scale : float
         max(H_L's largest diagonal entry, ``S.k_ref``) (N / length unit):
         ``value < -CURVATURE_TOL * scale`` is negative curvature.
-    v : (3 n_free,) float
-        Only with ``vector``: the eigenvector, unit length.
+    v : (3 n_free,) float or None
+        Only with ``vector``.
+
+    Notes
+    -----
+    The test itself is a Cholesky factorisation of K + CURVATURE_TOL * scale * I (banded):
+    it succeeds exactly when no eigenvalue lies below the threshold. Then the value is found
+    by shift-invert Lanczos with that factor (a few banded solves); only a failed
+    factorisation (negative curvature) calls the banded eigensolver
+    (``scipy.linalg.eig_banded``) for the eigenvalue and its vector.
     """
     if S.n_free == 0:
-        return (0.0, 1.0, np.zeros(0)) if vector else (0.0, 1.0)
+        return (0.0, 1.0, None) if vector else (0.0, 1.0)
     rows = ContactRows(S, cs) if rows is None else rows
-    st = S.newton_scatter(cs)
+    st = S.newton_scatter(cs) if scatter is None else scatter
     gap, geo = rows.gaps(X)
     sp = S.springs(X)
     f_scale = max(float(np.abs(sp[3]).max()), S.f_ref)
@@ -74,14 +87,37 @@ def second_order(S: ChainSystem, X, cs, lam, rows: ContactRows | None = None,
     # (a slack fibre has almost none, and round-off must not read as negative curvature)
     scale = max(float(np.abs(H.diag).max()), S.k_ref)
     K = assemble(PENALTY * scale)
+    shift = CURVATURE_TOL * scale
     if K.banded:
-        if vector:
-            w, v = eig_banded(K.ab, lower=False, select="i", select_range=(0, 0))
-            return float(w[0]), scale, v[:, 0]
-        w = eig_banded(K.ab, lower=False, eigvals_only=True, select="i", select_range=(0, 0))
-        return float(w[0]), scale
-    A = K.A  # the dense assembly holds both triangles
-    if vector:
-        w, v = eigh(A, subset_by_index=[0, 0])
-        return float(w[0]), scale, v[:, 0]
-    return float(eigh(A, eigvals_only=True, subset_by_index=[0, 0])[0]), scale
+        value = _inverse_iteration(K, shift)
+        if value is not None:
+            return (value, scale, None) if vector else (value, scale)
+        w, v = eig_banded(K.ab, lower=False, select="i", select_range=(0, 0))
+        return (float(w[0]), scale, v[:, 0]) if vector else (float(w[0]), scale)
+    w, v = eigh(K.A, subset_by_index=[0, 0])  # the dense assembly holds both triangles
+    value = float(w[0])
+    if not vector:
+        return value, scale
+    return value, scale, (v[:, 0] if value < -shift else None)
+
+
+def _inverse_iteration(K, shift: float):
+    """The smallest eigenvalue of the banded K, or None when K + shift I is not positive
+    definite (an eigenvalue below -shift).
+
+    Shift-invert Lanczos (ARPACK through ``scipy.sparse.linalg.eigsh``) about -shift, with
+    the banded Cholesky factor of K + shift I as the inverse and BLAS dsbmv as the product.
+    """
+    ab, n, u = K.ab, K.n, K.u
+    fac = ab.copy(order="F")
+    fac[u] += shift
+    c, info = dpbtrf(fac, lower=0, overwrite_ab=1)
+    if info != 0:
+        return None
+    if n <= 2:
+        return float(eig_banded(ab, lower=False, eigvals_only=True)[0])
+    op = LinearOperator((n, n), matvec=lambda x: dpbtrs(c, x, lower=0)[0], dtype=float)
+    A = LinearOperator((n, n), matvec=lambda x: dsbmv(u, 1.0, ab, x, lower=0), dtype=float)
+    w = eigsh(A, k=1, sigma=-shift, which="LM", OPinv=op, return_eigenvectors=False,
+              v0=np.ones(n), tol=1e-10)  # fmt: skip
+    return float(w[0])

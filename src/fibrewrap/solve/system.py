@@ -395,13 +395,8 @@ class ChainSystem:
         # segment-body: every segment against the obstacles near its midpoint
         j, k = self.index.near_tree(mtree, reach + half)
         if len(j):
-            keep = np.ones(len(j), bool)
             # exempt where either end node is exempt from that body (near an attachment)
-            for node in (sa[j], sa[j] + 1):
-                for end in (0, 1):
-                    keep &= ~(
-                        self.exempt_end[node, end] & (self.body[k] == self.end_body[node, end])
-                    )
+            keep = ~(self._exempt_from(sa[j], k) | self._exempt_from(sa[j] + 1, k))
             j, k = j[keep], k[keep]
         a = sa[j]
         g_body = (
@@ -431,6 +426,13 @@ class ChainSystem:
         for node in (p[~ln], an[~ln], an[~ln] + 1):
             np.minimum.at(clearance, node, g_node[~ln])
         return SegmentSet.build(a[lb], k[lb], an[ln], p[ln], self.n_nodes, len(self.centers))
+
+    def _exempt_from(self, nodes, k) -> np.ndarray:
+        """(q,) bool: node ``nodes[i]`` is exempt from the body of obstacle ``k[i]``."""
+        out = np.zeros(len(nodes), bool)
+        for end in (0, 1):
+            out |= self.exempt_end[nodes, end] & (self.body[k] == self.end_body[nodes, end])
+        return out
 
     def _shared_attachment(self, pa, pb) -> np.ndarray:
         """Pairs of nodes both next to attachment points that are within their clearances."""
@@ -779,6 +781,7 @@ class ContactRows:
         # the sign of node b's entries: -1 for a free b, 0 for the dummy entries
         self._neg_b = np.where(b_pos >= 0, -1.0, 0.0)[:, None]
         self._slot_free = (self.slots >= 0).astype(float)
+        self.seg_cols = cols_seg  # (q, 9) the columns of each segment row's nine entries
         # J and J^T share the values: J^T w and J dx are one product each
         self.J = csr_matrix(
             (np.zeros(len(cols)), cols.astype(np.int32), indptr.astype(np.int32)),
@@ -854,6 +857,16 @@ class ContactRows:
         """J dx (n_rows,): the linearised change of each gap for the step ``dx`` (3 n_free,)."""
         self._set(geo)
         return self.J @ dx
+
+    def segment_jacobian(self, geo: RowGeometry, rows) -> np.ndarray:
+        """Dense rows (r, 3 n_free) of J for the segment rows ``rows`` (r,) (0-based among
+        the segment rows), at the geometry ``geo``; for the few rows of a correction."""
+        w = geo.w[rows] * self._slot_free[rows]
+        vals = (w[:, :, None] * geo.normal[self.m + rows][:, None, :]).reshape(-1, 9)
+        D = np.zeros((len(rows), 3 * self.n_free))
+        np.add.at(D, (np.repeat(np.arange(len(rows)), 9), self.seg_cols[rows].ravel()),
+                  vals.ravel())  # fmt: skip
+        return D
 
     def slot_blocks(self, geo: RowGeometry, lam, sigma) -> np.ndarray:
         """(q, 9, 9) Newton blocks of the segment rows: sigma J_r^T J_r - lam H_r.
