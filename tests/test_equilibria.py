@@ -81,3 +81,51 @@ def test_tolerances_are_checked(tol):
     fib = Fibre(origin=(-5, 0, 0), insertion=(5, 0, 0), n_spheres=5, material=Funk())
     with pytest.raises(InputError, match="tol"):
         solve_equilibrium([fib], tol=tol)
+
+
+SWEEP_SCENE = """
+units = "mm"
+
+[[body]]
+name = "ball"
+sphere = { center = [0.0, 0.0, 0.0], radius = 10.0 }
+
+[[body]]
+name = "frame"
+sphere = { center = [0.0, 0.0, -200.0], radius = 1.0 }
+
+[[fibre]]
+name = "f"
+origin = { body = "frame", point = [-30.0, 0.0, 0.0] }
+insertion = { body = "frame", point = [30.0, 0.0, 0.0] }
+spheres = 40
+radius = 0.5
+material = { law = "funk", A = 5.0, B = 40.0 }
+reference_strain = 0.0
+
+[motion]
+file = "motion.csv"
+"""
+
+
+def test_fibrewrap_run_of_the_sphere_sweep_converges_on_every_step(tmp_path):
+    import csv
+
+    from fibrewrap.results.tables import read_table
+    from fibrewrap.simulate import run_scene
+
+    (tmp_path / "scene.toml").write_text(SWEEP_SCENE)
+    _, centers, _ = sphere_sweep()
+    with open(tmp_path / "motion.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["step", "body", "tx", "ty", "tz", "rx", "ry", "rz"])
+        for s, c in enumerate(centers):
+            w.writerow([s, "ball", *c, 0.0, 0.0, 0.0])
+    run_scene(tmp_path / "scene.toml", tmp_path / "out", quiet=True)
+    steps = read_table(tmp_path / "out" / "steps.csv")
+    assert len(steps["step"]) == 61 and np.all(steps["converged"] == 1)
+    assert np.all(steps["pierced"] == 0) and np.all(steps["max_penetration"] <= 1e-8)
+    assert np.all(steps["min_curvature"] >= -1e-6 * np.abs(steps["min_curvature"]).max())
+    fibres = read_table(tmp_path / "out" / "fibres.csv")
+    jumps = np.abs(np.diff(fibres["length"]))
+    assert jumps.max() <= 3 * np.median(jumps) + 1e-9

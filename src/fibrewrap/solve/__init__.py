@@ -348,7 +348,8 @@ def solve_equilibrium(
 def _escape(S: ChainSystem, st, v, tol: float, max_iterations: int):
     """Leave the saddle ``st`` along the eigenvector ``v`` (band order of the free nodes).
 
-    Tries both signs and growing lengths (from a tenth of the mean radius); each feasible
+    Tries both signs and shrinking lengths (from three mean radii: far enough off the saddle
+    for the solve to leave it in a few steps, down to a tenth); each feasible
     move (every gap positive, a fresh search) is lifted and solved again warm. Returns the
     first solve that converges to a lower energy than the saddle's, with the iterations and
     cycles it spent, or None.
@@ -359,7 +360,7 @@ def _escape(S: ChainSystem, st, v, tol: float, max_iterations: int):
     spent = [0, 0]
     lift_to = 1e-2 * float(S.radii.min())
     margin, shell = candidate_margin(S, warm=True), candidate_shell(S, warm=True)
-    for length in S.r_ref * np.array([0.1, 0.3, 1.0, 3.0]):
+    for length in S.r_ref * np.array([3.0, 1.0, 0.3, 0.1]):
         for sign in (1.0, -1.0):
             X = st.X.copy()
             X[S.free] += sign * length * d

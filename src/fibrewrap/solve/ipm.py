@@ -63,6 +63,10 @@ _CONTACT_GAP = 1e-3  # rows with a gap below this times the mean radius count as
 _ENDGAME = 10.0
 _MARGIN_COLD, _MARGIN_WARM = 1.2, 0.5  # candidate margins, in units of the largest radius
 _SHELL_COLD, _SHELL_WARM = 4.0, 0.75  # search reach for the move budgets, same unit
+_SHELL_CAP = 8.0  # the reach may grow up to this for long steps, same unit
+# a grown shell covers the step: each node may move 0.45 of its clearance, so 1 / 0.45
+_SHELL_GROWTH = 2.3
+_MARGIN_GROWTH, _MARGIN_CAP = 1.5, 4.0  # the margin grows by this a wider refresh, up to this
 
 
 @dataclass(frozen=True)
@@ -206,6 +210,8 @@ def interior_point(
     X = X0.copy()
     margin = candidate_margin(S, warm)  # candidates: gap below this
     shell = candidate_shell(S, warm)  # the search reach that sets each node's move budget
+    shell_cap = _SHELL_CAP * float(S.radii.max())  # how far it may grow for a long step
+    margin_cap = _MARGIN_CAP * float(S.radii.max())
 
     if carried is not None:
         # the previous step's candidates, node order, rows and matrix scatter
@@ -363,8 +369,25 @@ def interior_point(
             inv = 1.0 / np.maximum(np.sqrt(np.einsum("ij,ij->i", d3, d3)), 1e-300)
             alpha = min(1.0, float(np.min(room * inv)))
             # refresh the candidates when a fresh set would allow a much longer step (a fresh
-            # set's clearance is at least the margin, its budget at least 0.45 of it)
-            if attempt == 0 and alpha < 0.7 and alpha < 0.7 * min(1.0, float(np.min(fresh * inv))):
+            # set's clearance is at least the margin, its budget at least 0.45 of it), or
+            # when a wider search shell could: a long slide (a fibre rolling round a sphere)
+            # is not throttled by the budget of the default shell
+            want = min(shell_cap, _SHELL_GROWTH * float(np.max(np.sqrt(np.einsum(
+                "ij,ij->i", d3, d3)))))  # fmt: skip
+            wider = want > shell
+            if (
+                attempt == 0
+                and alpha < 0.7
+                and (wider or alpha < 0.7 * min(1.0, float(np.min(fresh * inv))))
+            ):
+                # the pairs within the grown shell are listed too: an unlisted pair nearer
+                # than the step would cut the budget again (the node sliding on a sphere
+                # whose other nodes hover just off it)
+                shell = max(shell, want)
+                if wider:
+                    # grown step by step: a Newton step that overshoots must not list every
+                    # leaf sphere within its length
+                    margin = max(margin, min(want, _MARGIN_GROWTH * margin, margin_cap))
                 new = S.candidates(X, margin, shell)
                 g_new = S.all_gaps(X, new)
                 lam = _carry(cs.keys, lam, new.keys, mu / g_new)
