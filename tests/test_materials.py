@@ -87,3 +87,15 @@ def test_closed_forms():
 def test_invalid_parameters_raise(make):
     with pytest.raises(InputError):
         make()
+
+
+@pytest.mark.parametrize("tension_only", [True, False])
+def test_funk_force_and_evaluate_agree_at_any_strain(tension_only):
+    # the exponent cap is one: no strain gives inf in one and a capped value in the other
+    mat = Funk(A=5.0, B=40.0, tension_only=tension_only)
+    e = np.array([-1.0, -1e-3, 0.0, 1e-3, 0.5, 17.4, 17.6, 100.0, 1e6])
+    F, dF, W = mat.evaluate(e)
+    np.testing.assert_allclose(F, mat.force(e), rtol=1e-14, atol=0)
+    np.testing.assert_allclose(dF, mat.stiffness(e), rtol=1e-14, atol=1e-12)
+    np.testing.assert_allclose(W, mat.energy_density(e), rtol=1e-14, atol=1e-300)
+    assert np.all(np.isfinite(F)) and np.all(np.isfinite(W))

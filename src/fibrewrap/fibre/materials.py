@@ -22,6 +22,9 @@ from ..errors import InputError
 __all__ = ["Material", "Polynomial", "Funk", "Blankevoort"]
 
 
+_MAX_EXPONENT = 700.0  # Funk: exp(B e) with B e capped here, exp(700) ~ 1e304 (no overflow)
+
+
 def _positive(value: float, cls: str, field: str) -> float:
     """``value`` as a float, or an InputError naming ``cls.field`` when it is not finite and > 0."""
     try:
@@ -175,19 +178,22 @@ class Funk(Material):
         object.__setattr__(self, "B", _positive(self.B, "Funk", "B"))
         object.__setattr__(self, "tension_only", bool(self.tension_only))
 
-    # a huge strain (e.g. a trial step of a generic optimiser) gives inf, not a warning
+    # the exponent B e is capped (exp(700) ~ 1e304): a huge strain (a trial step of a
+    # generic optimiser) has a finite, astronomically large force and energy, the same in
+    # force, stiffness, energy_density and evaluate
+    def _t(self, e):
+        return np.minimum(self.B * np.asarray(e, dtype=float), _MAX_EXPONENT)
+
     def _f(self, e):
-        with np.errstate(over="ignore"):
-            return self.A * np.expm1(self.B * e)
+        return self.A * np.expm1(self._t(e))
 
     def _df(self, e):
-        with np.errstate(over="ignore"):
-            return self.A * self.B * np.exp(self.B * e)
+        return self.A * self.B * np.exp(self._t(e))
 
     def _w(self, e):
-        # integral of A (exp(B s) - 1) ds from 0 to e
-        with np.errstate(over="ignore"):
-            return self.A * (np.expm1(self.B * e) / self.B - e)
+        # integral of A (exp(B s) - 1) ds from 0 to e: A (exp(B e) - 1 - B e) / B
+        t = self._t(e)
+        return self.A * (np.expm1(t) - t) / self.B
 
     def linear_stiffness(self) -> float:
         """A B, the slope of the law at zero strain, N."""
@@ -196,15 +202,15 @@ class Funk(Material):
     def evaluate(self, e):
         """Force, stiffness and energy density from one exponential, N each.
 
-        The exponent is capped at 700 (exp(700) ~ 1e304): a strain that large has a finite,
-        astronomically large energy here instead of inf.
+        The exponent is capped at ``_MAX_EXPONENT`` = 700 (exp(700) ~ 1e304), as in
+        :meth:`force`: a strain that large has a finite, astronomically large energy.
         """
         e = np.asarray(e, dtype=float)
         t = self.B * e
         if self.tension_only:
             # at max(e, 0) the force and energy vanish by themselves for e <= 0
             np.maximum(t, 0.0, out=t)
-        np.minimum(t, 700.0, out=t)
+        np.minimum(t, _MAX_EXPONENT, out=t)
         em1 = np.expm1(t)
         F = self.A * em1
         dF = em1 + 1.0
