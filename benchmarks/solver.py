@@ -8,9 +8,20 @@ c  8 warm-started quasi-static steps of (b): the surface slides 0.1 along x per 
    method starting from its own previous solution (``warm=previous result``: the nodes for
    all methods; fibrewrap also starts its multipliers and candidate contacts from it). The
    sequence runs ``--repeat`` times from the same start; the median pools all its solves.
+d  the bed of spheres (``fibrewrap.solve.examples.bed_of_spheres``): 4 fibres whose straight
+   lines run through a bumpy bed of 1,069 overlapping spheres, cold.
+e  the dome sheet (``dome_sheet``): a fibre whose straight line crosses a dome of spheres
+   twice, cold.
+f  the sphere sweep (``sphere_sweep``): a sphere of R = 10 crossing a fibre's line in 61
+   steps of 0.4, each step warm from the method's own previous solution.
+
+Cold starts are the same for every method: fibrewrap's sweep start, lifted (the comparison
+back ends solve from there with the same candidate set).
 
 For each method: median wall time per solve (ms), median iterations, the energy (last
-solve), max penetration, KKT residual (N), and the ratio of its time and energy to fibrewrap's.
+solve), max penetration, KKT residual (N), the certificate (the most pierced segments and the
+smallest curvature of any solve: 0 and >= 0 at physical equilibria), and the ratio of its
+time and energy to fibrewrap's.
 IPOPT uses the exact Hessian. SLSQP is slow: it runs once per case (for c, the first step
 only), with ``--slsqp-maxiter`` iterations at most, or not at all with ``--skip-slsqp``.
 
@@ -32,7 +43,13 @@ import numpy as np  # noqa: E402
 import scipy  # noqa: E402
 
 from fibrewrap import Fibre, Polynomial, solve_equilibrium  # noqa: E402
-from fibrewrap.solve.examples import bumpy_surface, fibres_over_surface  # noqa: E402
+from fibrewrap.solve.examples import (  # noqa: E402
+    bed_of_spheres,
+    bumpy_surface,
+    dome_sheet,
+    fibres_over_surface,
+    sphere_sweep,
+)
 
 
 def four_fibres(n: int = 40):
@@ -67,13 +84,16 @@ def _row(case, method, times, cpus, results, note=""):
         "max_penetration": float(max(r.max_penetration for r in results)),
         "kkt_residual": float(max(r.kkt_residual for r in results)),
         "converged": all(r.converged for r in results),
+        "pierced": int(max(r.pierced for r in results)),
+        "min_curvature": float(np.nanmin([r.min_curvature for r in results])),
         "note": note,
     }
 
 
 def run(methods, repeat: int, slsqp_maxiter: int):
     rows = []
-    cold = {"a": case_a(), "b": (four_fibres(), bumpy_surface())}
+    cold = {"a": case_a(), "b": (four_fibres(), bumpy_surface()), "d": bed_of_spheres(),
+            "e": dome_sheet()}  # fmt: skip
     for case, (fibres, obstacles) in cold.items():
         for method in methods:
             n = 1 if method == "slsqp" else repeat
@@ -118,6 +138,18 @@ def run(methods, repeat: int, slsqp_maxiter: int):
                 results.append(res)
         note = "first step only" if method == "slsqp" else f"8 steps x {repeat}"
         rows.append(_row("c", method, times, cpus, results, note))
+    # f: the sphere sweep, 61 warm steps (SLSQP: too slow for 61 steps, left out)
+    fib, centers, R = sphere_sweep()
+    for method in [m for m in methods if m != "slsqp"]:
+        times, cpus, results, prev = [], [], [], None
+        for c in centers:
+            res, ms, cpu = _solve([fib], (c[None], np.array([R])), method, warm=prev,
+                                  max_iterations=500)  # fmt: skip
+            prev = res
+            times.append(ms)
+            cpus.append(cpu)
+            results.append(res)
+        rows.append(_row("f", method, times, cpus, results, "61 steps"))
     # ratios to fibrewrap (ipm) in the same case; for c the energies compare at the same step
     for row in rows:
         ref = next(r for r in rows if r["case"] == row["case"] and r["method"] == "ipm")
@@ -148,7 +180,8 @@ def table(rows) -> str:
     head = (
         f"{'case':4} {'method':9} {'ms/solve':>10} {'cpu ms':>10} {'ratio':>7} {'iters':>6} "
         f"{'energy':>14} "
-        f"{'E ratio-1':>10} {'max pen':>9} {'KKT (N)':>9} {'conv':>5}  note"
+        f"{'E ratio-1':>10} {'max pen':>9} {'KKT (N)':>9} {'conv':>5} {'pierced':>7} "
+        f"{'min curv':>9}  note"
     )
     lines = [head, "-" * len(head)]
     for r in rows:
@@ -156,8 +189,8 @@ def table(rows) -> str:
             f"{r['case']:4} {NAMES[r['method']]:9} {r['median_ms']:10.2f} "
             f"{r['median_cpu_ms']:10.2f} {r['time_ratio']:7.1f} "
             f"{r['iterations']:6.0f} {r['energy']:14.8f} {r['energy_ratio'] - 1:10.1e} "
-            f"{r['max_penetration']:9.1e} {r['kkt_residual']:9.1e} {str(r['converged']):>5}  "
-            f"{r['note']}"
+            f"{r['max_penetration']:9.1e} {r['kkt_residual']:9.1e} {str(r['converged']):>5} "
+            f"{r['pierced']:7d} {r['min_curvature']:9.2e}  {r['note']}"
         )
     return "\n".join(lines)
 

@@ -378,6 +378,11 @@ def iter_steps(
             )
             for i, f in enumerate(scene.fibres)
         ]
+        # via points in the world at this step (for cold starts)
+        via = [
+            np.array([_to_world(poses[b], p[None])[0] for b, p in f.via]).reshape(-1, 3)
+            for f in scene.fibres
+        ]
         x0 = None
         if last_nodes is not None and last_ends is not None:
             x0 = carry_nodes(last_nodes, last_ends, (origins, inserts))
@@ -391,13 +396,14 @@ def iter_steps(
                 obstacle_body=owner,
                 x0=x0,
                 warm=last_res,
+                via=via,
                 **options,
             )
             if not res.converged and x0 is not None:
                 # a warm step that failed is solved again from a cold start of the same pose
                 # before it is reported (a failed step is never the next step's start)
                 cold = solve_equilibrium(fibres, obstacles=(centers, radii),
-                                         obstacle_body=owner, **options)  # fmt: skip
+                                         obstacle_body=owner, via=via, **options)  # fmt: skip
                 if cold.converged:
                     res = cold
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:

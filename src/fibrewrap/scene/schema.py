@@ -98,6 +98,9 @@ class FibreSpec:
         Strain of the straight fibre at the first step (sets the rest length), or
     rest_length : float or None
         the rest length of the whole fibre, scene unit.
+    via : tuple of (int, (3,) float)
+        Via points (body index, point in that body's frame, scene unit) that a cold start
+        passes through in order: the side of each bone the fibre starts on.
     """
 
     name: str
@@ -110,6 +113,7 @@ class FibreSpec:
     material: Any
     reference_strain: float | None = None
     rest_length: float | None = None
+    via: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -380,6 +384,7 @@ def _read_fibre(table: dict, i: int, chk: _Checker, bodies: dict[str, int]) -> F
             "material",
             "reference_strain",
             "rest_length",
+            "via",
         },
         {"origin", "insertion", "spheres", "radius", "material"},
     )
@@ -405,8 +410,15 @@ def _read_fibre(table: dict, i: int, chk: _Checker, bodies: dict[str, int]) -> F
         )
         if reference_strain <= -1:
             chk.fail(f"{where}.reference_strain", "a number > -1", reference_strain)
+    via_tables = table.get("via", [])
+    if not isinstance(via_tables, list):
+        chk.fail(f"{where}.via", "a list of { body = NAME, point = [x, y, z] }", via_tables)
+    via = tuple(
+        _read_attachment(v, chk, f"{where}.via[{j}]", bodies) for j, v in enumerate(via_tables)
+    )
     return FibreSpec(
         name=name,
+        via=via,
         origin_body=ob,
         origin_point=op,
         insertion_body=ib,

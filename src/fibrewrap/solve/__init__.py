@@ -71,6 +71,31 @@ def _start(S: ChainSystem, x0):
     return X
 
 
+def _check_via(via, n_fibres: int):
+    """Checked via points: None, or a list of n_fibres (k_i, 3) float arrays (k_i may be 0)."""
+    if via is None:
+        return None
+    if isinstance(via, np.ndarray) or not isinstance(via, list | tuple) or len(via) != n_fibres:
+        raise InputError(f"via: expected a list of {n_fibres} entries (one per fibre, None "
+                         "for none), each of shape (k, 3)")  # fmt: skip
+    out = []
+    for i, v in enumerate(via):
+        if v is None:
+            out.append(np.zeros((0, 3)))
+            continue
+        try:
+            a = np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            raise InputError(f"via[{i}]: expected points of shape (k, 3), got {v!r}") from None
+        if a.size == 0:
+            a = np.zeros((0, 3))
+        if a.ndim != 2 or a.shape[1] != 3 or not np.all(np.isfinite(a)):
+            raise InputError(f"via[{i}]: expected finite points of shape (k, 3), got shape "
+                             f"{a.shape}")  # fmt: skip
+        out.append(a)
+    return out
+
+
 def _check_warm(S: ChainSystem, warm) -> None:
     """Refuse a previous solution ``warm`` of other fibres or obstacles."""
     if not isinstance(warm, EquilibriumResult):
@@ -163,6 +188,7 @@ def solve_equilibrium(
     method: str = "ipm",
     warm=None,
     presolve: bool = True,
+    via=None,
 ) -> EquilibriumResult:
     """Frictionless equilibrium of fibres with fixed ends over obstacle spheres.
 
@@ -209,6 +235,12 @@ def solve_equilibrium(
         linear problem finds the wrap without them. ``iterations`` and ``cycles`` count both
         solves; ``max_iterations`` applies to each.
 
+    via : list of (k_i, 3) float or None, optional
+        Per fibre (None or an empty array for none), via points that a cold start passes
+        through in order, world frame, length unit: the side of each obstacle the fibre
+        starts on, as OpenSim users give path points. The equilibrium is found from there;
+        the via points are not constraints. Ignored with ``x0`` or ``warm``.
+
     Returns
     -------
     EquilibriumResult
@@ -236,6 +268,7 @@ def solve_equilibrium(
     if int(max_iterations) < 1:
         raise InputError(f"max_iterations: expected an integer >= 1, got {max_iterations!r}")
     centers, radii, body = _obstacles(obstacles, obstacle_body)
+    via = _check_via(via, len(fibres))
     pre = None
     if presolve and method == "ipm" and x0 is None and warm is None:
         soft = [f.linearised() for f in fibres]
@@ -243,7 +276,7 @@ def solve_equilibrium(
             pre = solve_equilibrium(
                 soft, obstacles=(centers, radii), obstacle_body=body, tol=tol,
                 max_iterations=max_iterations, attachment_clearance=attachment_clearance,
-                presolve=False,
+                presolve=False, via=via,
             )  # fmt: skip
             # its last iterate is feasible and free of the huge forces even when it stopped early
             x0 = pre.nodes
@@ -278,7 +311,7 @@ def solve_equilibrium(
     shell = candidate_shell(S, warm=x0 is not None)
     if x0 is None:
         # cold: each fibre moved out of the obstacles as a whole (see fibrewrap.solve.start)
-        X = sweep_start(S, lift_to)
+        X = sweep_start(S, lift_to, via)
     X, cs, X_cs, gaps = S.lift(
         X, trigger=0.0, target=lift_to, margin=margin, shell=shell,
         found=None if carried is None else carried.cs,

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..errors import InputError
 from .result import EquilibriumResult, make_result
+from .second_order import second_order
 from .system import ChainSystem, ContactRows
 
 __all__ = ["solve_generic"]
@@ -181,11 +182,14 @@ def solve_generic(
         cs = cs.union(S.candidates(X, margin))
     else:
         ok, msg = False, f"penetrations remain after {_MAX_CYCLES} cycles; last: {msg}"
+    # the second-order test, reported (a comparison back end's own stopping test decides)
+    curvature = second_order(S, X, cs, lam)[0] if ok else float("nan")
     return make_result(
         S,
         X,
         cs,
         lam,
+        min_curvature=curvature,
         iterations=iterations,
         cycles=cycle,
         converged=ok,

@@ -41,6 +41,7 @@ import numpy as np
 
 from ..contact.pairs import ContactSet, ObstacleIndex
 from .linalg import BlockScatter
+from .second_order import FAR_WEIGHT
 from .system import ChainSystem, ContactRows
 
 __all__ = [
@@ -300,7 +301,10 @@ def interior_point(
             sigma = lam / gap
             m = rows.m
             B = S.newton_stack(sp, geo.normal[:m], geo.dist[:m], lam[:m], sigma[:m])
-            slot = rows.slot_blocks(geo, lam[m:], sigma[m:]) if rows.q else None
+            # segment rows far from contact (weights below 1e-10 of the nominal stiffness)
+            # are left out of the matrix: an inexact Newton matrix, exact residuals
+            slot = (rows.slot_blocks(geo, lam[m:], sigma[m:], FAR_WEIGHT * S.k_ref)
+                    if rows.q else None)  # fmt: skip
             # nodes whose springs are all slack get a stronger proximal term: the trace of a
             # spring block is F'/l0 + 2 F / L, summed over the node's two springs
             tr = sp[4] / S.seg_l0 + 2.0 * sp[3] / sp[1]

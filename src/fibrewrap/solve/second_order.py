@@ -27,6 +27,7 @@ __all__ = ["second_order", "PENALTY", "CURVATURE_TOL", "ACTIVE"]
 PENALTY = 1e7  # rho of K = H_L + rho J_A^T J_A, in units of H_L's largest diagonal entry
 CURVATURE_TOL = 1e-6  # a smallest eigenvalue below -this * that entry is negative curvature
 ACTIVE = 1e-6  # strongly active: lam_j > this * the force scale
+FAR_WEIGHT = 1e-10  # segment rows whose weights are below this times k_ref are left out
 
 
 def second_order(S: ChainSystem, X, cs, lam, rows: ContactRows | None = None,
@@ -79,7 +80,8 @@ def second_order(S: ChainSystem, X, cs, lam, rows: ContactRows | None = None,
     def assemble(rho):
         sigma = rho * active
         B = S.newton_stack(sp, geo.normal[:m], geo.dist[:m], lam[:m], sigma[:m])
-        slot = rows.slot_blocks(geo, lam[m:], sigma[m:]) if rows.q else None
+        # far candidates (weights below FAR_WEIGHT of the nominal stiffness) change nothing
+        slot = rows.slot_blocks(geo, lam[m:], sigma[m:], FAR_WEIGHT * S.k_ref) if rows.q else None
         return st.assemble(B, zero, slot)
 
     H = assemble(0.0)

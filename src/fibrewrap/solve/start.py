@@ -5,9 +5,10 @@ opposite sides of an obstacle leave the chain threaded through it, a state no co
 motion of the fibre reaches. Instead each fibre is moved out as a whole along a family of
 curves
 
-    x(t) = (1 - t) origin + t insertion + h phi(t) v,   t in [0, 1],
+    x(t) = p(t) + h phi(t) v,   t in [0, 1],
 
-with v a unit direction perpendicular to the chord, phi a profile that vanishes at the ends
+with p the straight line from origin to insertion (or the polyline through the user's via
+points), v a unit direction perpendicular to the chord, phi a profile that vanishes at the ends
 (a plateau with smooth ramps of width tau, or a half sine) and h the height. For each
 direction and profile the smallest height on a geometric scale is taken at which the whole
 chain (its capsules: every segment, so every node) clears every obstacle sphere by
@@ -28,7 +29,7 @@ from ..contact.capsules import point_segment_distance
 from ..contact.pairs import ObstacleIndex
 from .system import ChainSystem, _perpendicular
 
-__all__ = ["sweep_start", "N_DIRECTIONS", "PROFILES", "HEIGHT_RATIO"]
+__all__ = ["sweep_start", "path_nodes", "N_DIRECTIONS", "PROFILES", "HEIGHT_RATIO"]
 
 N_DIRECTIONS = 12  # directions around the chord, 30 degrees apart
 PROFILES = (0.1, 0.25, None)  # plateau ramp widths tau (fraction of the fibre); None: half sine
@@ -69,7 +70,24 @@ def _clears(S: ChainSystem, index: ObstacleIndex, f: int, P, target: float) -> b
     return not np.any(g < target)
 
 
-def sweep_start(S: ChainSystem, target: float) -> np.ndarray:
+def path_nodes(origin, insertion, via, n: int) -> np.ndarray:
+    """(n, 3) nodes evenly spaced by arc length on the polyline origin, via..., insertion.
+
+    Parameters
+    ----------
+    origin, insertion : (3,) float
+    via : (k, 3) float
+        Via points in order (k may be 0: the straight line).
+    n : int
+        Number of nodes, the ends included.
+    """
+    P = np.vstack((origin, np.asarray(via, dtype=float).reshape(-1, 3), insertion))
+    arc = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))))
+    t = np.linspace(0.0, arc[-1], n)
+    return np.stack([np.interp(t, arc, P[:, c]) for c in range(3)], axis=1)
+
+
+def sweep_start(S: ChainSystem, target: float, via=None) -> np.ndarray:
     """(N, 3) start nodes: each fibre's straight line, or the shortest swept curve that clears.
 
     Heights go up to twice the chord plus the extent of the obstacles within a chord of its
@@ -81,8 +99,17 @@ def sweep_start(S: ChainSystem, target: float) -> np.ndarray:
     target : float
         The clearance every capsule of the start keeps from the obstacles, length unit
         (e.g. a tenth of the smallest fibre radius).
+    via : list of (k_i, 3) float or None, optional
+        Per fibre, via points the start passes through in order (the user's choice of side,
+        as OpenSim path points): the fibre starts on that polyline, swept out as a whole
+        only where it still cuts an obstacle.
     """
     X = S.straight()
+    for f, points in enumerate(via or ()):
+        if points is not None and len(points):
+            fib = S.fibres[f]
+            X[S.offsets[f] : S.offsets[f + 1]] = path_nodes(fib.origin, fib.insertion, points,
+                                                            fib.n_spheres)  # fmt: skip
     if len(S.centers) == 0:
         return X
     C, R = S.centers, S.obst_radii

@@ -868,15 +868,25 @@ class ContactRows:
                   vals.ravel())  # fmt: skip
         return D
 
-    def slot_blocks(self, geo: RowGeometry, lam, sigma) -> np.ndarray:
+    def slot_blocks(self, geo: RowGeometry, lam, sigma, floor: float = 0.0) -> np.ndarray:
         """(q, 9, 9) Newton blocks of the segment rows: sigma J_r^T J_r - lam H_r.
 
-        ``lam``, ``sigma`` (q,) are the segment rows' multipliers and barrier weights.
+        ``lam``, ``sigma`` (q,) are the segment rows' multipliers and barrier weights. Rows
+        whose weights sigma and lam / d are both at most ``floor`` (N / length unit) are left
+        zero: far candidates, whose blocks would not change the matrix beyond round-off
+        (``floor`` a tiny fraction of the diagonal's smallest term, e.g. the proximal term).
         """
-        m = self.m
+        m, q = self.m, self.q
         n = geo.normal[m:]
-        H = segment_hessians(geo.s, n, geo.dist[m:], geo.u)
-        g = (geo.w[:, :, None] * n[:, None, :]).reshape(-1, 9)  # the gradient of each row
-        H *= -lam[:, None, None]
-        H += sigma[:, None, None] * g[:, :, None] * g[:, None, :]
-        return H
+        d = geo.dist[m:]
+        keep = np.flatnonzero((sigma > floor) | (lam > floor * d))
+        out = np.zeros((q, 9, 9))
+        if len(keep) == 0:
+            return out
+        n, w = n[keep], geo.w[keep]
+        H = segment_hessians(geo.s[keep], n, d[keep], geo.u[keep])
+        g = (w[:, :, None] * n[:, None, :]).reshape(-1, 9)  # the gradient of each row
+        H *= -lam[keep][:, None, None]
+        H += sigma[keep][:, None, None] * g[:, :, None] * g[:, None, :]
+        out[keep] = H
+        return out
