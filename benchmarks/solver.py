@@ -71,6 +71,12 @@ def _solve(fibres, obstacles, method, x0=None, max_iterations=200, warm=None):
     return res, (time.perf_counter() - t) * 1e3, (time.process_time() - c) * 1e3
 
 
+def _nanmin(values) -> float:
+    """The smallest finite value, NaN when there is none (a back end that stopped early)."""
+    v = np.asarray(values, float)
+    return float(v[np.isfinite(v)].min()) if np.isfinite(v).any() else float("nan")
+
+
 def _row(case, method, times, cpus, results, note=""):
     last = results[-1]
     return {
@@ -85,7 +91,7 @@ def _row(case, method, times, cpus, results, note=""):
         "kkt_residual": float(max(r.kkt_residual for r in results)),
         "converged": all(r.converged for r in results),
         "pierced": int(max(r.pierced for r in results)),
-        "min_curvature": float(np.nanmin([r.min_curvature for r in results])),
+        "min_curvature": _nanmin([r.min_curvature for r in results]),
         "note": note,
     }
 

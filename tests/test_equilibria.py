@@ -129,3 +129,45 @@ def test_fibrewrap_run_of_the_sphere_sweep_converges_on_every_step(tmp_path):
     fibres = read_table(tmp_path / "out" / "fibres.csv")
     jumps = np.abs(np.diff(fibres["length"]))
     assert jumps.max() <= 3 * np.median(jumps) + 1e-9
+
+
+def test_via_points_choose_the_side_of_the_obstacle():
+    # over the top of the dome through a via point: the wrap found from a taut string over
+    # it, not the shorter way under the rim that the plain cold start takes
+    fibres, obstacles = dome_sheet()
+    over = solve_equilibrium(fibres, obstacles=obstacles, via=[[(0.0, 0.0, 24.0)]])
+    _certified(over)
+    t = np.linspace(0.0, 1.0, 40)
+    taut = fibres[0].straight_nodes() + np.c_[0 * t, 0 * t, 16 * np.sin(np.pi * t)]
+    ref = solve_equilibrium(fibres, obstacles=obstacles, x0=[taut])
+    assert over.energy == pytest.approx(ref.energy, rel=1e-6)
+    assert over.nodes[0][:, 2].max() > 20.0
+    plain = solve_equilibrium(fibres, obstacles=obstacles)
+    assert plain.energy < over.energy
+
+
+@pytest.mark.parametrize(
+    "via", [[[(0.0, 0.0)]], [(0.0, 0.0, 1.0)], [[(np.nan, 0.0, 1.0)]], [None, None], "x"]
+)
+def test_via_points_are_checked(via):
+    fibres, obstacles = dome_sheet()
+    with pytest.raises(InputError, match="via"):
+        solve_equilibrium(fibres, obstacles=obstacles, via=via)
+
+
+def test_a_scene_reads_via_points_in_body_frames(tmp_path):
+    from fibrewrap.scene import load_scene
+
+    scene = SWEEP_SCENE.replace(
+        'insertion = { body = "frame", point = [30.0, 0.0, 0.0] }',
+        'insertion = { body = "frame", point = [30.0, 0.0, 0.0] }\n'
+        'via = [{ body = "ball", point = [0.0, 0.0, -12.0] }]',
+    ).replace('[motion]\nfile = "motion.csv"\n', "")
+    (tmp_path / "scene.toml").write_text(scene)
+    spec = load_scene(tmp_path / "scene.toml").fibres[0]
+    assert len(spec.via) == 1 and spec.via[0][0] == 0
+    np.testing.assert_array_equal(spec.via[0][1], [0.0, 0.0, -12.0])
+    bad = scene.replace('body = "ball", point', 'body = "nope", point')
+    (tmp_path / "bad.toml").write_text(bad)
+    with pytest.raises(InputError, match=r"fibre\[0\]\.via\[0\]\.body"):
+        load_scene(tmp_path / "bad.toml")
