@@ -44,30 +44,27 @@ def _profile(t, tau):
     return x * x * (3.0 - 2.0 * x)
 
 
-def _clears(S: ChainSystem, index: ObstacleIndex, f: int, P, target: float) -> bool:
-    """True when every capsule of the chain P (n, 3) of fibre ``f`` clears the obstacles.
+def _clearing(S: ChainSystem, index: ObstacleIndex, f: int, P, target: float) -> np.ndarray:
+    """(c,) bool: which of the chains P (c, n, 3) of fibre ``f`` clear every obstacle.
 
-    Segment-sphere distances (covering the nodes) of at least R + r + ``target``, the
-    attachment exemptions applied (a segment with an end node exempt from a body is).
-    ``index`` searches the obstacles by radius class.
+    A chain clears when all its segment-sphere distances (which cover the nodes) are at
+    least R + r + ``target``, the attachment exemptions applied (a segment with an end node
+    exempt from a body is). All chains are searched at once, through ``index``'s radius
+    classes.
     """
     lo, hi = S.offsets[f], S.offsets[f + 1]
-    nodes = np.arange(lo, hi)
+    c, n = P.shape[:2]
     r = S.radii[lo:hi]
-    r_seg = np.minimum(r[:-1], r[1:])
-    A, B = P[:-1], P[1:]
-    mid = 0.5 * (A + B)
+    r_seg = np.tile(np.minimum(r[:-1], r[1:]), c)
+    node = np.tile(np.arange(lo, hi - 1), c)  # each segment's first node
+    A, B = P[:, :-1].reshape(-1, 3), P[:, 1:].reshape(-1, 3)
     half = 0.5 * float(np.sqrt(np.einsum("ij,ij->i", B - A, B - A)).max())
-    j, k = index.near_tree(cKDTree(mid), half + float(r.max()) + target)
-    if len(j) == 0:
-        return True
-    keep = np.ones(len(j), bool)
-    for node in (nodes[j], nodes[j] + 1):
-        for end in (0, 1):
-            keep &= ~(S.exempt_end[node, end] & (S.body[k] == S.end_body[node, end]))
+    j, k = index.near_tree(cKDTree(0.5 * (A + B)), half + float(r.max()) + target)
+    keep = ~(S._exempt_from(node[j], k) | S._exempt_from(node[j] + 1, k))
     j, k = j[keep], k[keep]
     g = point_segment_distance(S.centers[k], A[j], B[j]) - S.obst_radii[k] - r_seg[j]
-    return not np.any(g < target)
+    hit = np.bincount(j[g < target] // (n - 1), minlength=c)
+    return hit == 0
 
 
 def path_nodes(origin, insertion, via, n: int) -> np.ndarray:
@@ -117,7 +114,7 @@ def sweep_start(S: ChainSystem, target: float, via=None) -> np.ndarray:
     for f, fib in enumerate(S.fibres):
         lo, hi = S.offsets[f], S.offsets[f + 1]
         P0 = X[lo:hi].copy()
-        if _clears(S, index, f, P0, target):
+        if _clearing(S, index, f, P0[None], target)[0]:
             continue
         chord = fib.insertion - fib.origin
         length = float(np.linalg.norm(chord))
@@ -126,56 +123,33 @@ def sweep_start(S: ChainSystem, target: float, via=None) -> np.ndarray:
         near = np.linalg.norm(C - 0.5 * (fib.origin + fib.insertion), axis=1) < length + R
         extent = float(np.max(C[near].max(axis=0) - C[near].min(axis=0)) + 2 * R[near].max()
                        ) if near.any() else 0.0  # fmt: skip
-        h_max = 2.0 * (length + extent)
+        h0 = 0.25 * float(S.radii[lo:hi].min())
+        heights = h0 * HEIGHT_RATIO ** np.arange(
+            int(np.log(2.0 * (length + extent) / h0) / np.log(HEIGHT_RATIO)) + 1
+        )
+        ang = 2 * np.pi * np.arange(N_DIRECTIONS) / N_DIRECTIONS
+        v = np.cos(ang)[:, None] * e1 + np.sin(ang)[:, None] * e2  # (D, 3)
         t = np.linspace(0.0, 1.0, hi - lo)
+        # every (profile, direction) pair, raised height by height together: the first
+        # height at which a pair clears is its candidate; a pair stops once its curve is
+        # longer than the best candidate so far
+        shape = np.repeat(np.stack([_profile(t, tau) for tau in PROFILES]), N_DIRECTIONS, axis=0)
+        dirs = np.tile(v, (len(PROFILES), 1))
+        live = np.arange(len(shape))
         best, best_len = None, np.inf
-        for tau in PROFILES:
-            phi = _profile(t, tau)[:, None]
-            for ang in 2 * np.pi * np.arange(N_DIRECTIONS) / N_DIRECTIONS:
-                v = np.cos(ang) * e1 + np.sin(ang) * e2
-                h = 0.25 * float(S.radii[lo:hi].min())
-                while h <= h_max:
-                    P = P0 + h * phi * v
-                    d = np.diff(P, axis=0)
-                    curve = float(np.sqrt(np.einsum("ij,ij->i", d, d)).sum())
-                    if curve >= best_len:
-                        break  # higher only gets longer
-                    if _clears(S, index, f, P, target):
-                        best, best_len = P, curve
-                        break
-                    h *= HEIGHT_RATIO
+        for h in heights:
+            P = P0[None] + h * shape[live][:, :, None] * dirs[live][:, None, :]
+            d = np.diff(P, axis=1)
+            curve = np.sqrt(np.einsum("cij,cij->ci", d, d)).sum(axis=1)
+            short = curve < best_len
+            live, P, curve = live[short], P[short], curve[short]
+            if len(live) == 0:
+                break
+            ok = _clearing(S, index, f, P, target)
+            if ok.any():
+                pick = np.flatnonzero(ok)[np.argmin(curve[ok])]
+                best, best_len = P[pick], float(curve[pick])
+                live = live[~ok]
         if best is not None:
             X[lo:hi] = best
-    return X
-    tree = cKDTree(S.centers)
-    r_obst = float(S.obst_radii.max())
-    span = float(np.max(S.centers.max(axis=0) - S.centers.min(axis=0))) + 2 * r_obst
-    for f, fib in enumerate(S.fibres):
-        lo, hi = S.offsets[f], S.offsets[f + 1]
-        P0 = X[lo:hi].copy()
-        if not _clears(S, tree, r_obst, f, P0, target):
-            chord = fib.insertion - fib.origin
-            length = float(np.linalg.norm(chord))
-            e1 = _perpendicular(chord / length)
-            e2 = np.cross(chord / length, e1)
-            t = np.linspace(0.0, 1.0, hi - lo)
-            h_max = 2.0 * (span + length)
-            best, best_len = None, np.inf
-            for tau in PROFILES:
-                phi = _profile(t, tau)[:, None]
-                for ang in 2 * np.pi * np.arange(N_DIRECTIONS) / N_DIRECTIONS:
-                    v = np.cos(ang) * e1 + np.sin(ang) * e2
-                    h = 0.25 * float(S.radii[lo:hi].min())
-                    while h <= h_max:
-                        P = P0 + h * phi * v
-                        d = np.diff(P, axis=0)
-                        curve = float(np.sqrt(np.einsum("ij,ij->i", d, d)).sum())
-                        if curve >= best_len:
-                            break  # higher only gets longer
-                        if _clears(S, tree, r_obst, f, P, target):
-                            best, best_len = P, curve
-                            break
-                        h *= HEIGHT_RATIO
-            if best is not None:
-                X[lo:hi] = best
     return X
