@@ -146,7 +146,8 @@ def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, st
     ``energy`` (``S.energy(X)``) and ``kkt`` (max |grad E - J^T lam| over the free
     coordinates, N) are computed here unless the caller already has them.
     ``min_curvature``: the second-order test's smallest eigenvalue (N / length unit).
-    ``tol``: with ``converged``, the certificate is checked here too: a result is
+    The number of pierced segments comes from ``cs`` when it is ``complete``, else from
+    :func:`pierced_segments`. ``tol``: with ``converged``, the certificate is checked here too: a result is
     converged only when no segment is pierced and nothing penetrates (to tol times the
     mean radius, at least 1e-8 of it: what IPOPT leaves).
     """
@@ -164,8 +165,16 @@ def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, st
     if kkt is None:
         R = (S.energy_gradient(X, sp) - Fc)[S.free]
         kkt = float(np.abs(R).max()) if R.size else 0.0
-    # certificate 3: continuity, from a fresh search (see pierced_segments)
-    n_pierced = pierced_segments(S, X)
+    # certificate 3: continuity: segments whose axis enters a sphere, from the listed rows
+    # when they are complete (as for the penetration), else from a fresh search
+    if complete:
+        m = len(cs)
+        seg = cs.seg
+        snb = seg.n_body
+        rho = np.concatenate((S.obst_radii[seg.k[:snb]], S.radii[seg.p[snb:]]))
+        n_pierced = int(len(np.unique(seg.a[geo.dist[m:] < rho])))
+    else:
+        n_pierced = pierced_segments(S, X)
     r_link = S.radii[S.seg_a] + S.radii[S.seg_b]
     link = float(np.max(L / r_link)) if len(L) else 0.0
     if converged and tol is not None:
