@@ -430,8 +430,11 @@ class ChainSystem:
     def _exempt_from(self, nodes, k) -> np.ndarray:
         """(q,) bool: node ``nodes[i]`` is exempt from the body of obstacle ``k[i]``."""
         out = np.zeros(len(nodes), bool)
+        # only the few nodes near an attachment can be exempt
+        near = np.flatnonzero(self.exempt_any[nodes])
+        n, kn = nodes[near], k[near]
         for end in (0, 1):
-            out |= self.exempt_end[nodes, end] & (self.body[k] == self.end_body[nodes, end])
+            out[near] |= self.exempt_end[n, end] & (self.body[kn] == self.end_body[n, end])
         return out
 
     def _shared_attachment(self, pa, pb) -> np.ndarray:
