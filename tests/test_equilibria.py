@@ -32,6 +32,13 @@ def test_bed_of_spheres_from_a_straight_start():
     _certified(res)
     assert set(np.unique(res.contacts.kind)) == {0, 1}  # fibre-fibre and fibre-body
     assert max(float(t.max()) for t in res.tensions) < 100.0
+    # no worse than the taut strings lifted over the bed and tightened
+    t = np.linspace(0.0, 1.0, 40)
+    lift = 3.0 * np.minimum(1.0, np.minimum(t, 1.0 - t) / 0.1)
+    over = [f.straight_nodes() + np.c_[0 * t, 0 * t, lift] for f in fibres]
+    ref = solve_equilibrium(fibres, obstacles=obstacles, obstacle_body=_bodies(obstacles), x0=over)
+    _certified(ref)
+    assert res.energy <= ref.energy * (1 + 1e-9)
 
 
 @pytest.mark.parametrize("kw", [{}, {"B": 1000.0}, {"radius": 100.0, "fibre_radius": 30.0}])
