@@ -147,9 +147,9 @@ def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, st
     coordinates, N) are computed here unless the caller already has them.
     ``min_curvature``: the second-order test's smallest eigenvalue (N / length unit).
     The number of pierced segments comes from ``cs`` when it is ``complete``, else from
-    :func:`pierced_segments`. ``tol``: with ``converged``, the certificate is checked here too: a result is
-    converged only when no segment is pierced and nothing penetrates (to tol times the
-    mean radius, at least 1e-8 of it: what IPOPT leaves).
+    :func:`pierced_segments`. ``tol``: with ``converged``, the certificate is checked here
+    too: a result is converged only when no segment is pierced and nothing penetrates (to
+    tol times the mean radius, at least 1e-8 of it: what IPOPT leaves).
     """
     sp = S.springs(X) if springs is None else springs
     d, L, e, F, _ = sp
