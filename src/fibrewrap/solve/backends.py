@@ -65,9 +65,7 @@ class _Formulation:
         return self.rows.gaps(self.nodes(x), normals=False)
 
     def _jacobian_matrix(self, x):
-        geo = self.rows.gaps(self.nodes(x))[1]
-        self.rows._set(geo)
-        return self.rows.J
+        return self.rows.jacobian(self.rows.gaps(self.nodes(x))[1])
 
     def jacobian(self, x) -> np.ndarray:
         # the CSR values, in the order of the pattern's COO (row, col) pairs

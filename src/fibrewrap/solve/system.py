@@ -396,7 +396,7 @@ class ChainSystem:
         j, k = self.index.near_tree(mtree, reach + half)
         if len(j):
             # exempt where either end node is exempt from that body (near an attachment)
-            keep = ~(self._exempt_from(sa[j], k) | self._exempt_from(sa[j] + 1, k))
+            keep = ~(self.exempt_from(sa[j], k) | self.exempt_from(sa[j] + 1, k))
             j, k = j[keep], k[keep]
         a = sa[j]
         g_body = (
@@ -427,7 +427,7 @@ class ChainSystem:
             np.minimum.at(clearance, node, g_node[~ln])
         return SegmentSet.build(a[lb], k[lb], an[ln], p[ln], self.n_nodes, len(self.centers))
 
-    def _exempt_from(self, nodes, k) -> np.ndarray:
+    def exempt_from(self, nodes, k) -> np.ndarray:
         """(q,) bool: node ``nodes[i]`` is exempt from the body of obstacle ``k[i]``."""
         out = np.zeros(len(nodes), bool)
         # only the few nodes near an attachment can be exempt
@@ -850,6 +850,12 @@ class ContactRows:
         else:
             geo = RowGeometry(normal, dist, np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
         return gap, geo
+
+    def jacobian(self, geo: RowGeometry):
+        """J (n_rows, 3 n_free), CSR, with the values of ``geo`` (shared storage: valid until
+        the rows are next used with another geometry)."""
+        self._set(geo)
+        return self.J
 
     def jt(self, geo: RowGeometry, w) -> np.ndarray:
         """J^T w in the free coordinates (3 n_free,)."""
