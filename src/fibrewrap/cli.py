@@ -22,7 +22,7 @@ def _print_steps(summary: dict) -> None:
     steps = read_table(summary["files"]["steps.csv"])
     print(
         f"{'step':>4} {'ms':>8} {'cycles':>6} {'iter':>5} {'conv':>4} {'energy':>11} "
-        f"{'penetration':>11} {'kkt':>9} {'ff':>3} {'fb':>3}"
+        f"{'penetration':>11} {'kkt':>9} {'pierced':>7} {'curvature':>9} {'ff':>3} {'fb':>3}"
     )
     for i in range(len(steps["step"])):
         print(
@@ -30,6 +30,7 @@ def _print_steps(summary: dict) -> None:
             f"{int(steps['cycles'][i]):6d} {int(steps['iterations'][i]):5d} "
             f"{'yes' if steps['converged'][i] else 'NO':>4} {steps['energy'][i]:11.5g} "
             f"{steps['max_penetration'][i]:11.3g} {steps['kkt_residual'][i]:9.2g} "
+            f"{int(steps['pierced'][i]):7d} {steps['min_curvature'][i]:9.2g} "
             f"{int(steps['contacts_fibre_fibre'][i]):3d} {int(steps['contacts_fibre_body'][i]):3d}"
         )
     t = summary["totals"]
@@ -37,7 +38,8 @@ def _print_steps(summary: dict) -> None:
         f"{t['steps_converged']} of {t['steps']} steps converged; solve time "
         f"{t['solve_time_s']:.3f} s (median {t['median_step_ms']:.2f} ms a step, "
         f"{summary['machine']['cores']} cores); max penetration {t['max_penetration']:.2g}, "
-        f"max KKT residual {t['max_kkt_residual']:.2g}"
+        f"max KKT residual {t['max_kkt_residual']:.2g}; pierced segments {t['max_pierced']}, "
+        f"smallest curvature {t['min_curvature']:.2g}"
     )
     print(
         f"results in {Path(summary['files']['result']).parent}; open report.html or vtk/steps.pvd"

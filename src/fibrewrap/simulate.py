@@ -649,6 +649,10 @@ def run_scene(
             "median_step_ms": float(1e3 * np.median(steps["time_s"])),
             "max_penetration": float(np.nanmax(steps["max_penetration"])),
             "max_kkt_residual": float(np.nanmax(steps["kkt_residual"])),
+            "max_pierced": int(np.nanmax(steps["pierced"])),
+            "min_curvature": float(np.nanmin(steps["min_curvature"]))
+            if np.isfinite(steps["min_curvature"]).any()
+            else float("nan"),
             "steps_with_fibre_fibre_contact": int(np.sum(steps["contacts_fibre_fibre"] > 0)),
             "steps_with_fibre_body_contact": int(np.sum(steps["contacts_fibre_body"] > 0)),
         },
@@ -666,6 +670,8 @@ def run_scene(
             "solve time": f"{t['solve_time_s']:.3f} s (median {t['median_step_ms']:.2f} ms a step)",
             "max penetration": f"{t['max_penetration']:.3g} {scene.units}",
             "max KKT residual": f"{t['max_kkt_residual']:.3g} N",
+            "pierced segments (most in a step)": f"{t['max_pierced']}",
+            "smallest curvature (>= 0: minima)": f"{t['min_curvature']:.3g} N/{scene.units}",
             "machine": f"{os.cpu_count()} cores",
         },
         figure,
