@@ -178,3 +178,17 @@ def test_a_scene_reads_via_points_in_body_frames(tmp_path):
     (tmp_path / "bad.toml").write_text(bad)
     with pytest.raises(InputError, match=r"fibre\[0\]\.via\[0\]\.body"):
         load_scene(tmp_path / "bad.toml")
+
+
+def test_a_sphere_arriving_from_outside_the_index_box_is_found_on_warm_steps():
+    # the obstacle index of the first step leaves the far sphere out (beyond its box); the
+    # sphere then moves in, a little each step: the index must not keep serving without it
+    fib = Fibre(origin=(-30.0, 0.0, 0.0), insertion=(30.0, 0.0, 0.0), n_spheres=40, radius=0.5,
+                material=Funk(A=5.0, B=40.0), reference_strain=0.0)  # fmt: skip
+    prev = None
+    for z in np.arange(-12.0, 0.01, 0.4):
+        res = solve_equilibrium([fib], obstacles=(np.array([[0.0, 0.0, z]]), np.array([5.0])),
+                                warm=prev)  # fmt: skip
+        _certified(res)
+        prev = res
+    assert res.nodes[0][:, 2].max() > 5.4  # wrapped over the sphere, not left through it

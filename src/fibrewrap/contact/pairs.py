@@ -228,6 +228,10 @@ class ObstacleIndex:
         self.index = np.flatnonzero(near)
         self.built = centers[self.index]  # the centres the trees hold
         self.current = self.built  # the indexed centres at the last update
+        # the spheres left out, as built: one that moves in must invalidate the index
+        self._out = np.flatnonzero(~near)
+        self._out_built = centers[self._out]
+        self._out_radii = radii[self._out].copy()
         self.radii = radii[self.index].copy()
         self.max_radius = float(radii[self.index].max()) if len(self.index) else 0.0
         # radius classes: class j holds radii in (r_max / 1.5^(j+1), r_max / 1.5^j]; a class of
@@ -250,10 +254,18 @@ class ObstacleIndex:
 
         ``centers``, ``radii`` (M, 3), (M,) are the current obstacle spheres, in the order of
         the build. The index stays valid while no sphere changed its radius and none moved
-        more than ``drift_limit``.
+        more than ``drift_limit``: neither an indexed one nor one the box filter left out (a
+        sphere moving in from outside the box would otherwise never be found).
         """
         if len(centers) != self.n_obstacles or not np.array_equal(radii[self.index], self.radii):
             return False
+        # the spheres left out at the build must still be out: none may have moved more
+        # than the drift limit either (the filter's margin), nor grown
+        if len(self._out):
+            d = centers.take(self._out, axis=0) - self._out_built
+            if (float(np.einsum("ij,ij->i", d, d).max()) > self.drift_limit**2
+                    or not np.array_equal(radii[self._out], self._out_radii)):  # fmt: skip
+                return False
         self.current = centers.take(self.index, axis=0)
         d = self.current - self.built
         self.drift = float(np.sqrt(np.einsum("ij,ij->i", d, d).max())) if len(d) else 0.0
