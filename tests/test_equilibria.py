@@ -8,7 +8,7 @@ the physics from the output: no pierced segment, no penetration, a local minimum
 import numpy as np
 import pytest
 
-from fibrewrap import Fibre, Funk, InputError, solve_equilibrium
+from fibrewrap import Fibre, Funk, InputError, certify, solve_equilibrium
 from fibrewrap.solve.examples import bed_of_spheres, dome_sheet, octree_ball, sphere_sweep
 from fibrewrap.solve.result import pierced_segments
 from fibrewrap.solve.system import ChainSystem
@@ -71,6 +71,21 @@ def test_a_sphere_sweeping_through_the_fibre_never_sticks_on_a_saddle():
         prev = res
     jumps = np.abs(np.diff(lengths))
     assert jumps.max() <= 3 * np.median(jumps) + 1e-9
+
+
+def test_certify_flags_a_chain_threaded_through_a_bed_and_passes_the_solution():
+    # the state of the old node-only model: each node outside every sphere, neighbours on
+    # opposite sides of the bed, the chain threaded through it between them
+    fibres, obstacles = bed_of_spheres()
+    body = _bodies(obstacles)
+    res = solve_equilibrium(fibres, obstacles=obstacles, obstacle_body=body)
+    cert = certify(fibres, res.nodes, obstacles, body)
+    assert cert.feasible and cert.max_link_ratio == pytest.approx(res.max_link_ratio)
+    threaded = [x.copy() for x in res.nodes]
+    x = threaded[1]
+    x[10:30:2, 2] -= 6.0  # every other node of a stretch pushed under the bed
+    cert = certify(fibres, threaded, obstacles, body)
+    assert not cert.feasible and cert.pierced > 0
 
 
 def test_the_certificate_flags_a_pierced_chain():

@@ -12,6 +12,7 @@ from .mesh import apply_transform, contains, kabsch, load_mesh, rigid_transform,
 from .scene import Scene, build_bodies, load_bodies, load_scene
 from .simulate import SimulationResult, StepResult, run_scene, simulate
 from .solve import EquilibriumResult, solve_equilibrium
+from .solve.certificate import Certificate, certify
 from .spheretree import (
     SphereTree,
     TreeQuality,
@@ -32,6 +33,8 @@ __all__ = [
     "Polynomial",
     "solve_equilibrium",
     "EquilibriumResult",
+    "Certificate",
+    "certify",
     "Contacts",
     "load_mesh",
     "rigid_transform",

@@ -1,0 +1,95 @@
+"""An independent check of any fibre configuration: penetration, pierced segments, link ratio.
+
+The same measures as an :class:`~fibrewrap.solve.result.EquilibriumResult`'s certificate,
+for nodes that come from anywhere (another solver, a hand-made start, a file): a fresh
+search over all obstacles and fibre pairs, with the solver's attachment exemptions.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputError
+from ..fibre.chain import Fibre
+from .result import pierced_segments
+from .system import ChainSystem
+
+__all__ = ["Certificate", "certify"]
+
+
+@dataclass(frozen=True)
+class Certificate:
+    """Feasibility of a configuration of fibres among obstacle spheres.
+
+    Attributes
+    ----------
+    max_penetration : float
+        The largest violation (>= 0, length unit) of any node or segment constraint.
+    pierced : int
+        Segments whose axis enters an obstacle sphere or a sphere of another fibre.
+    max_link_ratio : float
+        The largest |x_{i+1} - x_i| / (r_i + r_{i+1}).
+    """
+
+    max_penetration: float
+    pierced: int
+    max_link_ratio: float
+
+    @property
+    def feasible(self) -> bool:
+        """Nothing penetrates and nothing passes through a fibre."""
+        return self.max_penetration == 0.0 and self.pierced == 0
+
+
+def certify(fibres, nodes, obstacles=None, obstacle_body=None,
+            attachment_clearance=None) -> Certificate:  # fmt: skip
+    """Check the nodes of fibres against obstacle spheres and each other.
+
+    Parameters
+    ----------
+    fibres : list of Fibre
+    nodes : list of (n_i, 3) float
+        The nodes of each fibre (its ends are taken as given), length unit.
+    obstacles, obstacle_body, attachment_clearance
+        As for :func:`fibrewrap.solve_equilibrium`.
+
+    Returns
+    -------
+    Certificate
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fibrewrap import Fibre, Funk, certify
+    >>> fib = Fibre(origin=(-3, 0, 0), insertion=(3, 0, 0), n_spheres=4, radius=0.2,
+    ...             material=Funk())
+    >>> certify([fib], [fib.straight_nodes()], (np.zeros((1, 3)), np.array([0.5]))).pierced
+    1
+    """
+    from . import _obstacles  # noqa: PLC0415 - the package's one obstacle check
+
+    if isinstance(fibres, Fibre):
+        fibres = [fibres]
+    fibres = list(fibres)
+    if not fibres or not all(isinstance(f, Fibre) for f in fibres):
+        raise InputError("fibres: expected a non-empty list of Fibre")
+    if len(nodes) != len(fibres):
+        raise InputError(f"nodes: expected {len(fibres)} arrays (one per fibre), got {len(nodes)}")
+    for i, (x, f) in enumerate(zip(nodes, fibres, strict=True)):
+        x = np.asarray(x, dtype=float)
+        if x.shape != (f.n_spheres, 3) or not np.all(np.isfinite(x)):
+            raise InputError(f"nodes[{i}]: expected finite nodes of shape ({f.n_spheres}, 3)")
+    centers, radii, body = _obstacles(obstacles, obstacle_body)
+    S = ChainSystem(fibres, centers, radii, body, attachment_clearance)
+    X = np.concatenate([np.asarray(x, dtype=float) for x in nodes])
+    S.build_index(X, pad=4.0 * float(S.radii.max()), reach=float(S.radii.max()))
+    g = S.all_gaps(X, S.candidates(X, 0.0))
+    _, L, _ = S.spring_geometry(X)
+    link = float(np.max(L / (S.radii[S.seg_a] + S.radii[S.seg_b])))
+    return Certificate(
+        max_penetration=float(max(0.0, -g.min())) if g.size else 0.0,
+        pierced=pierced_segments(S, X),
+        max_link_ratio=link,
+    )
