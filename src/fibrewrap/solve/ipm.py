@@ -21,11 +21,16 @@ that is not positive definite is corrected by delta I, and the multipliers are k
 factor of the central path, as in Waechter & Biegler (2006), Math. Program. 106, 25-57,
 sec. 3.1, eq. 16.
 
-Specific to fibres: the unknowns are ordered by reverse Cuthill-McKee on the springs and fibre
-pairs so the matrix is banded (banded Cholesky); each node moves at most 0.45 of its clearance
-(the smallest gap of its pairs outside the candidate set) from where the set was found, so no
-fibre can pass through an obstacle between iterates; candidate contacts are refreshed inside
-the loop when a fresh set would allow a much longer step (a refresh is a "cycle"), and a warm
+Specific to fibres: the rows are node rows (sphere-sphere) and segment rows (a segment's
+distance to an obstacle centre or to another fibre's node, :mod:`fibrewrap.contact.capsules`);
+segment rows are not convex, so each trial point of the line search is corrected back to the
+gaps the Newton step planned (:func:`_correct_segments`) before it is judged. The unknowns
+are ordered by reverse Cuthill-McKee on the springs and fibre couplings so the matrix is
+banded (banded Cholesky); each node moves at most 0.45 of its clearance (the smallest gap of
+its pairs outside the candidate set; below one half, since both sides of a pair may move)
+from where the set was found, so no fibre can pass through an obstacle between iterates;
+candidate contacts are refreshed inside the loop when a fresh set, or a wider search shell
+(for a long slide), would allow a much longer step (a refresh is a "cycle"), and a warm
 step of the same fibres starts from the previous step's set (:func:`carry_candidates`); rho is a
 proximal-point term (Rockafellar 1976) centred at the current iterate, larger on nodes whose
 springs are all slack, so a slack tension-only fibre stays near its start shape. rho only
@@ -52,7 +57,6 @@ __all__ = [
     "candidate_margin",
     "candidate_shell",
 ]
-
 
 _TAU_MIN = 0.99  # fraction to the boundary
 _KAPPA_SIGMA = 1e10  # multipliers stay within [mu/(k g), k mu/g]
@@ -413,8 +417,9 @@ def interior_point(
             break
         tau = max(_TAU_MIN, 1.0 - mu / c_scale)
 
-        # fraction to the boundary for lam, and for the gaps: g is convex (a distance), so
-        # g(x + alpha dx) >= g + alpha J dx >= (1 - tau) g holds for the linearised step length
+        # fraction to the boundary for lam, and for the gaps: a node row is convex (a
+        # distance), so g(x + alpha dx) >= g + alpha J dx >= (1 - tau) g holds for the
+        # linearised step length; a segment row is not, and the line search corrects it
         Jdx = rows.jdx(geo, dx)
         dlam = target / gap - lam - sigma * Jdx
         alpha_lam = _max_step(lam, dlam, tau)
