@@ -545,7 +545,8 @@ class ChainSystem:
         straddle the obstacle. Once no node row is violated, the segment rows are opened
         (see :meth:`push_segment_rows`). Raises InputError when nodes still penetrate after
         ``max_rounds`` rounds (a cold start comes here after the whole-fibre sweep of
-        :mod:`fibrewrap.solve.start`, a warm one with the carried nodes). Returns the lifted nodes (N, 3), the candidates with gap < reach =
+        :mod:`fibrewrap.solve.start`, a warm one with the carried nodes).
+        Returns the lifted nodes (N, 3), the candidates with gap < reach =
         max(``trigger``, ``target``, ``margin``) (searched out to ``shell``, see
         :meth:`candidates`) at the nodes of the last search (N, 3), the third return value;
         each lifted node is less than 0.45 of its clearance away from those. ``found`` and
