@@ -207,3 +207,22 @@ def test_a_sphere_arriving_from_outside_the_index_box_is_found_on_warm_steps():
         _certified(res)
         prev = res
     assert res.nodes[0][:, 2].max() > 5.4  # wrapped over the sphere, not left through it
+
+
+def test_compiled_segment_blocks_equal_the_numpy_composition():
+    from fibrewrap.contact.capsules import segment_blocks, segment_hessians, segment_weights
+
+    rng = np.random.default_rng(4)
+    q = 200
+    s = np.clip(rng.uniform(-0.3, 1.3, q), 0.0, 1.0)  # ends and interiors
+    n = rng.standard_normal((q, 3))
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    d, u = rng.uniform(0.2, 3.0, q), rng.standard_normal((q, 3))
+    lam, sigma = rng.uniform(0.0, 2.0, q), rng.uniform(0.0, 2.0, q)
+    lam[:20] = sigma[:20] = 1e-20  # far rows: left zero below the floor
+    g = (segment_weights(s)[:, :, None] * n[:, None, :]).reshape(-1, 9)
+    ref = sigma[:, None, None] * g[:, :, None] * g[:, None, :]
+    ref -= lam[:, None, None] * segment_hessians(s, n, d, u)
+    out = segment_blocks(s, n, d, u, lam, sigma, floor=1e-12)
+    np.testing.assert_allclose(out[20:], ref[20:], rtol=1e-12, atol=1e-12)
+    assert np.all(out[:20] == 0.0)

@@ -26,8 +26,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
-__all__ = ["SegmentSet", "segment_geometry", "segment_hessians", "point_segment_distance"]
+__all__ = [
+    "SegmentSet",
+    "segment_geometry",
+    "segment_hessians",
+    "segment_blocks",
+    "point_segment_distance",
+]
 
 
 @dataclass(frozen=True)
@@ -162,3 +169,51 @@ def segment_hessians(s, normal, d, u) -> np.ndarray:
     cw = c * coef[:, None]
     H -= cw[:, :, None] * c[:, None, :]
     return H
+
+
+def segment_blocks(s, normal, d, u, lam, sigma, floor: float = 0.0) -> np.ndarray:
+    """(q, 9, 9) Newton blocks sigma g g^T - lam H of segment rows, over their slots.
+
+    ``g`` is each row's gradient (w kron n) and ``H`` its Hessian (:func:`segment_hessians`);
+    ``lam``, ``sigma`` (q,) the multipliers and barrier weights. Rows whose sigma and
+    lam / d are both at most ``floor`` are left zero. Compiled (numba): the same numbers as
+    the composition of :func:`segment_hessians` and :func:`segment_weights`, without the
+    temporaries of numpy's broadcasting (tested to round-off).
+    """
+    out = np.empty((len(s), 9, 9))
+    _segment_blocks(np.ascontiguousarray(s, dtype=float), np.ascontiguousarray(normal),
+                    np.ascontiguousarray(d, dtype=float), np.ascontiguousarray(u),
+                    np.ascontiguousarray(lam, dtype=float),
+                    np.ascontiguousarray(sigma, dtype=float), float(floor), out)  # fmt: skip
+    return out
+
+
+@njit(cache=True)
+def _segment_blocks(s, normal, d, u, lam, sigma, floor, out):  # pragma: no cover - compiled
+    c = np.empty(9)
+    g = np.empty(9)
+    w = np.empty(3)
+    for r in range(s.shape[0]):
+        if not (sigma[r] > floor or lam[r] > floor * d[r]):
+            out[r] = 0.0
+            continue
+        w[0], w[1], w[2] = -1.0, 1.0 - s[r], s[r]
+        dd = d[r] if d[r] > 0.0 else 1.0
+        uu = u[r, 0] * u[r, 0] + u[r, 1] * u[r, 1] + u[r, 2] * u[r, 2]
+        coef = d[r] / uu if (s[r] > 0.0 and s[r] < 1.0 and uu > 0.0) else 0.0
+        for a in range(3):
+            for k in range(3):
+                c[3 * a + k] = w[a] * u[r, k] / dd
+                g[3 * a + k] = w[a] * normal[r, k]
+        for k in range(3):
+            c[3 + k] -= normal[r, k]
+            c[6 + k] += normal[r, k]
+        for a in range(3):
+            for k in range(3):
+                i = 3 * a + k
+                for b in range(3):
+                    for m in range(3):
+                        j = 3 * b + m
+                        P = (1.0 if k == m else 0.0) - normal[r, k] * normal[r, m]
+                        h = w[a] * w[b] * P / dd - coef * c[i] * c[j]
+                        out[r, i, j] = sigma[r] * g[i] * g[j] - lam[r] * h

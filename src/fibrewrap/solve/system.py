@@ -19,8 +19,8 @@ from scipy.spatial import cKDTree
 from ..contact.capsules import (
     SegmentSet,
     point_segment_distance,
+    segment_blocks,
     segment_geometry,
-    segment_hessians,
     segment_weights,
 )
 from ..contact.pairs import ContactSet, ObstacleIndex, gaps_and_normals
@@ -887,18 +887,7 @@ class ContactRows:
         whose weights sigma and lam / d are both at most ``floor`` (N / length unit) are left
         zero: far candidates, whose blocks would not change the matrix beyond round-off
         (``floor`` a tiny fraction of the diagonal's smallest term, e.g. the proximal term).
+        See :func:`fibrewrap.contact.capsules.segment_blocks`.
         """
-        m, q = self.m, self.q
-        n = geo.normal[m:]
-        d = geo.dist[m:]
-        keep = np.flatnonzero((sigma > floor) | (lam > floor * d))
-        out = np.zeros((q, 9, 9))
-        if len(keep) == 0:
-            return out
-        n, w = n[keep], geo.w[keep]
-        H = segment_hessians(geo.s[keep], n, d[keep], geo.u[keep])
-        g = (w[:, :, None] * n[:, None, :]).reshape(-1, 9)  # the gradient of each row
-        H *= -lam[keep][:, None, None]
-        H += sigma[keep][:, None, None] * g[:, :, None] * g[:, None, :]
-        out[keep] = H
-        return out
+        m = self.m
+        return segment_blocks(geo.s, geo.normal[m:], geo.dist[m:], geo.u, lam, sigma, floor)
