@@ -28,11 +28,12 @@ from scipy.sparse.csgraph import connected_components
 from tqdm import tqdm
 
 from ._version import __version__
+from .contact import Contacts
 from .errors import InputError
 from .fibre import Fibre
 from .results.figure import draw_step
 from .results.report import write_report
-from .results.tables import StepTables, read_nodes, read_table, truncate_after
+from .results.tables import StepTables, read_table, truncate_after
 from .results.vtk import write_pvd, write_step_vtp
 from .scene.bodies import Body, build_bodies, load_bodies
 from .scene.schema import Scene, load_scene
@@ -98,6 +99,67 @@ class StepResult:
     body_forces: np.ndarray
     contacts_fibre_fibre: int
     contacts_fibre_body: int
+    warm: WarmState | None = None
+
+
+_CONTACT_FIELDS = ("kind", "fibre_a", "node_a", "fibre_b", "node_b", "obstacle", "body", "gap",
+                   "force", "normal", "segment_s", "segment")  # fmt: skip
+
+
+@dataclass(frozen=True, eq=False)
+class WarmState:
+    """Everything the step after a converged step starts from: saved with each step.
+
+    The next step is a function of this state alone, so that a run resumed from a saved
+    state lands on the equilibria of the uninterrupted run.  :meth:`to_arrays` and
+    :meth:`from_arrays` turn it into a flat dict of arrays (``numpy.savez``) and back.
+
+    Attributes
+    ----------
+    step : int
+        The step whose equilibrium this is.
+    nodes : tuple of (n_i, 3) float
+        Its fibre nodes, world frame, scene unit.
+    origins, insertions : (fibres, 3) float
+        Its attachment points, world frame.
+    poses : (bodies, 4, 4) float
+        Its body poses.
+    contacts : dict of str to array
+        Its contacts, the arrays of :class:`fibrewrap.Contacts` by field name.
+    """
+
+    step: int
+    nodes: tuple
+    origins: np.ndarray
+    insertions: np.ndarray
+    poses: np.ndarray
+    contacts: dict
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """A flat dict of arrays (names ``nodes_0 ...``, ``contacts_kind ...``)."""
+        out = {
+            "step": np.array(self.step),
+            "n_fibres": np.array(len(self.nodes)),
+            "origins": self.origins,
+            "insertions": self.insertions,
+            "poses": self.poses,
+        }
+        out.update({f"nodes_{i}": np.asarray(x) for i, x in enumerate(self.nodes)})
+        out.update({f"contacts_{k}": np.asarray(v) for k, v in self.contacts.items()})
+        return out
+
+    @classmethod
+    def from_arrays(cls, arrays) -> WarmState:
+        """The state saved by :meth:`to_arrays` (a dict or an ``np.load`` archive)."""
+        n = int(arrays["n_fibres"])
+        return cls(
+            step=int(arrays["step"]),
+            nodes=tuple(np.asarray(arrays[f"nodes_{i}"], float) for i in range(n)),
+            origins=np.asarray(arrays["origins"], float),
+            insertions=np.asarray(arrays["insertions"], float),
+            poses=np.asarray(arrays["poses"], float),
+            contacts={k: np.asarray(arrays[f"contacts_{k}"]) for k in _CONTACT_FIELDS},
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -320,8 +382,7 @@ def iter_steps(
     bodies: list[Body],
     *,
     start_step: int = 0,
-    start_nodes: list[np.ndarray] | None = None,
-    start_nodes_step: int | None = None,
+    start_warm: WarmState | None = None,
     solve_options: dict | None = None,
 ) -> Iterator[StepResult]:
     """Solve the steps of a scene one after another, yielding each as it is done.
@@ -333,8 +394,10 @@ def iter_steps(
         From :func:`fibrewrap.scene.build_bodies`, in the scene's body order.
     start_step : int
         First step to solve (``--resume`` starts after the last step on disk).
-    start_nodes : list of (n_i, 3) float or None
-        Equilibrium of step ``start_nodes_step`` to warm-start from; None: the straight line.
+    start_warm : WarmState or None
+        The saved state of the last converged step before ``start_step`` (``StepResult.warm``
+        of an earlier run) to warm-start from; None: a cold start. Every warm step is a
+        function of this state alone, so a resumed run repeats the uninterrupted one.
     solve_options : dict or None
         Extra keyword arguments for :func:`fibrewrap.solve_equilibrium`.
 
@@ -355,11 +418,7 @@ def iter_steps(
     }
     options.update(solve_options or {})
 
-    last_nodes = start_nodes
-    last_ends = None
-    last_res = last_poses = None  # the previous solve, for its contacts and multipliers
-    if start_nodes is not None and start_nodes_step is not None:
-        last_ends = attachments(scene, body_poses(scene, start_nodes_step))
+    last = start_warm  # what the next step starts from: the last converged step's state
     for step in range(start_step, scene.motion.n_steps):
         poses = body_poses(scene, step)
         origins, inserts = attachments(scene, poses)
@@ -383,11 +442,11 @@ def iter_steps(
             np.array([_to_world(poses[b], p[None])[0] for b, p in f.via]).reshape(-1, 3)
             for f in scene.fibres
         ]
-        x0 = None
-        if last_nodes is not None and last_ends is not None:
-            x0 = carry_nodes(last_nodes, last_ends, (origins, inserts))
-            if last_res is not None:
-                x0 = ride_bodies(x0, last_nodes, last_res.contacts, last_poses, poses)
+        x0 = warm = None
+        if last is not None:
+            warm = Contacts(**last.contacts)
+            x0 = carry_nodes(last.nodes, (last.origins, last.insertions), (origins, inserts))
+            x0 = ride_bodies(x0, last.nodes, warm, last.poses, poses)
         t0 = time.perf_counter()
         try:
             res = solve_equilibrium(
@@ -395,7 +454,7 @@ def iter_steps(
                 obstacles=(centers, radii),
                 obstacle_body=owner,
                 x0=x0,
-                warm=last_res,
+                warm=warm,
                 via=via,
                 **options,
             )
@@ -412,6 +471,16 @@ def iter_steps(
             continue
         elapsed = time.perf_counter() - t0
         flags_f, flags_b = _contact_flags(res, sizes)
+        state = None
+        if res.converged:
+            state = WarmState(
+                step=step,
+                nodes=tuple(np.array(x, float) for x in res.nodes),
+                origins=origins,
+                insertions=inserts,
+                poses=poses,
+                contacts={k: np.asarray(getattr(res.contacts, k)) for k in _CONTACT_FIELDS},
+            )
         kinds = np.asarray(res.contacts.kind)
         result = StepResult(
             step=step,
@@ -438,10 +507,10 @@ def iter_steps(
             ),
             contacts_fibre_fibre=int(np.sum(kinds == 0)),
             contacts_fibre_body=int(np.sum(kinds == 1)),
+            warm=state,
         )
-        if result.converged:
-            last_nodes, last_ends = list(result.nodes), (origins, inserts)
-            last_res, last_poses = res, poses
+        if state is not None:
+            last = state
         yield result
 
 
@@ -461,7 +530,7 @@ def simulate(
     on_step : callable or None
         Called with each StepResult as soon as it is done (writers, progress bars).
     **kwargs
-        Passed to :func:`iter_steps` (``start_step``, ``start_nodes``, ``solve_options``).
+        Passed to :func:`iter_steps` (``start_step``, ``start_warm``, ``solve_options``).
 
     Returns
     -------
@@ -478,6 +547,29 @@ def simulate(
         rest_lengths=rest_lengths(scene),
         time_s=float(sum(s.time_s for s in steps)),
     )
+
+
+def _state_path(out_dir: Path, step: int) -> Path:
+    return Path(out_dir) / "state" / f"step_{step:04d}.npz"
+
+
+def write_warm_state(out_dir: Path, state: WarmState) -> Path:
+    """Save ``state`` as ``out_dir/state/step_NNNN.npz`` (written beside, then renamed)."""
+    path = _state_path(out_dir, state.step)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.npz")
+    np.savez(tmp, **state.to_arrays())
+    os.replace(tmp, path)
+    return path
+
+
+def read_warm_state(out_dir: Path, step: int) -> WarmState:
+    """The state saved by :func:`write_warm_state` for ``step``."""
+    path = _state_path(out_dir, step)
+    if not path.is_file():
+        raise InputError(f"{path}: --resume: expected the saved state of step {step}")
+    with np.load(path) as arrays:
+        return WarmState.from_arrays(arrays)
 
 
 def scene_label(scene: Scene) -> str:
@@ -544,7 +636,7 @@ def run_scene(
         raise InputError(
             f"--figure-step: expected a step from 0 to {n_steps - 1}, got {figure_step}"
         )
-    start_step, start_nodes, start_nodes_step = 0, None, None
+    start_step, start_warm = 0, None
     run_file = out / "run.json"
     if resume:
         if not run_file.is_file() or not (out / "steps.csv").is_file():
@@ -558,8 +650,7 @@ def run_scene(
             start_step = last + 1
             ok = done["step"][done["converged"] > 0]
             if len(ok):
-                start_nodes_step = int(ok.max())
-                start_nodes = read_nodes(out, start_nodes_step, [f.name for f in scene.fibres])
+                start_warm = read_warm_state(out, int(ok.max()))
 
     # 2. sphere trees, cached next to the output
     out.mkdir(parents=True, exist_ok=True)
@@ -584,13 +675,14 @@ def run_scene(
             scene,
             bodies,
             start_step=start_step,
-            start_nodes=start_nodes,
-            start_nodes_step=start_nodes_step,
+            start_warm=start_warm,
         ):
             poses = body_poses(scene, r.step)
             origins, inserts = attachments(scene, poses)
             tables.write(r, np.linalg.norm(inserts - origins, axis=1))
             write_step_vtp(out / "vtk" / f"step_{r.step:04d}.vtp", r, _meshes_world(bodies, poses))
+            if r.warm is not None:
+                write_warm_state(out, r.warm)
             steps_bar.set_postfix_str(
                 f"{'ok' if r.converged else 'FAILED'} {1e3 * r.time_s:.1f} ms"
             )

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..contact.pairs import _SEG_KEY_OFFSET
+from ..contact.pairs import _SEG_KEY_OFFSET, Contacts
 from ..errors import InputError
 from ..fibre.chain import Fibre
 from .ipm import candidate_margin, candidate_shell, carry_candidates, interior_point
@@ -96,24 +96,34 @@ def _check_via(via, n_fibres: int):
     return out
 
 
-def _check_warm(S: ChainSystem, warm) -> None:
-    """Refuse a previous solution ``warm`` of other fibres or obstacles."""
-    if not isinstance(warm, EquilibriumResult):
-        raise InputError(f"warm: expected an EquilibriumResult, got {type(warm).__name__}")
-    c = warm.contacts
-    same = len(warm.nodes) == len(S.fibres) and all(
-        len(x) == f.n_spheres for x, f in zip(warm.nodes, S.fibres, strict=True)
-    )
-    if not same or (len(c) and int(np.max(c.obstacle)) >= len(S.centers)):
+def _check_warm(S: ChainSystem, warm) -> Contacts:
+    """The contacts of a previous solution ``warm``; refuse one of other fibres or obstacles."""
+    if isinstance(warm, EquilibriumResult):
+        c = warm.contacts
+        same = len(warm.nodes) == len(S.fibres) and all(
+            len(x) == f.n_spheres for x, f in zip(warm.nodes, S.fibres, strict=True)
+        )
+    elif isinstance(warm, Contacts):
+        c, same = warm, True
+    else:
+        raise InputError(
+            f"warm: expected an EquilibriumResult or Contacts, got {type(warm).__name__}"
+        )
+    if len(c):
+        sizes = np.array([f.n_spheres for f in S.fibres])
+        fa, na = np.asarray(c.fibre_a), np.asarray(c.node_a)
+        same = same and int(fa.max()) < len(sizes) and bool(np.all(na < sizes[fa]))
+        same = same and int(np.max(c.obstacle)) < len(S.centers)
+    if not same:
         raise InputError("warm: expected a solution of the same fibres and obstacles")
+    return c
 
 
-def _warm_multipliers(S: ChainSystem, warm):
-    """Candidate keys (sorted) and forces of the contacts of a previous solution ``warm``.
+def _warm_multipliers(S: ChainSystem, c: Contacts):
+    """Candidate keys (sorted) and forces of the contacts ``c`` of a previous solution.
 
     The keys are those of :attr:`ContactSet.keys` (node rows, and segment rows offset apart).
     """
-    c = warm.contacts
     off = S.offsets
     a = off[c.fibre_a] + c.node_a
     body = c.kind == 1
@@ -222,11 +232,12 @@ def solve_equilibrium(
         ``slsqp``: scipy's SLSQP; ``ipopt``: IPOPT (cyipopt) with the exact Hessian. The
         comparison back ends solve the same formulation and re-solve with an enlarged contact
         set while the solution penetrates an unlisted pair.
-    warm : EquilibriumResult or None
+    warm : EquilibriumResult, Contacts or None
         A previous solution of the same fibres over the same obstacle spheres (same order),
         e.g. the previous quasi-static step: its nodes are the start unless ``x0`` is given,
         and (for ``ipm``) its contact forces are the initial multipliers, so that a small
-        change takes a few iterations.
+        change takes a few iterations. Its ``Contacts`` alone (with ``x0``) give the
+        multipliers only: a start that depends on saved arrays alone.
     presolve : bool
         For a cold ``ipm`` solve (no ``x0``, no ``warm``) of stiffening fibres (Funk,
         Blankevoort): first solve with their linear stand-ins (:meth:`Fibre.linearised`) and
@@ -291,11 +302,14 @@ def solve_equilibrium(
             # the presolve searched the same obstacles: its index serves while it covers
             S.reuse_index(pre.obstacle_index)
     lam0, carried = None, None
+    warm_contacts = None
     if warm is not None:
-        _check_warm(S, warm)
+        warm_contacts = _check_warm(S, warm)
         if x0 is None:
+            if not isinstance(warm, EquilibriumResult):
+                raise InputError("x0: expected the nodes to start from with warm contacts")
             x0 = warm.nodes
-        S.reuse_index(warm.obstacle_index)
+        S.reuse_index(getattr(warm, "obstacle_index", None))
     _check_ends(fibres, centers, radii, body, S)
     X = _start(S, x0)
     margin = candidate_margin(S, warm=x0 is not None)
@@ -322,7 +336,7 @@ def solve_equilibrium(
         carried = None  # the lift had to search again
     if warm is not None and carried is None:
         # the previous contact forces by candidate key, for the new candidates
-        lam0 = _warm_multipliers(S, warm)
+        lam0 = _warm_multipliers(S, warm_contacts)
     if method == "ipm":
         st = interior_point(
             S, X, cs, X_cs, tol=tol, max_iterations=int(max_iterations), warm=x0 is not None,
