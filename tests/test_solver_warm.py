@@ -153,12 +153,13 @@ def test_nodes_touching_a_moving_body_ride_with_it():
     ends = (np.array([fib.origin]), np.array([fib.insertion]))
     carried = carry_nodes(res.nodes, ends, ends)
     start = ride_bodies(carried, res.nodes, res.contacts, old, new)[0]
-    # the touching nodes moved with the ball, the ends stayed, the rest in between
-    np.testing.assert_allclose(
-        start[touching] - res.nodes[0][touching], [[0.0, 0.0, 0.3]] * len(touching)
-    )
+    # the touching nodes moved with the ball along their contact normals (frictionless: the
+    # ball's motion along its surface does not drag them), the ends stayed, the rest in between
+    moved_by = start[touching] - res.nodes[0][touching]
+    assert np.all(moved_by[:, 2] > 0.25) and np.all(np.linalg.norm(moved_by, axis=1) < 0.31)
+    assert np.all(np.abs(moved_by[:, 0]) < 0.1)  # the normals of the ball's top, near z
     np.testing.assert_allclose(start[[0, -1]], res.nodes[0][[0, -1]])
-    assert np.all(np.abs(start[:, 2] - res.nodes[0][:, 2]) <= 0.3 + 1e-12)
+    assert np.all(np.abs(start[:, 2] - res.nodes[0][:, 2]) < 0.31)
     # so the start stays outside the moved ball (to the accuracy of the old solution), which
     # the carried nodes alone do not
     c = ball[0][0] + (0.0, 0.0, 0.3)

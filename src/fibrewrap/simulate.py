@@ -236,12 +236,14 @@ def carry_nodes(nodes, old_ends, new_ends):
 
 
 def ride_bodies(x0, previous, contacts, old_poses, new_poses):
-    """Move the nodes that touched a body at the previous step rigidly with that body.
+    """Push the nodes that touched a body at the previous step out with that body.
 
     A warm start from :func:`carry_nodes` alone leaves the nodes wrapped on a moving body
-    behind it (inside it); a node in contact instead follows its body's motion, which keeps
-    the start nearly feasible. A node touching several bodies follows the one pressing
-    hardest. Nodes pressed against each other (fibre-fibre contacts, and chains of them)
+    behind it (inside it); a node in contact (both nodes of a capsule contact) instead
+    moves with the body's motion at the node along the contact normal, where that exceeds
+    its carried motion, which keeps the start nearly feasible; the body's tangential motion
+    does not drag it (frictionless contact). A node touching several bodies follows the one
+    pressing hardest. Nodes pressed against each other (fibre-fibre contacts, and chains of them)
     move together: with the mean motion of their riding nodes if there are any, else with
     the mean of their carried motions. The other nodes are interpolated along the fibre
     between these and the ends.
@@ -268,11 +270,17 @@ def ride_bodies(x0, previous, contacts, old_poses, new_poses):
     rows = np.flatnonzero((kind == 1) & (force > 0))
     # ascending force: the hardest pressing body is applied last and wins; a capsule
     # contact (a segment on the body) carries both nodes of its segment
+    normal = np.asarray(contacts.normal, dtype=float)
     for j in rows[np.argsort(force[rows], kind="stable")]:
         b = int(contacts.body[j])
         rel = new_poses[b] @ np.linalg.inv(old_poses[b])
         for a in (node_a[j], node_a[j] + 1) if segment[j] else (node_a[j],):
-            move[a] = rel[:3, :3] @ prev[a] + rel[:3, 3] - prev[a]
+            # frictionless: the body pushes the node along the contact normal only; its
+            # sliding does not drag the node along (a rigid ride cost the demo a fifth
+            # more iterations)
+            body_move = rel[:3, :3] @ prev[a] + rel[:3, 3] - prev[a]
+            push = float((body_move - move[a]) @ normal[j])
+            move[a] = move[a] + max(push, 0.0) * normal[j]
             rides[a] = True
     # groups of nodes joined by fibre-fibre contacts (between free nodes) move together
     pair = np.flatnonzero((kind == 0) & (force > 0))

@@ -435,7 +435,7 @@ def interior_point(
             trial = rows.gaps(Xt)
             if rows.q:
                 planned = np.maximum(gap + alpha * Jdx, (1.0 - tau) * gap)
-                trial = _correct_segments(rows, Xt, free3, trial, planned)
+                trial = _correct_segments(rows, Xt, free3, trial, planned, (1.0 - tau) * gap)
             if np.all(trial[0] >= (1.0 - tau) * gap):
                 sp_t, energy_t = S.springs_energy(Xt)
                 log_t = float(np.sum(np.log(trial[0])))
@@ -478,14 +478,16 @@ def interior_point(
     )  # fmt: skip
 
 
-def _correct_segments(rows: ContactRows, Xt, free3, trial, target, rounds: int = 3):
+def _correct_segments(rows: ContactRows, Xt, free3, trial, target, floor, rounds: int = 3):
     """A second-order correction of a trial point for the non-convex segment rows, in place.
 
     A segment row is not convex (a segment sliding along a sphere it touches moves into it at
     second order), so its gap at the trial point falls short of the linearised prediction
     that the Newton step and the fraction-to-boundary rule planned with. The segment rows
     whose gap falls below 0.9 of their ``target`` (n_rows,: the prediction, at least the
-    fraction-to-boundary floor) are restored together by the least-norm move of the free
+    fraction-to-boundary ``floor`` (n_rows,)), or below the floor itself (where 0.9 of the
+    target would pass a point the line search must refuse), are restored together (to the
+    target, and to at least twice the floor) by the least-norm move of the free
     coordinates that opens each linearised gap to its target (Delta = J_L^T (J_L J_L^T)^-1
     need, J_L the rows' Jacobian at the trial point; rows side by side, like the two leaf
     spheres of a crease, are served at once), at most ``rounds`` times; the corrected point
@@ -493,11 +495,13 @@ def _correct_segments(rows: ContactRows, Xt, free3, trial, target, rounds: int =
     """
     m = rows.m
     for _ in range(rounds):
-        low = np.flatnonzero(trial[0][m:] < 0.9 * target[m:])
+        g = trial[0][m:]
+        low = np.flatnonzero((g < 0.9 * target[m:]) | (g < floor[m:]))
         if len(low) == 0 or len(low) > _MAX_CORRECTED:
             break
         JL = rows.segment_jacobian(trial[1], low)
-        need = target[m + low] - trial[0][m + low]
+        # a row at its floor is restored past it: a linear move falls short on a curved row
+        need = np.maximum(target[m + low], 2.0 * floor[m + low]) - g[low]
         A = JL @ JL.T
         A[np.diag_indices_from(A)] += 1e-12 * max(1.0, float(np.trace(A)))
         Xt.ravel()[free3] += JL.T @ np.linalg.solve(A, need)
