@@ -3,7 +3,12 @@
 import numpy as np
 import pytest
 
-from fibrewrap.contact.capsules import segment_geometry, segment_hessians, segment_weights
+from fibrewrap.contact.capsules import (
+    row_geometry,
+    segment_geometry,
+    segment_hessians,
+    segment_weights,
+)
 
 
 def _distance(z):
@@ -48,3 +53,36 @@ def test_distance_is_continuous_across_the_end_of_a_segment():
     g = segment_weights(s)[:, :, None] * n[:, None, :]
     assert np.max(np.abs(np.diff(d))) < 2e-3
     assert np.max(np.abs(np.diff(g, axis=0))) < 0.05
+
+
+def test_compiled_row_geometry_equals_the_numpy_composition():
+    # the solver's gaps come from one compiled pass (row_geometry); it must give the numbers
+    # of segment_geometry / segment_weights and of plain centre distances, clamped ends and
+    # a point on a segment's axis included
+    rng = np.random.default_rng(7)
+    X = rng.normal(size=(30, 3))
+    nb, m, snb, q = 5, 12, 6, 14
+    a = rng.integers(0, 30, m)
+    bf = rng.integers(0, 30, m - nb)
+    p_body = rng.normal(size=(nb, 3))
+    rsum = rng.uniform(0.1, 1.0, m)
+    s_a = rng.integers(0, 29, q)
+    s_p = rng.integers(0, 30, q - snb)
+    p_seg = rng.normal(size=(snb, 3)) * 3.0
+    p_seg[0] = 0.25 * X[s_a[0]] + 0.75 * X[s_a[0] + 1]  # on the axis: distance 0
+    s_rsum = rng.uniform(0.1, 1.0, q)
+    gap, dist, normal, s, u, w = row_geometry(X, a, p_body, bf, rsum, s_a, s_p, p_seg, s_rsum)
+    d = X[a] - np.concatenate((p_body, X[bf]))
+    dn = np.linalg.norm(d, axis=1)
+    Y = np.concatenate((p_seg, X[s_p]))
+    s_ref, n_ref, d_ref, u_ref = segment_geometry(Y, X[s_a], X[s_a + 1])
+    np.testing.assert_allclose(dist, np.r_[dn, d_ref], rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(gap, np.r_[dn - rsum, d_ref - s_rsum], rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(normal[:m], d / dn[:, None], rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(normal[m + 1 :], n_ref[1:], rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(np.linalg.norm(normal[m]), 1.0)
+    assert dist[m] < 1e-12
+    np.testing.assert_allclose(s, s_ref, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(u, u_ref, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(w, segment_weights(s_ref), rtol=1e-13, atol=1e-15)
+    assert np.any(s == 0.0) and np.any(s == 1.0) and np.any((s > 0) & (s < 1))

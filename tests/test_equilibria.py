@@ -223,6 +223,6 @@ def test_compiled_segment_blocks_equal_the_numpy_composition():
     g = (segment_weights(s)[:, :, None] * n[:, None, :]).reshape(-1, 9)
     ref = sigma[:, None, None] * g[:, :, None] * g[:, None, :]
     ref -= lam[:, None, None] * segment_hessians(s, n, d, u)
-    out = segment_blocks(s, n, d, u, lam, sigma, floor=1e-12)
-    np.testing.assert_allclose(out[20:], ref[20:], rtol=1e-12, atol=1e-12)
-    assert np.all(out[:20] == 0.0)
+    near, out = segment_blocks(s, n, d, u, lam, sigma, floor=1e-12)
+    np.testing.assert_array_equal(near, np.arange(20, q))  # far rows are left out
+    np.testing.assert_allclose(out, ref[20:], rtol=1e-12, atol=1e-12)

@@ -400,3 +400,63 @@ def test_an_attachment_swallowed_by_a_moving_sphere_is_refused_on_a_warm_step():
     assert index.update(moved, radii)  # within the drift limit: the index still serves
     with pytest.raises(InputError, match=r"fibres\[0\]\.origin: no feasible start"):
         solve_equilibrium([fib], obstacles=(moved, radii), obstacle_body=body, warm=res)
+
+
+@pytest.mark.parametrize("crossing", [False, True])
+def test_newton_matrix_with_segment_rows_is_the_lagrangian_hessian(crossing):
+    # the assembled matrix (springs, node rows, segment rows through their 9 x 9 blocks and
+    # the compiled scatter, banded or dense) equals, from finite differences of the free
+    # gradient and of J^T lam, hess E - sum lam_j hess g_j + J^T diag(sigma) J + diag(shift)
+    from fibrewrap.solve.system import ContactRows
+
+    kw = dict(n_spheres=15 if crossing else 40, radius=1.0, material=Funk(A=5.0, B=40.0),
+              reference_strain=0.02)  # fmt: skip
+    L = 7.0 if crossing else 20.0  # crossing: a dense matrix; side by side: banded
+    a = Fibre(origin=(-L, 0, -0.6), insertion=(L, 0, -0.6), **kw)
+    b = (Fibre(origin=(0, -L, 0.9), insertion=(0, L, 0.9), **kw) if crossing
+         else Fibre(origin=(-L, 0, 1.2), insertion=(L, 0, 1.2), **kw))  # fmt: skip
+    S = ChainSystem([a, b], np.array([[0.3, 0.2, -3.0]]), np.array([2.0]), np.zeros(1, int))
+    X, cs, _ = S.lift(S.straight(), 0.0, 1e-3, 1.2)
+    X = X + np.random.default_rng(3).normal(scale=0.05, size=X.shape) * S.is_free[:, None]
+    S.order_nodes(cs)
+    rows, st = ContactRows(S, cs), S.newton_scatter(cs)
+    assert rows.q > 0 and cs.n_body > 0 and len(cs) > cs.n_body
+    gap, geo = rows.gaps(X)
+    assert np.all(geo.dist > 0.1)  # away from the kink of a zero distance
+    # weights of the size of the spring stiffness, so that every term shows
+    k = float(np.abs(S.newton_stack(S.springs(X), geo.normal[: rows.m], geo.dist[: rows.m],
+                                    np.zeros(rows.m), np.zeros(rows.m))).max())  # fmt: skip
+    lam = k * np.linspace(0.05, 0.4, rows.m + rows.q)
+    sigma = k * np.linspace(0.4, 0.1, rows.m + rows.q)
+    shift = np.linspace(1.0, 2.0, S.n_free)
+    m = rows.m
+    sp = S.springs(X)
+    B = S.newton_stack(sp, geo.normal[:m], geo.dist[:m], lam[:m], sigma[:m])
+    M = st.assemble(B, shift, rows.slot_blocks(geo, lam[m:], sigma[m:]))
+    full = np.zeros((st.n, st.n))
+    if M.banded:
+        u = M.u
+        for j in range(st.n):
+            for i in range(max(0, j - u), j + 1):
+                full[i, j] = full[j, i] = M.ab[u + i - j, j]
+    else:
+        full = M.A
+
+    free3 = (3 * S.free[:, None] + np.arange(3)).ravel()
+
+    def residual(v):
+        Y = X.copy()
+        Y.ravel()[free3] = v
+        return S.free_gradient(S.springs(Y)) - rows.jt(rows.gaps(Y)[1], lam)
+
+    x = X.ravel()[free3].copy()
+    h = 1e-6
+    fd = np.empty((st.n, st.n))
+    for k in range(st.n):
+        e = np.zeros(st.n)
+        e[k] = h
+        fd[:, k] = (residual(x + e) - residual(x - e)) / (2 * h)
+    J = rows.jacobian(geo).toarray()
+    assert M.banded == (not crossing)  # both storages
+    ref = 0.5 * (fd + fd.T) + J.T @ (sigma[:, None] * J) + np.diag(np.repeat(shift, 3))
+    np.testing.assert_allclose(full, ref, rtol=1e-5, atol=1e-5 * np.abs(ref).max())

@@ -171,32 +171,40 @@ def segment_hessians(s, normal, d, u) -> np.ndarray:
     return H
 
 
-def segment_blocks(s, normal, d, u, lam, sigma, floor: float = 0.0) -> np.ndarray:
-    """(q, 9, 9) Newton blocks sigma g g^T - lam H of segment rows, over their slots.
+def segment_blocks(s, normal, d, u, lam, sigma, floor: float = 0.0):
+    """Newton blocks sigma g g^T - lam H of the segment rows that weigh above ``floor``.
 
     ``g`` is each row's gradient (w kron n) and ``H`` its Hessian (:func:`segment_hessians`);
     ``lam``, ``sigma`` (q,) the multipliers and barrier weights. Rows whose sigma and
-    lam / d are both at most ``floor`` are left zero. Compiled (numba): the same numbers as
-    the composition of :func:`segment_hessians` and :func:`segment_weights`, without the
-    temporaries of numpy's broadcasting (tested to round-off).
+    |lam| / d are both at most ``floor`` (far candidates) are left out. Compiled (numba):
+    the same numbers as the composition of :func:`segment_hessians` and
+    :func:`segment_weights`, without the temporaries of numpy's broadcasting (tested to
+    round-off).
+
+    Returns
+    -------
+    near : (r,) int
+        The rows kept, ascending.
+    blocks : (r, 9, 9) float
+        Their blocks over the slots (y, x_a, x_{a+1}).
     """
-    out = np.empty((len(s), 9, 9))
-    _segment_blocks(np.ascontiguousarray(s, dtype=float), np.ascontiguousarray(normal),
-                    np.ascontiguousarray(d, dtype=float), np.ascontiguousarray(u),
-                    np.ascontiguousarray(lam, dtype=float),
-                    np.ascontiguousarray(sigma, dtype=float), float(floor), out)  # fmt: skip
-    return out
+    lam = np.ascontiguousarray(lam, dtype=float)
+    sigma = np.ascontiguousarray(sigma, dtype=float)
+    d = np.ascontiguousarray(d, dtype=float)
+    near = np.flatnonzero((sigma > floor) | (np.abs(lam) > floor * d))
+    out = np.empty((len(near), 9, 9))
+    _segment_blocks(near, np.ascontiguousarray(s, dtype=float), np.ascontiguousarray(normal),
+                    d, np.ascontiguousarray(u), lam, sigma, out)  # fmt: skip
+    return near, out
 
 
 @njit(cache=True)
-def _segment_blocks(s, normal, d, u, lam, sigma, floor, out):  # pragma: no cover - compiled
+def _segment_blocks(near, s, normal, d, u, lam, sigma, out):  # pragma: no cover - compiled
     c = np.empty(9)
     g = np.empty(9)
     w = np.empty(3)
-    for r in range(s.shape[0]):
-        if not (sigma[r] > floor or lam[r] > floor * d[r]):
-            out[r] = 0.0
-            continue
+    for o in range(near.shape[0]):
+        r = near[o]
         w[0], w[1], w[2] = -1.0, 1.0 - s[r], s[r]
         dd = d[r] if d[r] > 0.0 else 1.0
         uu = u[r, 0] * u[r, 0] + u[r, 1] * u[r, 1] + u[r, 2] * u[r, 2]
@@ -216,4 +224,87 @@ def _segment_blocks(s, normal, d, u, lam, sigma, floor, out):  # pragma: no cove
                         j = 3 * b + m
                         P = (1.0 if k == m else 0.0) - normal[r, k] * normal[r, m]
                         h = w[a] * w[b] * P / dd - coef * c[i] * c[j]
-                        out[r, i, j] = sigma[r] * g[i] * g[j] - lam[r] * h
+                        out[o, i, j] = sigma[r] * g[i] * g[j] - lam[r] * h
+
+
+def row_geometry(X, a, p_body, bf, rsum, s_a, s_p, p_seg_body, s_rsum):
+    """Gaps and geometry of node rows and segment rows at the nodes X, in one compiled pass.
+
+    Parameters
+    ----------
+    X : (N, 3) float
+        All nodes.
+    a : (m,) int
+        Node of each node row; the first ``len(p_body)`` are body rows.
+    p_body : (nb, 3) float
+        The obstacle centres of the body rows.
+    bf : (m - nb,) int
+        The other fibre's node of each fibre row.
+    rsum : (m,) float
+        The radii sums of the node rows.
+    s_a : (q,) int
+        First node of each segment row's segment (the second is ``s_a + 1``).
+    s_p : (q - len(p_seg_body),) int
+        The other fibre's node of each node-segment row.
+    p_seg_body : (snb, 3) float
+        The obstacle centres of the segment-body rows (the first ``snb`` segment rows).
+    s_rsum : (q,) float
+        r_seg + rho of the segment rows.
+
+    Returns
+    -------
+    gap, dist : (m + q,) float
+    normal : (m + q, 3) float
+        Node rows from the obstacle (or node b) to node a; segment rows from the point to
+        the segment (see :func:`segment_geometry`).
+    s : (q,) float
+    u, w : (q, 3) float
+        Segment vectors and the gradient weights (-1, 1 - s, s) (:func:`segment_weights`).
+    """
+    m, q = len(a), len(s_a)
+    gap, dist = np.empty(m + q), np.empty(m + q)
+    normal = np.empty((m + q, 3))
+    s, u, w = np.empty(q), np.empty((q, 3)), np.empty((q, 3))
+    _row_geometry(np.ascontiguousarray(X, dtype=float), a, np.ascontiguousarray(p_body), bf,
+                  rsum, s_a, s_p, np.ascontiguousarray(p_seg_body), s_rsum,
+                  gap, dist, normal, s, u, w)  # fmt: skip
+    return gap, dist, normal, s, u, w
+
+
+@njit(cache=True)
+def _row_geometry(X, a, p_body, bf, rsum, s_a, s_p, p_seg_body, s_rsum,
+                  gap, dist, normal, s, u, w):  # pragma: no cover - compiled  # fmt: skip
+    nb, m = p_body.shape[0], a.shape[0]
+    v = np.empty(3)
+    for r in range(m):
+        i = a[r]
+        for k in range(3):
+            v[k] = X[i, k] - (p_body[r, k] if r < nb else X[bf[r - nb], k])
+        d = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        dist[r], gap[r] = d, d - rsum[r]
+        for k in range(3):
+            normal[r, k] = v[k] / d
+    snb = p_seg_body.shape[0]
+    y = np.empty(3)
+    for r in range(s_a.shape[0]):
+        i = s_a[r]
+        for k in range(3):
+            y[k] = p_seg_body[r, k] if r < snb else X[s_p[r - snb], k]
+            u[r, k] = X[i + 1, k] - X[i, k]
+        uu = u[r, 0] * u[r, 0] + u[r, 1] * u[r, 1] + u[r, 2] * u[r, 2]
+        t = 0.0
+        for k in range(3):
+            t += (y[k] - X[i, k]) * u[r, k]
+        t = t / uu if uu > 0.0 else 0.0
+        t = min(max(t, 0.0), 1.0)
+        for k in range(3):
+            v[k] = X[i, k] + t * u[r, k] - y[k]
+        d = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        j = m + r
+        s[r], dist[j], gap[j] = t, d, d - s_rsum[r]
+        if d > 0.0:
+            for k in range(3):
+                normal[j, k] = v[k] / d
+        else:
+            normal[j, 0], normal[j, 1], normal[j, 2] = 1.0, 0.0, 0.0
+        w[r, 0], w[r, 1], w[r, 2] = -1.0, 1.0 - t, t

@@ -11,6 +11,7 @@ retries (inertia correction, Waechter & Biegler 2006, sec. 3.1).
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from scipy.linalg.lapack import dpbtrf, dpbtrs
 
@@ -246,28 +247,42 @@ class BlockScatter:
             self.flat = np.concatenate((r * n + c, c[strict] * n + r[strict]))
             self.src = np.concatenate((self.src, self.src[strict]))
             self._minus = np.concatenate((np.arange(len(r)) >= self.n_plus, strict >= self.n_plus))
+        self.slot_map = np.zeros((0, 81), np.intp)
         if len(slots):
-            # the entries of the full blocks that land in the storage: both unknowns free,
-            # and (banded) on or above the diagonal
+            # where each of the 81 entries of a row's full block lands in the storage, -1 where
+            # it does not: an unknown fixed, or (banded) below the diagonal
             keep = valid & (Rr <= Cc) if self.banded else valid
-            self.slot_sel = np.flatnonzero(keep.ravel())
-            rr, cc = Rr[keep], Cc[keep]
             if self.banded:
-                self.slot_flat = (self.u + rr - cc) + cc * (self.u + 1)
+                flat = (self.u + Rr - Cc) + Cc * (self.u + 1)
             else:
-                self.slot_flat = rr * n + cc
-            self.flat = np.concatenate((self.flat, self.slot_flat))
+                flat = Rr * n + Cc
+            self.slot_map = np.where(keep, flat, -1).reshape(len(slots), 81)
 
     def assemble(self, blocks, shift, slot_blocks=None) -> BlockMatrix:
         """The matrix from ``blocks`` (n_src, 6), symmetric 3x3 blocks as their upper triangles
         (xx, xy, xz, yy, yz, zz), ``shift`` (n_free,) added to each node's diagonal, and the
-        full symmetric ``slot_blocks`` (q, 9, 9) over the node slots given at construction."""
+        full symmetric blocks over the node slots given at construction, as ``slot_blocks`` =
+        (rows (r,) int, blocks (r, 9, 9)) for the rows that carry any (see
+        :func:`fibrewrap.contact.capsules.segment_blocks`)."""
         w = np.concatenate((blocks.ravel(), shift))[self.src]
         if self.banded:
             np.negative(w[self.n_plus :], out=w[self.n_plus :])
         else:
             np.negative(w, out=w, where=self._minus)
-        if self.n_slots:
-            w = np.concatenate((w, slot_blocks.reshape(-1).take(self.slot_sel)))
         A = np.bincount(self.flat, weights=w, minlength=self.size)
+        if self.n_slots and slot_blocks is not None and len(slot_blocks[0]):
+            near, full = slot_blocks
+            _add_slots(A, self.slot_map, np.asarray(near, np.intp),
+                       np.ascontiguousarray(full).reshape(len(near), 81))  # fmt: skip
         return BlockMatrix(self.n, self.banded, self.u, A)
+
+
+@njit(cache=True)
+def _add_slots(A, slot_map, near, full):  # pragma: no cover - compiled
+    """A[slot_map[near[o], e]] += full[o, e] where the map is not -1."""
+    for o in range(near.shape[0]):
+        row = slot_map[near[o]]
+        for e in range(81):
+            t = row[e]
+            if t >= 0:
+                A[t] += full[o, e]

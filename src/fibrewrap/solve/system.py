@@ -19,6 +19,7 @@ from scipy.spatial import cKDTree
 from ..contact.capsules import (
     SegmentSet,
     point_segment_distance,
+    row_geometry,
     segment_blocks,
     segment_geometry,
     segment_weights,
@@ -764,6 +765,12 @@ class ContactRows:
         self.s_a, self.s_p = seg.a, seg.p[snb:]
         self._k_seg = seg.k[:snb]
         self.p_seg_body = S.centers.take(self._k_seg, axis=0)
+        # one index type for the compiled geometry (row_geometry)
+        self.a, self.bf, self.s_a, self.s_p = (
+            np.ascontiguousarray(v, dtype=np.intp) for v in (self.a, self.bf, self.s_a, self.s_p)
+        )
+        self.p_body = np.ascontiguousarray(self.p_body.reshape(-1, 3), dtype=float)
+        self.p_seg_body = np.ascontiguousarray(self.p_seg_body.reshape(-1, 3), dtype=float)
         r_seg = np.minimum(S.radii[seg.a], S.radii[seg.a + 1])
         self.s_rsum = r_seg + np.concatenate((S.obst_radii[self._k_seg], S.radii[self.s_p]))
         # free positions of the slots (point, x_a, x_{a+1}), -1 for a fixed node or obstacle
@@ -833,26 +840,13 @@ class ContactRows:
 
     def gaps(self, X, normals: bool = True):
         """Gaps (n_rows,) and, unless ``normals`` is False, their :class:`RowGeometry`."""
-        d = X.take(self.a, axis=0)
-        d[: self.nb] -= self.p_body
-        d[self.nb :] -= X.take(self.bf, axis=0)
-        dist = np.sqrt(np.einsum("ij,ij->i", d, d))
-        if self.q:
-            Y = np.concatenate((self.p_seg_body, X.take(self.s_p, axis=0)))
-            s, n_s, d_s, u = segment_geometry(Y, X.take(self.s_a, axis=0),
-                                              X.take(self.s_a + 1, axis=0))  # fmt: skip
-            gap = np.concatenate((dist - self.rsum, d_s - self.s_rsum))
-        else:
-            gap = dist - self.rsum
+        gap, dist, normal, s, u, w = row_geometry(
+            X, self.a, self.p_body, self.bf, self.rsum, self.s_a, self.s_p, self.p_seg_body,
+            self.s_rsum,
+        )  # fmt: skip
         if not normals:
             return gap
-        normal = d / dist[:, None]
-        if self.q:
-            geo = RowGeometry(np.concatenate((normal, n_s)), np.concatenate((dist, d_s)),
-                              s, u, segment_weights(s))  # fmt: skip
-        else:
-            geo = RowGeometry(normal, dist, np.zeros(0), np.zeros((0, 3)), np.zeros((0, 3)))
-        return gap, geo
+        return gap, RowGeometry(normal, dist, s, u, w)
 
     def jacobian(self, geo: RowGeometry):
         """J (n_rows, 3 n_free), CSR, with the values of ``geo`` (shared storage: valid until
@@ -880,14 +874,15 @@ class ContactRows:
                   vals.ravel())  # fmt: skip
         return D
 
-    def slot_blocks(self, geo: RowGeometry, lam, sigma, floor: float = 0.0) -> np.ndarray:
-        """(q, 9, 9) Newton blocks of the segment rows: sigma J_r^T J_r - lam H_r.
+    def slot_blocks(self, geo: RowGeometry, lam, sigma, floor: float = 0.0):
+        """Newton blocks sigma J_r^T J_r - lam H_r of the segment rows that carry any weight.
 
         ``lam``, ``sigma`` (q,) are the segment rows' multipliers and barrier weights. Rows
-        whose weights sigma and lam / d are both at most ``floor`` (N / length unit) are left
-        zero: far candidates, whose blocks would not change the matrix beyond round-off
+        whose weights sigma and |lam| / d are both at most ``floor`` (N / length unit) are left
+        out: far candidates, whose blocks would not change the matrix beyond round-off
         (``floor`` a tiny fraction of the diagonal's smallest term, e.g. the proximal term).
-        See :func:`fibrewrap.contact.capsules.segment_blocks`.
+        Returns (rows (r,) int, blocks (r, 9, 9)) for :meth:`BlockScatter.assemble`; see
+        :func:`fibrewrap.contact.capsules.segment_blocks`.
         """
         m = self.m
         return segment_blocks(geo.s, geo.normal[m:], geo.dist[m:], geo.u, lam, sigma, floor)
