@@ -427,6 +427,7 @@ def iter_steps(
     options.update(solve_options or {})
 
     last = start_warm  # what the next step starts from: the last converged step's state
+    index = None  # the last solve's obstacle index: a cache, the results do not depend on it
     for step in range(start_step, scene.motion.n_steps):
         poses = body_poses(scene, step)
         origins, inserts = attachments(scene, poses)
@@ -464,8 +465,10 @@ def iter_steps(
                 x0=x0,
                 warm=warm,
                 via=via,
+                obstacle_index=index,
                 **options,
             )
+            index = res.obstacle_index
             if not res.converged and x0 is not None:
                 # a warm step that failed is solved again from a cold start of the same pose
                 # before it is reported (a failed step is never the next step's start)

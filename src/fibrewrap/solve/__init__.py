@@ -199,6 +199,7 @@ def solve_equilibrium(
     warm=None,
     presolve: bool = True,
     via=None,
+    obstacle_index=None,
 ) -> EquilibriumResult:
     """Frictionless equilibrium of fibres with fixed ends over obstacle spheres.
 
@@ -251,6 +252,10 @@ def solve_equilibrium(
         through in order, world frame, length unit: the side of each obstacle the fibre
         starts on, as OpenSim users give path points. The equilibrium is found from there;
         the via points are not constraints. Ignored with ``x0`` or ``warm``.
+    obstacle_index : ObstacleIndex or None, optional
+        The ``obstacle_index`` of an earlier result over the same obstacle spheres (same
+        order; they may have moved), reused for the contact search while it covers them: a
+        cache, the result does not depend on it.
 
     Returns
     -------
@@ -310,6 +315,8 @@ def solve_equilibrium(
                 raise InputError("x0: expected the nodes to start from with warm contacts")
             x0 = warm.nodes
         S.reuse_index(getattr(warm, "obstacle_index", None))
+    if obstacle_index is not None and S.index is None:
+        S.reuse_index(obstacle_index)
     _check_ends(fibres, centers, radii, body, S)
     X = _start(S, x0)
     margin = candidate_margin(S, warm=x0 is not None)
