@@ -50,20 +50,37 @@ def _clearing(S: ChainSystem, index: ObstacleIndex, f: int, P, target: float) ->
     A chain clears when all its segment-sphere distances (which cover the nodes) are at
     least R + r + ``target``, the attachment exemptions applied (a segment with an end node
     exempt from a body is). All chains are searched at once, through ``index``'s radius
-    classes.
+    classes, coarse to fine (``_STRIDES``: one hit rejects a chain, and most chains tried
+    are rejected), then all segments of the chains left.
     """
-    lo, hi = S.offsets[f], S.offsets[f + 1]
     c, n = P.shape[:2]
+    ok = np.ones(c, bool)
+    for stride in _STRIDES:
+        if ok.any():
+            ok[ok] = _segments_clear(S, index, f, P[ok], target, np.arange(0, n - 1, stride))
+    return ok
+
+
+# the passes of _clearing: every 16th segment, every 4th, then all (a coarse pass rejects
+# most chains tried at a fraction of the cost)
+_STRIDES = (16, 4, 1)
+
+
+def _segments_clear(S: ChainSystem, index: ObstacleIndex, f: int, P, target: float,
+                    segs) -> np.ndarray:  # fmt: skip
+    """(c,) bool: whether the segments ``segs`` (s,) (by first node) of each chain clear."""
+    lo, hi = S.offsets[f], S.offsets[f + 1]
+    c, n_seg = P.shape[0], len(segs)
     r = S.radii[lo:hi]
-    r_seg = np.tile(np.minimum(r[:-1], r[1:]), c)
-    node = np.tile(np.arange(lo, hi - 1), c)  # each segment's first node
-    A, B = P[:, :-1].reshape(-1, 3), P[:, 1:].reshape(-1, 3)
+    r_seg = np.tile(np.minimum(r[:-1], r[1:])[segs], c)
+    node = np.tile(lo + segs, c)  # each segment's first node
+    A, B = P[:, segs].reshape(-1, 3), P[:, segs + 1].reshape(-1, 3)
     half = 0.5 * float(np.sqrt(np.einsum("ij,ij->i", B - A, B - A)).max())
     j, k = index.near_tree(cKDTree(0.5 * (A + B)), half + float(r.max()) + target)
     keep = ~(S.exempt_from(node[j], k) | S.exempt_from(node[j] + 1, k))
     j, k = j[keep], k[keep]
     g = point_segment_distance(S.centers[k], A[j], B[j]) - S.obst_radii[k] - r_seg[j]
-    hit = np.bincount(j[g < target] // (n - 1), minlength=c)
+    hit = np.bincount(j[g < target] // n_seg, minlength=c)
     return hit == 0
 
 
