@@ -172,7 +172,11 @@ def build_bodies(
     n_workers = min(len(to_build), workers or os.cpu_count() or 1)
     if n_workers > 1:
         # one process a tree: the builders are numpy/scipy code that holds the GIL
-        with ProcessPoolExecutor(max_workers=n_workers) as pool:
+        from ..spheretree.build import worker_init  # noqa: PLC0415
+
+        # workers end with this process, even when it is killed (kill -9)
+        init = {"initializer": worker_init, "initargs": (os.getpid(),)}
+        with ProcessPoolExecutor(max_workers=n_workers, **init) as pool:
             futures = {pool.submit(_build, loaded[i][1], loaded[i][0]): i for i in to_build}
             for future in as_completed(futures):
                 done(futures[future], future.result())

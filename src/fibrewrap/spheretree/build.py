@@ -15,6 +15,44 @@ from .tree import SphereTree, group_leaves, refit
 
 METHODS = ("octree", "hubbard", "burst")
 
+_PR_SET_PDEATHSIG = 1
+
+
+def worker_init(parent_pid: int) -> None:
+    """Initializer of tree-building worker processes: end with the parent process.
+
+    On Linux the kernel sends SIGKILL to the worker when its parent dies (also by
+    ``kill -9``), through ``prctl(PR_SET_PDEATHSIG)``; elsewhere a daemon thread polls
+    ``os.getppid()`` and ends the worker once the parent is gone.
+
+    Parameters
+    ----------
+    parent_pid : int
+        The PID of the process that starts the workers.
+    """
+    import ctypes  # noqa: PLC0415
+    import os  # noqa: PLC0415
+    import signal  # noqa: PLC0415
+    import sys  # noqa: PLC0415
+    import threading  # noqa: PLC0415
+    import time  # noqa: PLC0415
+
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="fibrewrap-parent-watch", daemon=True).start()
+
 
 def build_tree(
     mesh: trimesh.Trimesh,
