@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from fibrewrap.simulate import run_scene
+from fibrewrap.run import run_scene
 
 SCENE = """
 units = "mm"
@@ -47,11 +47,11 @@ def test_tree_cache_is_reused(tmp_path):
     scene = make_scene(tmp_path)
     out = tmp_path / "out"
     first = run_scene(scene, out, quiet=True)
-    assert first["bodies"][0]["tree"] == "built"
+    assert first.bodies[0]["tree"] == "built"
     assert len(list((out / "cache").glob("block-*.sph"))) == 1
     second = run_scene(scene, out, quiet=True)
-    assert second["bodies"][0]["tree"] == "cache"
-    assert second["totals"]["steps_converged"] == 1
+    assert second.bodies[0]["tree"] == "cache"
+    assert second.totals.steps_converged == 1
     # the strap goes over the block: longer than the straight line, outside every leaf
     steps = json.loads((out / "result.json").read_text())["totals"]
     assert steps["max_penetration"] <= 1e-6

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from fibrewrap.results.tables import read_table
-from fibrewrap.simulate import run_scene
+from fibrewrap.run import run_scene
 
 SCENE = """
 units = "mm"
@@ -74,7 +74,7 @@ def test_every_output_is_written(finished_run):
     for name in ("steps.csv", "nodes.csv", "segments.csv", "fibres.csv", "forces.csv"):
         assert (out / name).is_file()
     assert json.loads((out / "result.json").read_text())["totals"]["steps"] == 6
-    assert summary["totals"]["steps_converged"] == 6
+    assert summary.totals.steps_converged == 6
     steps = read_table(out / "steps.csv")
     assert np.all(steps["max_penetration"] <= 1e-6)
     assert np.all(steps["contacts_fibre_body"] > 0)  # the ball lifts both fibres

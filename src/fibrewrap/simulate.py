@@ -11,32 +11,18 @@ converged one.
 
 from __future__ import annotations
 
-import json
-import os
-import platform
-import sys
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
-import scipy
-import trimesh
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
-from tqdm import tqdm
 
-from ._version import __version__
 from .contact import Contacts
-from .errors import InputError
 from .fibre import Fibre
-from .results.figure import draw_step
-from .results.report import write_report
-from .results.tables import StepTables, read_table, truncate_after
-from .results.vtk import write_pvd, write_step_vtp
-from .scene.bodies import Body, build_bodies, load_bodies
-from .scene.schema import Scene, load_scene
+from .scene.bodies import Body
+from .scene.schema import Scene
 from .solve import solve_equilibrium
 
 
@@ -549,232 +535,10 @@ def simulate(
     )
 
 
-def _state_path(out_dir: Path, step: int) -> Path:
-    return Path(out_dir) / "state" / f"step_{step:04d}.npz"
+def __getattr__(name: str):
+    # run_scene moved to fibrewrap.run (the results store); kept here for old imports
+    if name == "run_scene":
+        from .run import run_scene  # noqa: PLC0415
 
-
-def write_warm_state(out_dir: Path, state: WarmState) -> Path:
-    """Save ``state`` as ``out_dir/state/step_NNNN.npz`` (written beside, then renamed)."""
-    path = _state_path(out_dir, state.step)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, **state.to_arrays())
-    os.replace(tmp, path)
-    return path
-
-
-def read_warm_state(out_dir: Path, step: int) -> WarmState:
-    """The state saved by :func:`write_warm_state` for ``step``."""
-    path = _state_path(out_dir, step)
-    if not path.is_file():
-        raise InputError(f"{path}: --resume: expected the saved state of step {step}")
-    with np.load(path) as arrays:
-        return WarmState.from_arrays(arrays)
-
-
-def scene_label(scene: Scene) -> str:
-    """A short name for a scene: its file name, or its folder's for a file named scene.toml."""
-    return scene.path.parent.name if scene.path.stem == "scene" else scene.path.stem
-
-
-def _meshes_world(bodies: list[Body], poses: np.ndarray):
-    """[(vertices (v, 3), faces (f, 3))] of every body at ``poses``, world frame."""
-    return [
-        (_to_world(p, np.asarray(b.mesh.vertices)), np.asarray(b.mesh.faces))
-        for b, p in zip(bodies, poses, strict=True)
-    ]
-
-
-def _pick_figure_step(steps_table: dict) -> int:
-    """The step drawn by default: the most contacts, preferring steps with both kinds."""
-    ff, fb = steps_table["contacts_fibre_fibre"], steps_table["contacts_fibre_body"]
-    score = (ff > 0) * (fb > 0) * 1e6 + ff + fb
-    score = np.where(steps_table["converged"] > 0, score, -1)
-    return int(steps_table["step"][int(np.argmax(score))])
-
-
-def run_scene(
-    scene_path,
-    out_dir,
-    *,
-    quiet: bool = False,
-    resume: bool = False,
-    figure_step: int | None = None,
-    title: str | None = None,
-) -> dict:
-    """Run a scene file and write every result into ``out_dir``.
-
-    Validates the scene and reads its meshes before anything is written, builds (or
-    reads from ``out_dir/cache``) the sphere trees, solves every step, writing each as
-    it finishes (CSV files and ``vtk/step_NNNN.vtp``), then writes ``vtk/steps.pvd``,
-    ``figure.png``, ``result.json`` and ``report.html``.
-
-    Parameters
-    ----------
-    scene_path : str or Path
-    out_dir : str or Path
-    quiet : bool
-        No progress bars.
-    resume : bool
-        Continue a run in ``out_dir`` that was cut short (same scene), after its last step.
-    figure_step : int or None
-        The step drawn in ``figure.png``; default: the step with the most contacts.
-    title : str or None
-        Title of the report.
-
-    Returns
-    -------
-    dict
-        The content of ``result.json``.
-    """
-    # 1. everything that can be wrong with the input is found before anything is written
-    scene = load_scene(scene_path)
-    loaded = load_bodies(scene)
-    out = Path(out_dir)
-    n_steps = scene.motion.n_steps
-    if figure_step is not None and not 0 <= figure_step < n_steps:
-        raise InputError(
-            f"--figure-step: expected a step from 0 to {n_steps - 1}, got {figure_step}"
-        )
-    start_step, start_warm = 0, None
-    run_file = out / "run.json"
-    if resume:
-        if not run_file.is_file() or not (out / "steps.csv").is_file():
-            raise InputError(f"{out}: --resume: expected the output folder of an earlier run")
-        if json.loads(run_file.read_text()).get("scene_digest") != scene.digest:
-            raise InputError(f"{out}: --resume: expected results of this scene, found another's")
-        done = read_table(out / "steps.csv")
-        if len(done["step"]):
-            last = int(done["step"].max())
-            truncate_after(out, last)
-            start_step = last + 1
-            ok = done["step"][done["converged"] > 0]
-            if len(ok):
-                start_warm = read_warm_state(out, int(ok.max()))
-
-    # 2. sphere trees, cached next to the output
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "vtk").mkdir(exist_ok=True)
-    bar = tqdm(total=len(loaded), desc="sphere trees", disable=quiet, unit="body", leave=False)
-
-    def tree_progress(label: str) -> None:
-        bar.set_postfix_str(label)
-        bar.update(1)
-
-    bodies = build_bodies(scene, loaded, cache_dir=out / "cache", progress=tree_progress)
-    bar.close()
-    run_file.write_text(json.dumps({"scene_digest": scene.digest, "version": __version__}))
-
-    # 3. the steps, each written as soon as it is solved
-    tables = StepTables(
-        out, [f.name for f in scene.fibres], [b.name for b in scene.bodies], append=resume
-    )
-    steps_bar = tqdm(total=n_steps, initial=start_step, desc="steps", disable=quiet, unit="step")
-    try:
-        for r in iter_steps(
-            scene,
-            bodies,
-            start_step=start_step,
-            start_warm=start_warm,
-        ):
-            poses = body_poses(scene, r.step)
-            origins, inserts = attachments(scene, poses)
-            tables.write(r, np.linalg.norm(inserts - origins, axis=1))
-            write_step_vtp(out / "vtk" / f"step_{r.step:04d}.vtp", r, _meshes_world(bodies, poses))
-            if r.warm is not None:
-                write_warm_state(out, r.warm)
-            steps_bar.set_postfix_str(
-                f"{'ok' if r.converged else 'FAILED'} {1e3 * r.time_s:.1f} ms"
-            )
-            steps_bar.update(1)
-    finally:
-        tables.close()
-        steps_bar.close()
-
-    # 4. series, figure, totals and the report, from what is on disk
-    steps = read_table(out / "steps.csv")
-    vtk_files = [(int(s), out / "vtk" / f"step_{int(s):04d}.vtp") for s in steps["step"]]
-    pvd = write_pvd(out / "vtk" / "steps.pvd", vtk_files)
-    fig_step = figure_step if figure_step is not None else _pick_figure_step(steps)
-    nodes = read_table(out / "nodes.csv")
-    sel = nodes["step"] == fig_step
-    per = [sel & (nodes["fibre"] == f.name) for f in scene.fibres]
-    figure = draw_step(
-        out / "figure.png",
-        [np.column_stack([nodes[k][rows] for k in "xyz"]) for rows in per],
-        [nodes["radius"][rows] for rows in per],
-        [nodes["contact_fibre"][rows] > 0 for rows in per],
-        [nodes["contact_body"][rows] > 0 for rows in per],
-        _meshes_world(bodies, body_poses(scene, fig_step)),
-        title=f"{scene_label(scene)}: step {fig_step} (lengths in {scene.units})",
-    )
-    converged = int(np.sum(steps["converged"] > 0))
-    summary = {
-        "scene": {
-            "path": str(scene.path),
-            "units": scene.units,
-            "digest": scene.digest,
-            "text": scene.path.read_text(),
-        },
-        "versions": {
-            "fibrewrap": __version__,
-            "python": platform.python_version(),
-            "numpy": np.__version__,
-            "scipy": scipy.__version__,
-            "trimesh": trimesh.__version__,
-        },
-        "machine": {"cores": os.cpu_count(), "platform": platform.platform()},
-        "bodies": [
-            {
-                "name": b.name,
-                "leaf_spheres": int(len(b.leaf_radii)),
-                "tree": b.tree_source,
-                "repair": b.repair,
-            }
-            for b in bodies
-        ],
-        "fibres": [f.name for f in scene.fibres],
-        "totals": {
-            "steps": int(len(steps["step"])),
-            "steps_converged": converged,
-            "solve_time_s": float(np.sum(steps["time_s"])),
-            "median_step_ms": float(1e3 * np.median(steps["time_s"])),
-            "max_penetration": float(np.nanmax(steps["max_penetration"])),
-            "max_kkt_residual": float(np.nanmax(steps["kkt_residual"])),
-            "max_pierced": int(np.nanmax(steps["pierced"])),
-            "min_curvature": float(np.nanmin(steps["min_curvature"]))
-            if np.isfinite(steps["min_curvature"]).any()
-            else float("nan"),
-            "steps_with_fibre_fibre_contact": int(np.sum(steps["contacts_fibre_fibre"] > 0)),
-            "steps_with_fibre_body_contact": int(np.sum(steps["contacts_fibre_body"] > 0)),
-        },
-        "figure_step": fig_step,
-        "files": {},
-        "command": " ".join(sys.argv),
-    }
-    t = summary["totals"]
-    report = write_report(
-        out,
-        title or f"fibrewrap: {scene_label(scene)}",
-        {
-            "scene": scene.path.name,
-            "steps converged": f"{converged} of {t['steps']}",
-            "solve time": f"{t['solve_time_s']:.3f} s (median {t['median_step_ms']:.2f} ms a step)",
-            "max penetration": f"{t['max_penetration']:.3g} {scene.units}",
-            "max KKT residual": f"{t['max_kkt_residual']:.3g} N",
-            "pierced segments (most in a step)": f"{t['max_pierced']}",
-            "smallest curvature (>= 0: minima)": f"{t['min_curvature']:.3g} N/{scene.units}",
-            "machine": f"{os.cpu_count()} cores",
-        },
-        figure,
-    )
-    files = ["steps.csv", "nodes.csv", "segments.csv", "fibres.csv", "forces.csv"]
-    summary["files"] = {
-        **{f: str(out / f) for f in files},
-        "vtk": str(pvd),
-        "figure": str(figure),
-        "report": str(report),
-        "result": str(out / "result.json"),
-    }
-    (out / "result.json").write_text(json.dumps(summary, indent=2))
-    return summary
+        return run_scene
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,7 +1,8 @@
 """The HTML report: one self-contained page with the steps table, plots over steps and the figure.
 
-Everything is read back from the CSV files of the output folder, so the report shows
-exactly what is on disk (and can be redrawn for a resumed run).
+Drawn from the step results held in memory (the columns of ``steps.csv`` and
+``fibres.csv``, see :func:`fibrewrap.results.tables.steps_columns`), never read back from
+the files; written beside and renamed into place.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from .figure import plot_series
-from .tables import read_table
+from .store import atomic_write_text
 
 
 def _img(path: Path, alt: str) -> str:
@@ -31,8 +32,10 @@ def _per_fibre(table, value: str):
     return out
 
 
-def write_report(out_dir: Path, title: str, summary: dict, figure: Path | None) -> Path:
-    """Write ``report.html`` in ``out_dir`` from its CSV files.
+def write_report(
+    out_dir: Path, title: str, summary: dict, figure: Path | None, steps: dict, fibres: dict
+) -> Path:
+    """Write ``report.html`` in ``out_dir``.
 
     Parameters
     ----------
@@ -42,14 +45,16 @@ def write_report(out_dir: Path, title: str, summary: dict, figure: Path | None) 
         Totals shown at the top (label -> value).
     figure : Path or None
         The figure PNG to embed.
+    steps, fibres : dict of str to array
+        The columns of ``steps.csv`` and ``fibres.csv`` (a column a key), from
+        :func:`~fibrewrap.results.tables.steps_columns` and
+        :func:`~fibrewrap.results.tables.fibres_columns`.
 
     Returns
     -------
     Path
     """
     out_dir = Path(out_dir)
-    steps = read_table(out_dir / "steps.csv")
-    fibres = read_table(out_dir / "fibres.csv")
     lengths = _per_fibre(fibres, "length")
     forces = _per_fibre(fibres, "max_force")
     plots = []
@@ -114,5 +119,5 @@ figure img {{ max-width: 100%; }}
 </body></html>
 """
     path = out_dir / "report.html"
-    path.write_text(page)
+    atomic_write_text(path, page)
     return path

@@ -1,4 +1,4 @@
-"""CSV results, written step by step as the steps finish, and read back for reports and resume.
+"""CSV results, appended step by step as the steps finish.
 
 Files (all in the output folder; lengths in the scene unit, forces in N):
 
@@ -11,13 +11,15 @@ Files (all in the output folder; lengths in the scene unit, forces in N):
 - ``forces.csv``: step, body, fx, fy, fz, mx, my, mz (the fibres' resultant on each body,
   moments about the body frame's origin, world frame)
 
-``steps.csv`` is written last for each step, so a step is complete on disk when its row
-is there; :func:`truncate_after` drops rows of a step that was cut short.
+Floats are written with ``repr`` (the shortest text that reads back as the same double),
+one row a line (``\\n``), and each file is flushed and fsync'ed after every step, ``steps.csv``
+last.  :mod:`fibrewrap.results.store` finds a torn or inconsistent tail after a crash.
 """
 
 from __future__ import annotations
 
 import csv
+import os
 from pathlib import Path
 
 import numpy as np
@@ -60,18 +62,52 @@ ORDER = ["nodes.csv", "segments.csv", "fibres.csv", "forces.csv", "steps.csv"]
 
 
 def _g(value: float) -> str:
-    return f"{value:.10g}"
+    """A float as the shortest text that reads back as the same double."""
+    return repr(float(value))
+
+
+def _one_line(text: str) -> str:
+    """A message on one line (rows are split at newlines when a run is resumed)."""
+    return " ".join(str(text).split())
+
+
+def rows_per_step(name: str, sizes, body_names) -> list[tuple[str, ...]]:
+    """The key columns (after ``step``) of every row that one step writes into ``name``.
+
+    Parameters
+    ----------
+    name : str
+        One of :data:`ORDER`.
+    sizes : list of (fibre name, spheres)
+    body_names : list of str
+
+    Returns
+    -------
+    list of tuple of str
+        E.g. ``[("fibre1", "0"), ("fibre1", "1"), ...]`` for ``nodes.csv``; ``[()]`` for
+        ``steps.csv``.
+    """
+    if name == "nodes.csv":
+        return [(f, str(k)) for f, n in sizes for k in range(n)]
+    if name == "segments.csv":
+        return [(f, str(k)) for f, n in sizes for k in range(n - 1)]
+    if name == "fibres.csv":
+        return [(f,) for f, _ in sizes]
+    if name == "forces.csv":
+        return [(b,) for b in body_names]
+    return [()]
 
 
 class StepTables:
-    """Appends each step's rows to the five CSV files and flushes them.
+    """Appends each step's rows to the five CSV files, then flushes and fsyncs them.
 
     Parameters
     ----------
     out_dir : Path
     fibre_names, body_names : list of str
     append : bool
-        Keep what is there (``--resume``); otherwise start the files anew.
+        Keep what is there (``--resume``, after :func:`fibrewrap.results.store.recover`);
+        otherwise start the files anew.  A file that is missing or empty gets its header.
     """
 
     def __init__(self, out_dir: Path, fibre_names, body_names, append: bool = False):
@@ -79,14 +115,18 @@ class StepTables:
         self.body_names = list(body_names)
         self.files = {}
         self.writers = {}
-        for name in ORDER:
-            path = Path(out_dir) / name
-            fresh = not (append and path.is_file())
-            fh = open(path, "w" if fresh else "a", newline="")
-            self.files[name] = fh
-            self.writers[name] = csv.writer(fh)
-            if fresh:
-                self.writers[name].writerow(COLUMNS[name])
+        try:
+            for name in ORDER:
+                path = Path(out_dir) / name
+                fh = open(path, "a" if append else "w", newline="")
+                self.files[name] = fh
+                self.writers[name] = csv.writer(fh, lineterminator="\n")
+                if fh.tell() == 0:
+                    self.writers[name].writerow(COLUMNS[name])
+                    fh.flush()
+        except BaseException:
+            self.close()
+            raise
 
     def write(self, r, straight_lengths: np.ndarray) -> None:
         """Write one StepResult; ``straight_lengths`` (fibres,) are the end-to-end distances."""
@@ -130,11 +170,13 @@ class StepTables:
                 _g(r.min_curvature),
                 r.contacts_fibre_fibre,
                 r.contacts_fibre_body,
-                r.message,
+                _one_line(r.message),
             ]
         )
-        for name in ORDER:
-            self.files[name].flush()
+        for name in ORDER:  # steps.csv last: its row is the last thing a step writes
+            fh = self.files[name]
+            fh.flush()
+            os.fsync(fh.fileno())
 
     def close(self) -> None:
         for fh in self.files.values():
@@ -159,27 +201,38 @@ def read_table(path: Path) -> dict[str, np.ndarray]:
     return columns
 
 
-def truncate_after(out_dir: Path, last_step: int) -> None:
-    """Drop every row of a step after ``last_step`` from the CSV files (a cut-short step)."""
-    for name in ORDER:
-        path = Path(out_dir) / name
-        if not path.is_file():
-            continue
-        with open(path, newline="") as fh:
-            rows = list(csv.reader(fh))
-        kept = [rows[0]] + [r for r in rows[1:] if r and int(r[0]) <= last_step]
-        if len(kept) != len(rows):
-            with open(path, "w", newline="") as fh:
-                csv.writer(fh).writerows(kept)
-
-
-def read_nodes(out_dir: Path, step: int, fibre_names) -> list[np.ndarray]:
-    """The nodes of ``step`` from ``nodes.csv``: a list of (n_i, 3) arrays, one per fibre."""
-    t = read_table(Path(out_dir) / "nodes.csv")
-    sel = t["step"] == step
-    out = []
-    for name in fibre_names:
-        rows = sel & (t["fibre"] == name)
-        order = np.argsort(t["node"][rows])
-        out.append(np.column_stack([t["x"][rows], t["y"][rows], t["z"][rows]])[order])
+def steps_columns(results) -> dict[str, np.ndarray]:
+    """The columns of ``steps.csv`` from StepResults held in memory (as :func:`read_table`)."""
+    out = {}
+    for name in COLUMNS["steps.csv"][:-1]:
+        out[name] = np.array([float(getattr(r, name)) for r in results], float)
+    out["message"] = np.array([_one_line(r.message) for r in results], dtype=str)
     return out
+
+
+def fibres_columns(results, fibre_names, straight_lengths) -> dict[str, np.ndarray]:
+    """The columns of ``fibres.csv`` from StepResults held in memory.
+
+    Parameters
+    ----------
+    results : list of StepResult
+    fibre_names : list of str
+    straight_lengths : list of (fibres,) float
+        Origin-to-insertion distance of every fibre, one array per result.
+    """
+    step, fibre, length, straight, force = [], [], [], [], []
+    for r, d in zip(results, straight_lengths, strict=True):
+        for f, name in enumerate(fibre_names):
+            tension = np.asarray(r.tensions[f])
+            step.append(r.step)
+            fibre.append(name)
+            length.append(float(np.sum(r.lengths[f])))
+            straight.append(float(d[f]))
+            force.append(float(np.max(tension)) if np.all(np.isfinite(tension)) else np.nan)
+    return {
+        "step": np.array(step, float),
+        "fibre": np.array(fibre, dtype=str),
+        "length": np.array(length),
+        "straight_length": np.array(straight),
+        "max_force": np.array(force),
+    }
