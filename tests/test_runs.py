@@ -423,3 +423,55 @@ def test_figure_and_report_are_drawn_without_reading_the_tables(tmp_path, monkey
     summary = run_scene(scene, tmp_path / "out", quiet=True)
     assert summary.totals.steps == 2 and (tmp_path / "out" / "report.html").is_file()
     assert set(ORDER) <= {p.name for p in (tmp_path / "out").iterdir()}
+
+
+def test_tables_hold_every_digit_of_the_results(full):
+    """Floats are written with repr: the tables read back as the very doubles solved."""
+    _, out, summary, sizes, _ = full
+    nodes = read_table(out / "nodes.csv")
+    xyz = np.column_stack([nodes[c] for c in "xyz"])
+    solved = np.concatenate([np.concatenate(r.nodes) for r in summary.steps])
+    np.testing.assert_array_equal(xyz, solved)
+    forces = read_table(out / "forces.csv")
+    solved_f = np.concatenate([r.body_forces for r in summary.steps])
+    np.testing.assert_array_equal(forces["fx"], solved_f[:, 0])
+    steps = read_table(out / "steps.csv")
+    np.testing.assert_array_equal(steps["energy"], [r.energy for r in summary.steps])
+
+
+@pytest.mark.parametrize("cut", ["steps header", "no tables"])
+def test_resume_of_a_run_killed_before_its_first_row(full, tmp_path, cut):
+    """Killed while writing a header, or before the tables were opened: starts from step 0."""
+    scene, out, _, _, _ = full
+    work = copy_run(out, tmp_path / "w")
+    for f in ("result.json", "report.html"):
+        (work / f).unlink()
+    if cut == "steps header":
+        with open(work / "steps.csv", "r+b") as fh:
+            fh.truncate(5)
+    else:
+        for name in PER_STEP:
+            (work / name).unlink()
+    resumed = run_scene(scene, work, quiet=True, resume=True)
+    assert resumed.first_step == 0 and resumed.totals.steps == 6
+    assert_same_tables(out, work)
+
+
+def test_a_mesh_that_cannot_be_read_is_one_line(tmp_path, monkeypatch, capsys):
+    from test_scene_mesh import make_scene as make_mesh_scene
+
+    scene = make_mesh_scene(tmp_path)
+    mesh = tmp_path / "block.stl"
+    real_open = open
+
+    def guarded(file, *a, **k):
+        if isinstance(file, str | os.PathLike) and Path(file).absolute() == mesh.absolute():
+            raise PermissionError(errno.EACCES, "Permission denied", str(file))
+        return real_open(file, *a, **k)
+
+    monkeypatch.setattr("builtins.open", guarded)
+    code = main(["run", str(scene), "--out", str(tmp_path / "out"), "--quiet"])
+    err = capsys.readouterr().err
+    assert code in (2, 3)
+    assert "block.stl" in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert not (tmp_path / "out").exists()

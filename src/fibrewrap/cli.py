@@ -27,6 +27,7 @@ exit codes:
   2  bad input (scene, motion or mesh file, an option, --out that is a file)
   3  the environment (disk full, a permission, --out in use by another run)
   4  a bug in fibrewrap: one line and the path of a saved traceback log
+  130 interrupted (Ctrl-C)
 """
 
 

@@ -203,7 +203,7 @@ def _plan(out: Path, scene: Scene, resume: bool, force: bool) -> tuple[str, str]
     if kind == "file":
         raise InputError(f"{out}: --out: expected a folder, got a file")
     if resume:
-        if kind != "results" or not (out / "steps.csv").is_file():
+        if kind != "results":
             raise InputError(f"{out}: --resume: expected the output folder of an earlier run")
         if info.get("scene_digest") != scene.digest:
             raise InputError(f"{out}: --resume: expected results of this scene, found another's")
@@ -299,11 +299,10 @@ def run_scene(
         if cache_dir is None:
             keep_cache = mode == "replace" and kind == "results"
             cache_dir = out / "cache" if mode != "replace" or keep_cache else folder / "cache"
-        written: list[int] = []
         try:
             summary = _run_into(
                 scene, loaded, out, folder, mode, Path(cache_dir), quiet, figure_step, title,
-                workers, written,
+                workers,
             )  # fmt: skip
             if mode == "replace":
                 old_cache, new_cache = out / "cache", folder / "cache"
@@ -319,8 +318,8 @@ def run_scene(
     return summary
 
 
-def _run_into(scene, loaded, out, folder, mode, cache_dir, quiet, figure_step, title, workers,
-              written) -> RunSummary:  # fmt: skip
+def _run_into(scene, loaded, out, folder, mode, cache_dir, quiet, figure_step, title,
+              workers) -> RunSummary:  # fmt: skip
     """Solve and write the run into ``folder`` (``out`` itself or its staging folder)."""
     fibre_sizes = [(f.name, f.spheres) for f in scene.fibres]
     body_names = [b.name for b in scene.bodies]
@@ -377,7 +376,6 @@ def _run_into(scene, loaded, out, folder, mode, cache_dir, quiet, figure_step, t
                     lambda tmp, r=r, poses=poses: _write_vtp(tmp, r, bodies, poses),
                 )
                 tables.write(r, _straight(scene, r.step))
-                written.append(r.step)
                 results.append(r)
                 if not r.converged:
                     tqdm.write(

@@ -452,7 +452,10 @@ def load_steps(folder: Path, fibre_sizes, body_names) -> list:
     from ..simulate import StepResult  # noqa: PLC0415
 
     folder = Path(folder)
-    steps = read_table(folder / "steps.csv")
+    path = folder / "steps.csv"
+    if not path.is_file() or path.stat().st_size == 0:  # cut before its header was written
+        return []
+    steps = read_table(path)
     if not len(steps["step"]):
         return []
     nodes = read_table(folder / "nodes.csv")
