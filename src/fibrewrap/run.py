@@ -286,15 +286,14 @@ def run_scene(
             f"--figure-step: expected a step from 0 to {n_steps - 1}, got {figure_step}"
         )
     out = Path(os.path.abspath(out_dir))
-    if store.inspect_out(out)[0] == "file":
-        raise InputError(f"{out}: --out: expected a folder, got a file")
+    _plan(out, scene, resume, force)  # refused before a lock file is made beside it
     if not out.parent.is_dir():
         out.parent.mkdir(parents=True, exist_ok=True)
 
     # 2. one run a folder at a time
     with store.FolderLock(out):
         store.remove_stale(out)
-        mode, kind = _plan(out, scene, resume, force)
+        mode, kind = _plan(out, scene, resume, force)  # again, now that no other run can write
         folder = store.staging_path(out) if mode == "replace" else out
         if cache_dir is None:
             keep_cache = mode == "replace" and kind == "results"

@@ -1,1 +1,1 @@
-"""Results: CSV, JSON and VTK writers, figures and the HTML report."""
+"""Results: CSV, JSON and VTK writers, figures, the HTML report and the crash-safe store."""
