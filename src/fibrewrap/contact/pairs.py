@@ -21,6 +21,11 @@ from .capsules import SegmentSet
 
 __all__ = ["Contacts", "ContactSet", "ObstacleIndex", "gaps_and_normals"]
 
+# each free node may move this fraction of its clearance (ContactSet.clearance: the smallest
+# gap of its pairs outside the candidate set) from where the set was found: below one half,
+# since both nodes of a pair may move, so no unlisted pair can close before the next search
+MOVE_FRACTION = 0.45
+
 # segment-row keys follow every node-row key (those stay below (N + 1)^2 (M + 1) + ...)
 _SEG_KEY_OFFSET = np.int64(1) << np.int64(60)
 

@@ -26,9 +26,10 @@ distance to an obstacle centre or to another fibre's node, :mod:`fibrewrap.conta
 segment rows are not convex, so each trial point of the line search is corrected back to the
 gaps the Newton step planned (:func:`_correct_segments`) before it is judged. The unknowns
 are ordered by reverse Cuthill-McKee on the springs and fibre couplings so the matrix is
-banded (banded Cholesky); each node moves at most 0.45 of its clearance (the smallest gap of
-its pairs outside the candidate set; below one half, since both sides of a pair may move)
-from where the set was found, so no fibre can pass through an obstacle between iterates;
+banded (banded Cholesky); each node moves at most MOVE_FRACTION = 0.45 of its clearance (the
+smallest gap of its pairs outside the candidate set; below one half, since both sides of a
+pair may move) from where the set was found, so no fibre can pass through an obstacle
+between iterates;
 candidate contacts are refreshed inside the loop when a fresh set, or a wider search shell
 (for a long slide), would allow a much longer step (a refresh is a "cycle"), and a warm
 step of the same fibres starts from the previous step's set (:func:`carry_candidates`); rho is a
@@ -44,7 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..contact.pairs import ContactSet, ObstacleIndex
+from ..contact.pairs import MOVE_FRACTION, ContactSet, ObstacleIndex
 from .linalg import BlockScatter
 from .second_order import FAR_WEIGHT
 from .system import ChainSystem, ContactRows
@@ -58,7 +59,7 @@ __all__ = [
     "candidate_shell",
 ]
 
-_TAU_MIN = 0.99  # fraction to the boundary
+_TAU_MIN = 0.99  # fraction to the boundary, tau_min of Waechter & Biegler (2006), eq. (8)
 _KAPPA_SIGMA = 1e10  # multipliers stay within [mu/(k g), k mu/g]
 _ARMIJO = 1e-4
 _MAX_CORRECTED = 200  # rows a second-order correction restores at most (else: backtrack)
@@ -69,7 +70,11 @@ _ENDGAME = 10.0
 _MARGIN_COLD, _MARGIN_WARM = 1.2, 0.5  # candidate margins, in units of the largest radius
 _SHELL_COLD, _SHELL_WARM = 4.0, 0.75  # search reach for the move budgets, same unit
 _SHELL_CAP = 8.0  # the reach may grow up to this for long steps, same unit
-# a grown shell covers the step: each node may move 0.45 of its clearance, so 1 / 0.45
+# the proximal term rho, times the nominal stiffness: on every node, and on a node whose two
+# springs are slack (their stiffness below _SLACK of the nominal one)
+_RHO_TAUT, _RHO_SLACK, _SLACK = 1e-8, 1e-2, 1e-3
+# a grown shell covers the step: each node may move MOVE_FRACTION of its clearance, so
+# 1 / MOVE_FRACTION (rounded up)
 _SHELL_GROWTH = 2.3
 _MARGIN_GROWTH, _MARGIN_CAP = 1.5, 4.0  # the margin grows by this a wider refresh, up to this
 
@@ -170,6 +175,47 @@ def _carry(old_key, old_lam, new_key, default):
     return lam
 
 
+@dataclass
+class _Iterate:
+    """The state of :func:`interior_point` between iterations.
+
+    The nodes and their springs, the candidate set with what is built from it (rows, matrix
+    scatter, move budgets), the multipliers and the barrier parameter.
+    """
+
+    X: np.ndarray  # (N, 3) nodes
+    sp: tuple  # S.springs(X)
+    energy: float
+    G: np.ndarray  # (3 n_free,) energy gradient, band order
+    gap: np.ndarray  # (n_rows,) gaps of the candidates at X
+    geo: object  # their RowGeometry
+    log_sum: float  # sum log gap
+    lam: np.ndarray  # (n_rows,) multipliers, N
+    mu: float
+    cs: ContactSet
+    X_ref: np.ndarray  # (N, 3) the nodes the candidates were found at
+    rows: ContactRows
+    st: BlockScatter
+    free3: np.ndarray  # the free coordinates in the flat node array
+    budget: np.ndarray = None  # (n_free,) move budgets, fresh budgets, moves, room left
+    fresh: np.ndarray = None
+    moved: np.ndarray = None
+    room: np.ndarray = None
+    margin: float = 0.0
+    shell: float = 0.0
+    cycles: int = 0
+    delta_last: float = 0.0
+
+    def set_candidates(self, S: ChainSystem, cs, X_ref, rows, st) -> None:
+        """Take the candidate set ``cs`` found at ``X_ref``, with its rows and scatter."""
+        self.cs, self.X_ref, self.rows, self.st = cs, X_ref, rows, st
+        self.free3 = (3 * S.free[:, None] + np.arange(3)).ravel()
+        self.G = S.free_gradient(self.sp)
+        self.budget, self.fresh, self.moved, self.room = _budgets(
+            cs, S.free, self.X, X_ref, self.margin
+        )
+
+
 def interior_point(
     system: ChainSystem,
     X0: np.ndarray,
@@ -192,8 +238,8 @@ def interior_point(
     cs0 : ContactSet, optional
         All candidates with gap < :func:`candidate_margin` (S, warm) at ``X_ref0`` (default
         X0), searched out to :func:`candidate_shell` (its ``clearance`` set); each node of X0
-        is less than 0.45 of its clearance away from ``X_ref0``. Note: the free nodes of
-        ``system`` are reordered (:meth:`ChainSystem.order_nodes`).
+        is less than MOVE_FRACTION of its clearance away from ``X_ref0``. Note: the free
+        nodes of ``system`` are reordered (:meth:`ChainSystem.order_nodes`).
     tol : float
         Stop when the stationarity residual / force scale, and the complementarity
         max(lam g) / (force scale * mean radius), are both <= tol.
@@ -212,12 +258,83 @@ def interior_point(
         Gaps, normals and distances of ``carried.cs`` at ``X0``, if already computed.
     """
     S = system
+    it = _start(S, X0, cs0, X_ref0, warm, carried, gaps0)
+    _initial_multipliers(S, it, carried, lam0, warm, tol)
+    kkt = None
+    status, message, converged = 1, "maximum number of iterations reached", False
+    k = 0
+    for k in range(max_iterations + 1):  # noqa: B007 - the count is reported
+        f_scale = max(float(np.abs(it.sp[3]).max()), S.f_ref)
+        c_scale = f_scale * S.r_ref
+        mu_min = _barrier_floor(S, it.gap, tol, c_scale)
+        # residuals of the KKT conditions
+        r_d = it.G - it.rows.jt(it.geo, it.lam)
+        err_d = float(np.abs(r_d).max()) / f_scale if r_d.size else 0.0
+        comp = it.lam * it.gap
+        if max(err_d, float(comp.max()) / c_scale if comp.size else 0.0) <= tol:
+            status, message, converged = 0, "converged", True
+        if converged or k == max_iterations:
+            kkt = err_d * f_scale  # max |grad E - J^T lam| at the final iterate, N
+            break
+        plan = _plan(S, it, comp, mu_min, err_d, tol, c_scale)
+        if plan is None:
+            status, message = 2, "the Newton matrix could not be made positive definite"
+            break
+        if not _step(S, it, *plan, c_scale):
+            status, message = 2, "line search failed (no acceptable step)"
+            break
+
+    carry = None
+    if S.index is not None:
+        carry = CandidateState(it.cs, it.X_ref, S.free, S.pos, it.rows, it.st, S.index,
+                               S.index.current, it.margin, it.lam)  # fmt: skip
+    return IPMState(
+        it.X, it.cs, it.lam, k, it.cycles, converged, status, message, it.mu, it.sp,
+        (it.gap, it.geo), it.energy, carry, kkt,
+    )  # fmt: skip
+
+
+def _plan(S: ChainSystem, it: _Iterate, comp, mu_min: float, err_d: float, tol: float,
+          c_scale: float):  # fmt: skip
+    """The Newton step of ``it`` and its longest length within the move budgets.
+
+    Refreshes the candidates (once) when a fresh set would allow a much longer step (a fresh
+    set's clearance is at least the margin, its budget at least MOVE_FRACTION of it), or when
+    a wider search shell could: a long slide (a fibre rolling round a sphere) is not
+    throttled by the budget of the default shell. Returns (dx, alpha, sigma, target, slope),
+    or None when the Newton matrix cannot be made positive definite.
+    """
+    shell_cap = _SHELL_CAP * float(S.radii.max())  # how far the search may grow
+    for attempt in range(2):
+        M, sigma = _newton_matrix(S, it)
+        if M is None:
+            return None
+        dx, target, slope = _direction(it, M, sigma, comp, mu_min, err_d, tol, c_scale)
+        # the move budget: no node leaves the region where the candidate set is complete
+        d3 = dx.reshape(-1, 3)
+        step = np.sqrt(np.einsum("ij,ij->i", d3, d3))
+        inv = 1.0 / np.maximum(step, 1e-300)
+        alpha = min(1.0, float(np.min(it.room * inv)))
+        want = min(shell_cap, _SHELL_GROWTH * float(np.max(step)))
+        wider = want > it.shell
+        if (
+            attempt == 0
+            and alpha < 0.7
+            and (wider or alpha < 0.7 * min(1.0, float(np.min(it.fresh * inv))))
+        ):
+            _refresh(S, it, want, wider)
+            comp = it.lam * it.gap
+            continue
+        break
+    return dx, alpha, sigma, target, slope
+
+
+def _start(S: ChainSystem, X0, cs0, X_ref0, warm: bool, carried, gaps0) -> _Iterate:
+    """The first iterate at ``X0``: its candidate set (carried, given or searched), rows,
+    scatter, springs and gaps (the multipliers are set by :func:`_initial_multipliers`)."""
     X = X0.copy()
     margin = candidate_margin(S, warm)  # candidates: gap below this
     shell = candidate_shell(S, warm)  # the search reach that sets each node's move budget
-    shell_cap = _SHELL_CAP * float(S.radii.max())  # how far it may grow for a long step
-    margin_cap = _MARGIN_CAP * float(S.radii.max())
-
     if carried is not None:
         # the previous step's candidates, node order, rows and matrix scatter
         cs, X_ref = carried.cs, carried.X_ref
@@ -231,34 +348,40 @@ def interior_point(
         rows, st = ContactRows(S, cs), S.newton_scatter(cs)
         cycles = 1
         X_ref = X.copy() if cs0 is None or X_ref0 is None else X_ref0
-    free = S.free
-    free3 = (3 * free[:, None] + np.arange(3)).ravel()
-    rho_taut = np.full(S.n_free, 1e-8 * S.k_ref)  # the proximal term of a taut node
-    # each free node may move 0.45 of its clearance away from X_ref: no unlisted pair can close
-    budget, fresh, moved, room = _budgets(cs, free, X, X_ref, margin)
     sp, energy = S.springs_energy(X)
-    G = S.free_gradient(sp)
     gap, geo = rows.gaps(X) if gaps0 is None or carried is None else gaps0
-    log_sum = float(np.sum(np.log(gap)))
-    f_scale = max(float(np.abs(sp[3]).max()), S.f_ref)
-    c_scale = f_scale * S.r_ref
+    it = _Iterate(X=X, sp=sp, energy=energy, G=None, gap=gap, geo=geo,
+                  log_sum=float(np.sum(np.log(gap))), lam=None, mu=0.0, cs=None, X_ref=None,
+                  rows=None, st=None, free3=None, margin=margin, shell=shell,
+                  cycles=cycles)  # fmt: skip
+    it.set_candidates(S, cs, X_ref, rows, st)
+    return it
 
-    # initial multipliers: the spring force at node a along each normal, given to the node's
-    # nearest contacts (weights 1 / gap^2); mu from a tenth of their median complementarity
-    # (warm) or a hundredth of the scale (cold)
+
+def _initial_multipliers(S: ChainSystem, it: _Iterate, carried, lam0, warm: bool,
+                         tol: float) -> None:  # fmt: skip
+    """Set the first multipliers and mu of ``it``.
+
+    The previous solution's contact forces where the pair is still a candidate (``carried``
+    or ``lam0``), else the spring force at node a along each normal, given to the node's
+    nearest contacts (weights 1 / gap^2); mu from a tenth of their median complementarity
+    (warm) or a hundredth of the scale (cold); the other rows on the central path.
+    """
+    gap, rows = it.gap, it.rows
+    f_scale = max(float(np.abs(it.sp[3]).max()), S.f_ref)
+    c_scale = f_scale * S.r_ref
     if carried is not None or lam0 is not None:
-        # the previous solution's contact forces, where the pair is still a candidate
         if carried is not None:
             known = carried.lam
         else:
-            known = _carry(lam0[0], lam0[1], cs.keys, np.full(cs.n_rows, -1.0))
+            known = _carry(lam0[0], lam0[1], it.cs.keys, np.full(it.cs.n_rows, -1.0))
         real = known > 1e-3 * f_scale
         lam_est = np.where(real, known, 0.0)
     else:
         # node rows only; segment rows start on the central path
         m = rows.m
-        normal = geo.normal[:m]
-        proj = np.maximum(np.einsum("ij,ij->i", G.reshape(-1, 3)[rows.a_pos], normal), 0.0)
+        normal = it.geo.normal[:m]
+        proj = np.maximum(np.einsum("ij,ij->i", it.G.reshape(-1, 3)[rows.a_pos], normal), 0.0)
         w = 1.0 / (gap[:m] + 1e-6 * S.r_ref) ** 2
         wsum = np.bincount(rows.a_pos, weights=w, minlength=S.n_free)
         lam_est = np.zeros(len(gap))
@@ -271,211 +394,199 @@ def interior_point(
     if warm:
         # a warm start is near the solution: a tenth of that saves about one iteration in 8
         mu *= 0.1
-    mu = min(max(mu, 0.1 * tol * c_scale if warm else 1e-2 * c_scale), 0.1 * c_scale)
+    it.mu = min(max(mu, 0.1 * tol * c_scale if warm else 1e-2 * c_scale), 0.1 * c_scale)
     # the other rows start on the central path, lam = mu / g, at most the force scale
-    lam = np.where(real, lam_est, np.minimum(mu / gap, f_scale))
+    it.lam = np.where(real, lam_est, np.minimum(it.mu / gap, f_scale))
 
-    delta_last, kkt = 0.0, None
-    status, message, converged = 1, "maximum number of iterations reached", False
-    it = 0
-    for it in range(max_iterations + 1):  # noqa: B007 - the count is reported
-        f_scale = max(float(np.abs(sp[3]).max()), S.f_ref)
-        c_scale = f_scale * S.r_ref
-        # the barrier's floor: lam = mu / g must fall below the stopping test on every row
-        # that is not a contact (a slack fibre near an obstacle has nothing to balance the
-        # barrier's push), so the floor shrinks with the smallest such gap
-        far = gap[gap > _CONTACT_GAP * S.r_ref]
-        near = min(1.0, float(far.min()) / S.r_ref) if far.size else 1.0
-        mu_min = 0.1 * tol * c_scale * max(near, _CONTACT_GAP)
-        # residuals of the KKT conditions
-        r_d = G - rows.jt(geo, lam)
-        err_d = float(np.abs(r_d).max()) / f_scale if r_d.size else 0.0
-        comp = lam * gap
-        err_0 = max(err_d, float(comp.max()) / c_scale if comp.size else 0.0)
-        if err_0 <= tol:
-            status, message, converged = 0, "converged", True
-            kkt = err_d * f_scale  # max |grad E - J^T lam| at the final iterate, N
-            break
-        if it == max_iterations:
-            kkt = err_d * f_scale
-            break
 
-        for attempt in range(2):
-            # the Newton matrix: springs + barrier and contact curvature + proximal term
-            sigma = lam / gap
-            m = rows.m
-            B = S.newton_stack(sp, geo.normal[:m], geo.dist[:m], lam[:m], sigma[:m])
-            # segment rows far from contact (weights below 1e-10 of the nominal stiffness)
-            # are left out of the matrix: an inexact Newton matrix, exact residuals
-            slot = (rows.slot_blocks(geo, lam[m:], sigma[m:], FAR_WEIGHT * S.k_ref)
-                    if rows.q else None)  # fmt: skip
-            # nodes whose springs are all slack get a stronger proximal term: the trace of a
-            # spring block is F'/l0 + 2 F / L, summed over the node's two springs
-            tr = sp[4] / S.seg_l0 + 2.0 * sp[3] / sp[1]
-            if tr.min() >= 1e-3 * S.k_ref:
-                rho = rho_taut  # no node can be slack
-            else:
-                s_in, s_out = S.node_springs()
-                stiff = tr.take(s_in) + tr.take(s_out)
-                rho = np.where(stiff < 1e-3 * S.k_ref, 1e-2 * S.k_ref, 0.0) + rho_taut
-            # inertia correction: add delta I until the matrix is positive definite (each try
-            # factors a fresh assembly in place)
-            delta = 0.0
-            for attempt_pd in range(40):
-                M = st.assemble(B, rho, slot)
-                if M.factor(delta, overwrite=True):
-                    break
-                if delta == 0.0:
-                    # relative to the spring stiffness (the barrier terms can be far larger)
-                    scale = S.k_ref
-                    delta = 1e-4 * scale if delta_last == 0 else max(1e-20 * scale, delta_last / 3)
-                else:
-                    # faster after ten tries: a badly stretched start has entries far above the
-                    # nominal stiffness
-                    delta *= 8.0 if attempt_pd < 10 else 1e4
-            else:
-                status, message = 2, "the Newton matrix could not be made positive definite"
-                break
+def _barrier_floor(S: ChainSystem, gap, tol: float, c_scale: float) -> float:
+    """The smallest mu: lam = mu / g must fall below the stopping test on every row that is
+    not a contact (a slack fibre near an obstacle has nothing to balance the barrier's
+    push), so the floor shrinks with the smallest such gap."""
+    far = gap[gap > _CONTACT_GAP * S.r_ref]
+    near = min(1.0, float(far.min()) / S.r_ref) if far.size else 1.0
+    return 0.1 * tol * c_scale * max(near, _CONTACT_GAP)
+
+
+def _newton_matrix(S: ChainSystem, it: _Iterate):
+    """The factored Newton matrix at ``it`` and the barrier weights sigma = lam / g.
+
+    Springs + barrier and contact curvature + proximal term; delta I is added until it is
+    positive definite (inertia correction, each try factoring a fresh assembly in place).
+    Returns (None, sigma) when no delta makes it so.
+    """
+    rows, gap, lam, sp = it.rows, it.gap, it.lam, it.sp
+    sigma = lam / gap
+    m = rows.m
+    B = S.newton_stack(sp, it.geo.normal[:m], it.geo.dist[:m], lam[:m], sigma[:m])
+    # segment rows far from contact (weights below FAR_WEIGHT of the nominal stiffness) are
+    # left out of the matrix: an inexact Newton matrix, exact residuals
+    slot = (rows.slot_blocks(it.geo, lam[m:], sigma[m:], FAR_WEIGHT * S.k_ref)
+            if rows.q else None)  # fmt: skip
+    rho = _proximal(S, sp)
+    delta = 0.0
+    for tries in range(40):
+        M = it.st.assemble(B, rho, slot)
+        if M.factor(delta, overwrite=True):
             if delta > 0:
-                delta_last = delta
+                it.delta_last = delta
+            return M, sigma
+        if delta == 0.0:
+            # relative to the spring stiffness (the barrier terms can be far larger)
+            scale = S.k_ref
+            delta = 1e-4 * scale if it.delta_last == 0 else max(1e-20 * scale, it.delta_last / 3)
+        else:
+            # faster after ten tries: a badly stretched start has entries far above the
+            # nominal stiffness
+            delta *= 8.0 if tries < 10 else 1e4
+    return None, sigma
 
-            # means as sums / count (what np.mean computes, with less overhead)
-            mu_avg = float(np.add.reduce(comp)) / len(comp) if comp.size else 0.0
-            if mu_avg <= _ENDGAME * mu_min and err_d <= 1e3 * tol:
-                # the end game: complementarity is down at its floor and the iterate nearly
-                # stationary (a set that changes needs the corrector); the predictor would
-                # only return mu_min
-                mu = mu_min
-                target = np.full_like(gap, mu)
-                grad_phi = G - rows.jt(geo, mu / gap)
-                dx = M.solve(-grad_phi)
-            else:
-                # predictor (mu = 0): how far can the affine step go? sigma = (mu_aff / mu)^3
-                dxa = M.solve(-G)
-                Jdx = rows.jdx(geo, dxa)
-                dla = -lam - sigma * Jdx
-                aa = min(_max_step(gap, Jdx, 1.0), _max_step(lam, dla, 1.0))
-                if comp.size:
-                    mu_aff = float(np.add.reduce((gap + aa * Jdx) * (lam + aa * dla))) / len(comp)
-                    mu = mu_avg * min(1.0, (mu_aff / max(mu_avg, 1e-300)) ** 3)
-                mu = min(max(mu_min, mu), 0.1 * c_scale)
-                # Mehrotra's corrector: the second-order term of the complementarity,
-                # dg_aff dlam_aff
-                target = mu - Jdx * dla
-                rhs = rows.jt(geo, target / gap) - G
-                dx = M.solve(rhs)
-                grad_phi = G - rows.jt(geo, mu / gap)
-            slope = float(grad_phi @ dx)
-            if slope >= 0.0:
-                # not a descent direction for phi_mu: the plain barrier step
-                target = np.full_like(gap, mu)
-                rhs = -grad_phi
-                dx = M.solve(rhs)
-                slope = float(grad_phi @ dx)
-            # the move budget: no node leaves the region where the candidate set is complete
-            d3 = dx.reshape(-1, 3)
-            inv = 1.0 / np.maximum(np.sqrt(np.einsum("ij,ij->i", d3, d3)), 1e-300)
-            alpha = min(1.0, float(np.min(room * inv)))
-            # refresh the candidates when a fresh set would allow a much longer step (a fresh
-            # set's clearance is at least the margin, its budget at least 0.45 of it), or
-            # when a wider search shell could: a long slide (a fibre rolling round a sphere)
-            # is not throttled by the budget of the default shell
-            want = min(shell_cap, _SHELL_GROWTH * float(np.max(np.sqrt(np.einsum(
-                "ij,ij->i", d3, d3)))))  # fmt: skip
-            wider = want > shell
-            if (
-                attempt == 0
-                and alpha < 0.7
-                and (wider or alpha < 0.7 * min(1.0, float(np.min(fresh * inv))))
-            ):
-                # the pairs within the grown shell are listed too: an unlisted pair nearer
-                # than the step would cut the budget again (the node sliding on a sphere
-                # whose other nodes hover just off it)
-                shell = max(shell, want)
-                if wider:
-                    # grown step by step: a Newton step that overshoots must not list every
-                    # leaf sphere within its length
-                    margin = max(margin, min(want, _MARGIN_GROWTH * margin, margin_cap))
-                new = S.candidates(X, margin, shell)
-                g_new = S.all_gaps(X, new)
-                lam = _carry(cs.keys, lam, new.keys, mu / g_new)
-                cs, X_ref = new, X.copy()
-                S.order_nodes(cs)
-                free = S.free
-                free3 = (3 * free[:, None] + np.arange(3)).ravel()
-                G = S.free_gradient(sp)
-                rows = ContactRows(S, cs)
-                budget, fresh, moved, room = _budgets(cs, free, X, X_ref, margin)
-                st = S.newton_scatter(cs)
-                cycles += 1
-                gap, geo = rows.gaps(X)
-                log_sum = float(np.sum(np.log(gap)))
-                comp = lam * gap
+
+def _proximal(S: ChainSystem, sp) -> np.ndarray:
+    """(n_free,) the proximal term rho: stronger on nodes whose springs are all slack (the
+    trace of a spring block is F'/l0 + 2 F / L, summed over the node's two springs)."""
+    rho_taut = np.full(S.n_free, _RHO_TAUT * S.k_ref)
+    tr = sp[4] / S.seg_l0 + 2.0 * sp[3] / sp[1]
+    if tr.min() >= _SLACK * S.k_ref:
+        return rho_taut  # no node can be slack
+    s_in, s_out = S.node_springs()
+    stiff = tr.take(s_in) + tr.take(s_out)
+    return np.where(stiff < _SLACK * S.k_ref, _RHO_SLACK * S.k_ref, 0.0) + rho_taut
+
+
+def _direction(it: _Iterate, M, sigma, comp, mu_min: float, err_d: float, tol: float,
+               c_scale: float):  # fmt: skip
+    """The Newton step dx (3 n_free,) with its complementarity target (n_rows,) and the slope
+    grad_phi . dx of the barrier function along it; sets ``it.mu`` (Mehrotra's predictor-corrector,
+    or the plain barrier step in the end game or when the corrected step does not descend).
+    """
+    rows, geo, gap, lam, G = it.rows, it.geo, it.gap, it.lam, it.G
+    # means as sums / count (what np.mean computes, with less overhead)
+    mu_avg = float(np.add.reduce(comp)) / len(comp) if comp.size else 0.0
+    if mu_avg <= _ENDGAME * mu_min and err_d <= 1e3 * tol:
+        # the end game: complementarity is down at its floor and the iterate nearly
+        # stationary (a set that changes needs the corrector); the predictor would only
+        # return mu_min
+        it.mu = mu_min
+        target = np.full_like(gap, it.mu)
+        grad_phi = G - rows.jt(geo, it.mu / gap)
+        dx = M.solve(-grad_phi)
+    else:
+        # predictor (mu = 0): how far can the affine step go? sigma = (mu_aff / mu)^3
+        dxa = M.solve(-G)
+        Jdx = rows.jdx(geo, dxa)
+        dla = -lam - sigma * Jdx
+        aa = min(_max_step(gap, Jdx, 1.0), _max_step(lam, dla, 1.0))
+        mu = it.mu
+        if comp.size:
+            mu_aff = float(np.add.reduce((gap + aa * Jdx) * (lam + aa * dla))) / len(comp)
+            mu = mu_avg * min(1.0, (mu_aff / max(mu_avg, 1e-300)) ** 3)
+        it.mu = min(max(mu_min, mu), 0.1 * c_scale)
+        # Mehrotra's corrector: the second-order term of the complementarity, dg_aff dlam_aff
+        target = it.mu - Jdx * dla
+        dx = M.solve(rows.jt(geo, target / gap) - G)
+        grad_phi = G - rows.jt(geo, it.mu / gap)
+    slope = float(grad_phi @ dx)
+    if slope >= 0.0:
+        # not a descent direction for phi_mu: the plain barrier step
+        target = np.full_like(gap, it.mu)
+        dx = M.solve(-grad_phi)
+        slope = float(grad_phi @ dx)
+    return dx, target, slope
+
+
+def _refresh(S: ChainSystem, it: _Iterate, want: float, wider: bool) -> None:
+    """Search the candidates again at ``it.X``, out to the grown shell ``want``.
+
+    The pairs within the grown shell are listed too: an unlisted pair nearer than the step
+    would cut the budget again (the node sliding on a sphere whose other nodes hover just
+    off it). A wider shell also grows the margin, step by step: a Newton step that
+    overshoots must not list every leaf sphere within its length. The multipliers carry
+    over by candidate key; new rows start on the central path.
+    """
+    it.shell = max(it.shell, want)
+    if wider:
+        margin_cap = _MARGIN_CAP * float(S.radii.max())
+        it.margin = max(it.margin, min(want, _MARGIN_GROWTH * it.margin, margin_cap))
+    new = S.candidates(it.X, it.margin, it.shell)
+    g_new = S.all_gaps(it.X, new)
+    it.lam = _carry(it.cs.keys, it.lam, new.keys, it.mu / g_new)
+    S.order_nodes(new)
+    it.set_candidates(S, new, it.X.copy(), ContactRows(S, new), S.newton_scatter(new))
+    it.cycles += 1
+    it.gap, it.geo = it.rows.gaps(it.X)
+    it.log_sum = float(np.sum(np.log(it.gap)))
+
+
+def _step(S: ChainSystem, it: _Iterate, dx, alpha: float, sigma, target, slope: float,
+          c_scale: float) -> bool:  # fmt: skip
+    """Take the step along ``dx`` from ``it``: fraction to the boundary, then backtracking
+    on phi_mu; False when no step is accepted.
+
+    A node row is convex (a distance), so g(x + alpha dx) >= g + alpha J dx >= (1 - tau) g
+    holds for the linearised step length; a segment row is not, and each trial point is
+    corrected (:func:`_correct_segments`). The multipliers take their own step length.
+    """
+    rows, gap, mu = it.rows, it.gap, it.mu
+    tau = max(_TAU_MIN, 1.0 - mu / c_scale)
+    Jdx = rows.jdx(it.geo, dx)
+    dlam = target / gap - it.lam - sigma * Jdx
+    alpha_lam = _max_step(it.lam, dlam, tau)
+    alpha = min(alpha, _max_step(gap, Jdx, tau))
+    found = _line_search(S, it, dx, Jdx, alpha, slope, tau)
+    if found is None:
+        return False
+    Xt, trial, sp_t, energy_t, log_t, alpha = found
+    # the step taken (a correction may have moved the trial point off the line)
+    free = S.free
+    it.moved += (Xt.take(free, axis=0) - it.X.take(free, axis=0) if rows.q
+                 else alpha * dx.reshape(-1, 3))  # fmt: skip
+    it.X, it.sp, it.energy, it.log_sum = Xt, sp_t, energy_t, log_t
+    it.room = it.budget - np.sqrt(np.einsum("ij,ij->i", it.moved, it.moved))
+    it.lam += alpha_lam * dlam
+    it.G = S.free_gradient(sp_t)
+    it.gap, it.geo = trial
+    # keep the multipliers within a factor of the central path (W&B eq. 16)
+    central = mu / it.gap
+    np.maximum(it.lam, central * (1.0 / _KAPPA_SIGMA), out=it.lam)
+    np.minimum(it.lam, central * _KAPPA_SIGMA, out=it.lam)
+    return True
+
+
+def _line_search(S: ChainSystem, it: _Iterate, dx, Jdx, alpha: float, slope: float,
+                 tau: float):  # fmt: skip
+    """Backtracking on phi_mu from ``alpha``, every gap kept above (1 - tau) of its value.
+
+    Returns (nodes, (gaps, geometry), springs, energy, log barrier sum, alpha) of the
+    accepted trial point, or None after 60 tries.
+    """
+    rows, gap, mu = it.rows, it.gap, it.mu
+    floor = (1.0 - tau) * gap
+    phi0 = it.energy - mu * it.log_sum
+    for _ in range(60):
+        Xt = it.X.copy()
+        # the free nodes' coordinates in the flat array (a 1-d index is the fast path)
+        Xt.ravel()[it.free3] += alpha * dx
+        trial = rows.gaps(Xt)
+        if rows.q:
+            planned = np.maximum(gap + alpha * Jdx, floor)
+            trial = _correct_segments(rows, Xt, it.free3, trial, planned, floor)
+        if np.all(trial[0] >= floor):
+            sp_t, energy_t = S.springs_energy(Xt)
+            log_t = float(np.sum(np.log(trial[0])))
+            phit = energy_t - mu * log_t
+            tiny = abs(slope) * alpha <= 1e-15 * max(1.0, abs(phi0))
+            if phit <= phi0 + _ARMIJO * alpha * slope or tiny:
+                return Xt, trial, sp_t, energy_t, log_t, alpha
+            # the minimiser of the quadratic through phi0, slope and phit, kept within
+            # [0.1, 0.5] of the step (Nocedal & Wright, sec. 3.5)
+            excess = phit - phi0 - slope * alpha
+            if excess > 0.0:
+                alpha = min(max(-slope * alpha * alpha / (2.0 * excess), 0.1 * alpha),
+                            0.5 * alpha)  # fmt: skip
                 continue
-            break
-        if status == 2:
-            break
-        tau = max(_TAU_MIN, 1.0 - mu / c_scale)
-
-        # fraction to the boundary for lam, and for the gaps: a node row is convex (a
-        # distance), so g(x + alpha dx) >= g + alpha J dx >= (1 - tau) g holds for the
-        # linearised step length; a segment row is not, and the line search corrects it
-        Jdx = rows.jdx(geo, dx)
-        dlam = target / gap - lam - sigma * Jdx
-        alpha_lam = _max_step(lam, dlam, tau)
-        alpha = min(alpha, _max_step(gap, Jdx, tau))
-
-        # backtracking on phi_mu, keeping every gap above (1 - tau) of its value
-        phi0 = energy - mu * log_sum
-        accepted = False
-        for _ in range(60):
-            Xt = X.copy()
-            # the free nodes' coordinates in the flat array (a 1-d index is the fast path)
-            Xt.ravel()[free3] += alpha * dx
-            trial = rows.gaps(Xt)
-            if rows.q:
-                planned = np.maximum(gap + alpha * Jdx, (1.0 - tau) * gap)
-                trial = _correct_segments(rows, Xt, free3, trial, planned, (1.0 - tau) * gap)
-            if np.all(trial[0] >= (1.0 - tau) * gap):
-                sp_t, energy_t = S.springs_energy(Xt)
-                log_t = float(np.sum(np.log(trial[0])))
-                phit = energy_t - mu * log_t
-                tiny = abs(slope) * alpha <= 1e-15 * max(1.0, abs(phi0))
-                if phit <= phi0 + _ARMIJO * alpha * slope or tiny:
-                    accepted = True
-                    break
-                # the minimiser of the quadratic through phi0, slope and phit, kept within
-                # [0.1, 0.5] of the step (Nocedal & Wright, sec. 3.5)
-                excess = phit - phi0 - slope * alpha
-                if excess > 0.0:
-                    alpha = min(max(-slope * alpha * alpha / (2.0 * excess), 0.1 * alpha),
-                                0.5 * alpha)  # fmt: skip
-                    continue
-            alpha *= 0.5
-        if not accepted:
-            status, message = 2, "line search failed (no acceptable step)"
-            break
-
-        # the step taken (a second-order correction may have moved the trial point off the line)
-        moved += Xt.take(free, axis=0) - X.take(free, axis=0) if rows.q else alpha * d3
-        X, sp, energy, log_sum = Xt, sp_t, energy_t, log_t
-        room = budget - np.sqrt(np.einsum("ij,ij->i", moved, moved))
-        lam += alpha_lam * dlam
-        G = S.free_gradient(sp)
-        gap, geo = trial
-        # keep the multipliers within a factor of the central path (W&B eq. 16)
-        central = mu / gap
-        np.maximum(lam, central * (1.0 / _KAPPA_SIGMA), out=lam)
-        np.minimum(lam, central * _KAPPA_SIGMA, out=lam)
-
-    carry = None
-    if S.index is not None:
-        carry = CandidateState(cs, X_ref, S.free, S.pos, rows, st, S.index,
-                               S.index.current, margin, lam)  # fmt: skip
-    return IPMState(
-        X, cs, lam, it, cycles, converged, status, message, mu, sp, (gap, geo), energy, carry,
-        kkt,
-    )  # fmt: skip
+        alpha *= 0.5
+    return None
 
 
 def _correct_segments(rows: ContactRows, Xt, free3, trial, target, floor, rounds: int = 3):
@@ -512,20 +623,20 @@ def _correct_segments(rows: ContactRows, Xt, free3, trial, target, floor, rounds
 def _budgets(cs, free, X, X_ref, margin):
     """Move budgets of the free nodes (band order) for the candidates ``cs`` found at X_ref.
 
-    Returns each node's budget (0.45 of its clearance), the least budget a fresh search
-    would give it (0.45 of max(clearance, margin)), how far it moved from X_ref (n_free, 3),
-    and the room it has left.
+    Returns each node's budget (MOVE_FRACTION of its clearance), the least budget a fresh
+    search would give it (MOVE_FRACTION of max(clearance, margin)), how far it moved from
+    X_ref (n_free, 3), and the room it has left.
     """
-    budget = 0.45 * cs.clearance[free]
+    budget = MOVE_FRACTION * cs.clearance[free]
     moved = X.take(free, axis=0) - X_ref.take(free, axis=0)
     room = budget - np.sqrt(np.einsum("ij,ij->i", moved, moved))
-    return budget, np.maximum(budget, 0.45 * margin), moved, room
+    return budget, np.maximum(budget, MOVE_FRACTION * margin), moved, room
 
 
 def candidate_shell(S: ChainSystem, warm: bool = False) -> float:
     """How far candidate searches reach, length unit (see :meth:`ChainSystem.candidates`).
 
-    Each node may move 0.45 of its clearance (up to this distance) between refreshes.
+    Each node may move MOVE_FRACTION of its clearance (up to this distance) between refreshes.
     """
     return (_SHELL_WARM if warm else _SHELL_COLD) * float(S.radii.max())
 
@@ -534,7 +645,7 @@ def candidate_margin(S: ChainSystem, warm: bool = False) -> float:
     """Pairs with a gap below this are candidate contacts, length unit.
 
     From a cold start nodes travel far: a margin of 1.2 r_max. A warm start moves little:
-    half a radius keeps the candidate set small. Every node may move at least 0.45 of the
+    half a radius keeps the candidate set small. Every node may move at least MOVE_FRACTION of the
     margin between refreshes, more where its clearance is larger (see :func:`candidate_shell`).
     """
     return (_MARGIN_WARM if warm else _MARGIN_COLD) * float(S.radii.max())

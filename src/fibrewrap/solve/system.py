@@ -24,7 +24,7 @@ from ..contact.capsules import (
     segment_geometry,
     segment_weights,
 )
-from ..contact.pairs import ContactSet, ObstacleIndex, gaps_and_normals
+from ..contact.pairs import MOVE_FRACTION, ContactSet, ObstacleIndex, gaps_and_normals
 from ..errors import InputError
 from .linalg import SYM_DIAG, SYM_I, SYM_J, BlockScatter, NewtonStructure
 
@@ -550,7 +550,7 @@ class ChainSystem:
         Returns the lifted nodes (N, 3), the candidates with gap < reach =
         max(``trigger``, ``target``, ``margin``) (searched out to ``shell``, see
         :meth:`candidates`) at the nodes of the last search (N, 3), the third return value;
-        each lifted node is less than 0.45 of its clearance away from those. ``found`` and
+        each lifted node is less than MOVE_FRACTION of its clearance away from those. ``found`` and
         ``X_found``: such candidates (with gap < reach) and their search nodes, from before
         (e.g. a previous step's, see :func:`~fibrewrap.solve.ipm.carry_candidates`); they are
         returned as they are when no node had to search again. ``rows``: the
@@ -575,7 +575,7 @@ class ChainSystem:
             # a fresh search, unless the nodes moved so little since the last one that no
             # pair outside it can have closed (each node less than half its clearance)
             if found is None or np.any(
-                np.linalg.norm(X - X_found, axis=1) >= 0.45 * found.clearance
+                np.linalg.norm(X - X_found, axis=1) >= MOVE_FRACTION * found.clearance
             ):
                 found, X_found, rows = self.candidates(X, reach, shell), X.copy(), None
             gap, normal, dist = self.gaps(X, found)
