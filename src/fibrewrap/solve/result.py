@@ -157,16 +157,60 @@ def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, st
         gap, geo = ContactRows(S, cs).gaps(X)
     else:
         gap, geo = gaps
-    # certificate 1: the largest violation of any constraint (node and segment rows)
+    Fc = contact_forces(S, X, cs, lam, geo)
+    max_pen, kkt, n_pierced, link = _certificate(S, X, cs, sp, gap, geo, Fc, complete, kkt)
+    if converged and tol is not None:
+        if n_pierced or max_pen > max(tol, 1e-8) * S.r_ref:
+            converged, status = False, 2
+            message = (f"certificate failed: {n_pierced} pierced segments, max penetration "
+                       f"{max_pen:.3g}")  # fmt: skip
+
+    # per fibre: nodes, and per spring length, strain and tension (copies, split by fibre)
+    def split(v, offsets):
+        v = v.copy()
+        return [v[i:j] for i, j in zip(offsets[:-1].tolist(), offsets[1:].tolist(), strict=True)]
+
+    lengths, strains, tensions = (split(v, S.seg_offsets) for v in (L, e, F))
+    return EquilibriumResult(
+        nodes=split(X, S.offsets),
+        x=X[S.free0_sorted].ravel(),
+        energy=S.energy(X) if energy is None else float(energy),
+        iterations=int(iterations),
+        cycles=int(cycles),
+        converged=bool(converged),
+        status=int(status),
+        message=message,
+        lengths=lengths,
+        strains=strains,
+        tensions=tensions,
+        max_penetration=max_pen,
+        kkt_residual=kkt,
+        contacts=_active_contacts(S, cs, lam, gap, geo, F),
+        end_forces=_end_forces(S, sp, Fc),
+        method=method,
+        max_link_ratio=link,
+        pierced=int(n_pierced),
+        min_curvature=float(min_curvature),
+        obstacle_index=S.index,
+        system=S,
+        candidates=candidates,
+    )
+
+
+def _certificate(S: ChainSystem, X, cs, sp, gap, geo, Fc, complete: bool, kkt):
+    """(max penetration, KKT residual (N), pierced segments, max link ratio) at X.
+
+    1: the largest violation of any constraint (node and segment rows), from the listed rows
+    when they are ``complete``, else from a fresh search; 2: stationarity of the Lagrangian
+    at the free nodes, max |grad E - J^T lam| (``kkt`` if the caller has it); 3: continuity,
+    the segments whose axis enters a sphere (listed rows or :func:`pierced_segments`); and
+    the largest segment length over the sum of its spheres' radii.
+    """
     g_all = gap if complete else S.all_gaps(X, S.candidates(X, 0.0))
     max_pen = float(max(0.0, -g_all.min())) if g_all.size else 0.0
-    # certificate 2: stationarity of the Lagrangian at the free nodes, grad E - J^T lam
-    Fc = contact_forces(S, X, cs, lam, geo)
     if kkt is None:
         R = (S.energy_gradient(X, sp) - Fc)[S.free]
         kkt = float(np.abs(R).max()) if R.size else 0.0
-    # certificate 3: continuity: segments whose axis enters a sphere, from the listed rows
-    # when they are complete (as for the penetration), else from a fresh search
     if complete:
         m = len(cs)
         seg = cs.seg
@@ -175,23 +219,24 @@ def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, st
         n_pierced = int(len(np.unique(seg.a[geo.dist[m:] < rho])))
     else:
         n_pierced = pierced_segments(S, X)
+    L = sp[1]
     r_link = S.radii[S.seg_a] + S.radii[S.seg_b]
     link = float(np.max(L / r_link)) if len(L) else 0.0
-    if converged and tol is not None:
-        if n_pierced or max_pen > max(tol, 1e-8) * S.r_ref:
-            converged, status = False, 2
-            message = (f"certificate failed: {n_pierced} pierced segments, max penetration "
-                       f"{max_pen:.3g}")  # fmt: skip
+    return max_pen, kkt, n_pierced, link
 
-    # active contacts: a multiplier above noise, or touching
+
+def _active_contacts(S: ChainSystem, cs, lam, gap, geo, F) -> Contacts:
+    """The contacts among the rows of ``cs``: a multiplier above noise, or touching.
+
+    Node rows: node a against an obstacle or node b; segment rows: segment (a, a + 1) at
+    parameter s against an obstacle or the node p of another fibre (as node b).
+    """
     f_scale = max(float(np.abs(F).max()), S.f_ref)
     act = (lam > 1e-6 * f_scale) | (gap < 1e-6 * S.r_ref)
     m = len(cs)
     seg = cs.seg
     act_n, act_s = act[:m], act[m:]
     fib = S.fibre_of
-    # node rows: node a against an obstacle or node b; segment rows: segment (a, a + 1) at
-    # parameter s against an obstacle or the node p of another fibre (as node b)
     a = np.concatenate((cs.a[act_n], seg.a[act_s]))
     b = np.concatenate((cs.b[act_n], seg.p[act_s]))
     k = np.concatenate((cs.k[act_n], seg.k[act_s]))
@@ -200,7 +245,7 @@ def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, st
     normal = np.concatenate((geo.normal[:m][act_n], geo.normal[m:][act_s]))
     body = np.full(len(k), -1, dtype=np.intp)
     body[k >= 0] = S.body[k[k >= 0]]
-    contacts = Contacts(
+    return Contacts(
         kind=np.where(k >= 0, 1, 0),
         fibre_a=fib[a],
         node_a=S.local[a],
@@ -215,47 +260,18 @@ def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, st
         segment=np.arange(len(a)) >= int(act_n.sum()),
     )
 
-    # the ends: the first and last spring pull their attachment towards the fibre, (nf, 2, 3),
-    # plus the contact forces on the fixed end spheres, which their bodies take
+
+def _end_forces(S: ChainSystem, sp, Fc) -> list:
+    """Per fibre, (2, 3) the forces on its origin and insertion, N: the first and last spring
+    pull their attachment towards the fibre, plus the contact forces on the fixed end
+    spheres, which their bodies take."""
+    d, L, _, F, _ = sp
     first, last = S.seg_offsets[:-1], S.seg_offsets[1:] - 1
     ends = np.stack(((F[first] / L[first])[:, None] * d.take(first, axis=0),
                      (-F[last] / L[last])[:, None] * d.take(last, axis=0)), axis=1)  # fmt: skip
     ends[:, 0] += Fc[S.offsets[:-1]]
     ends[:, 1] += Fc[S.offsets[1:] - 1]
-    ends = list(ends)
-
-    # per fibre: nodes, and per spring length, strain and tension (copies, split by fibre)
-    def split(v, offsets):
-        v = v.copy()
-        return [v[i:j] for i, j in zip(offsets[:-1].tolist(), offsets[1:].tolist(), strict=True)]
-
-    nodes = split(X, S.offsets)
-    lengths, strains, tensions = (split(v, S.seg_offsets) for v in (L, e, F))
-    x = X[S.free0_sorted].ravel()
-    return EquilibriumResult(
-        nodes=nodes,
-        x=x,
-        energy=S.energy(X) if energy is None else float(energy),
-        iterations=int(iterations),
-        cycles=int(cycles),
-        converged=bool(converged),
-        status=int(status),
-        message=message,
-        lengths=lengths,
-        strains=strains,
-        tensions=tensions,
-        max_penetration=max_pen,
-        kkt_residual=kkt,
-        contacts=contacts,
-        end_forces=ends,
-        method=method,
-        max_link_ratio=link,
-        pierced=int(n_pierced),
-        min_curvature=float(min_curvature),
-        obstacle_index=S.index,
-        system=S,
-        candidates=candidates,
-    )
+    return list(ends)
 
 
 def pierced_segments(S: ChainSystem, X) -> int:

@@ -564,7 +564,6 @@ class ChainSystem:
             chords = np.stack([f.insertion - f.origin for f in self.fibres])
             chords /= np.linalg.norm(chords, axis=1)[:, None]
             self._side = np.stack([_perpendicular(c) for c in chords])[self.fibre_of]
-        side = self._side
         idx = np.arange(self.n_nodes)
         prev, nxt = np.maximum(idx - 1, 0), np.minimum(idx + 1, self.n_nodes - 1)
         reach = max(trigger, target, margin)
@@ -588,82 +587,94 @@ class ChainSystem:
                     return X, found, X_found
                 return X, found, X_found, (None if rows is None else rows.gaps(X))
             cs = self.subset(found, np.concatenate((bad, np.zeros(len(found.seg), bool))))
-            gap, normal, dist = gap[bad], normal[bad], dist[bad]
-            nb, m = cs.n_body, len(cs)
-            if gap.min() > -0.25 * r_min:
-                # shallow overlaps only (a warm start after the obstacles moved): each node
-                # moves out by its overlap (half each for two free spheres of a pair)
-                pair_free = self.is_free[cs.b[nb:]] if m > nb else np.zeros(0, bool)
-                need = (target - gap) * 1.01
-                need[nb:] *= np.where(pair_free, 0.5, 1.0)
-                node = np.concatenate((cs.a, cs.b[nb:][pair_free]))
-                n = np.concatenate((normal, -normal[nb:][pair_free]))
-                need = np.concatenate((need, need[nb:][pair_free]))
-                # across the fibre where possible (the part of n normal to the local direction)
-                t = X.take(nxt[node], axis=0) - X.take(prev[node], axis=0)
-                t /= np.sqrt(np.einsum("ij,ij->i", t, t))[:, None]
-                perp = n - np.einsum("ij,ij->i", n, t)[:, None] * t
-                cos = np.sqrt(np.einsum("ij,ij->i", perp, perp))
-                use = cos > 0.5
-                push = np.where(use[:, None], perp / np.where(use, cos * cos, 1.0)[:, None], n)
-                X += _scatter(node, need[:, None] * push, self.n_nodes)
-                continue
-            # every row moves node a along +n; a fibre pair also moves node b along -n
-            row = np.concatenate((np.arange(m), np.arange(nb, m)))
-            node = np.concatenate((cs.a, cs.b[nb:]))
-            sign = np.concatenate((np.ones(m), -np.ones(m - nb)))
-            both = np.zeros(m, bool)
-            both[nb:] = self.is_free[cs.a[nb:]] & self.is_free[cs.b[nb:]]
-            ok = self.is_free[node]
-            row, node, sign = row[ok], node[ok], sign[ok]
-            # the local direction of each node's fibre
-            tan = X[nxt] - X[prev]
-            tan /= np.linalg.norm(tan, axis=1)[:, None]
-            # push along the normal without its part along the fibre; on the axis, to the side
-            n = sign[:, None] * normal[row]
-            t = tan[node]
-            perp = n - np.einsum("ij,ij->i", n, t)[:, None] * t
-            norm = np.linalg.norm(perp, axis=1)
-            dirn = sign[:, None] * side[cs.a[row]]
-            on = norm > 1e-8
-            dirn[on] = perp[on] / norm[on, None]
-            # the centre distance to gain: half each when both spheres of a pair are free
-            need = np.where(both[row], 0.5, 1.0) * (target - gap[row]) * 1.01
-            # a run of consecutive nodes in obstacles moves to one side: the violation-weighted
-            # mean of its push directions, or, when those cancel (a straight fibre through the
-            # middle of an obstacle), the fibre's fixed side
-            body = row < nb
-            wdir = _scatter(node[body], dirn[body] * need[body, None], self.n_nodes)
-            wlen = np.linalg.norm(wdir, axis=1)
-            pen = wlen > 0
-            start = pen & ~(pen[prev] & (self.fibre_of[prev] == self.fibre_of) & (prev != idx))
-            run = np.cumsum(start) - 1
-            nrun = int(start.sum())
-            d_run = _scatter(run[pen], wdir[pen], nrun)
-            mag = np.bincount(run[pen], weights=wlen[pen], minlength=nrun)
-            d_len = np.linalg.norm(d_run, axis=1)
-            unit_run = d_run / np.maximum(d_len, 1e-300)[:, None]
-            d_run = np.where((d_len > 0.2 * mag)[:, None], unit_run, side[np.flatnonzero(start)])
-            # a node whose own mean direction agrees with its run's keeps its own
-            own = wdir / np.maximum(wlen, 1e-300)[:, None]
-            use = dirn.copy()
-            mine, common = own[node[body]], d_run[run[node[body]]]
-            agree = np.einsum("ij,ij->i", mine, common) > 0.5
-            use[body] = np.where(agree[:, None], mine, common)
-            # fibre pairs push their nodes apart along their own directions; a node in an
-            # obstacle follows the obstacle's push only
-            step = self._push(use, n, dist[row], need)
-            length = np.linalg.norm(step, axis=1)
-            length[~body & pen[node]] = -1.0
-            order = np.lexsort((-length, node))
-            first = np.concatenate(([True], node[order][1:] != node[order][:-1]))
-            pick = order[first]
-            X[node[pick]] += step[pick]
+            if gap[bad].min() > -0.25 * r_min:
+                self._push_shallow(X, cs, gap[bad], normal[bad], target, prev, nxt)
+            else:
+                self._push_deep(X, cs, gap[bad], normal[bad], dist[bad], target, prev, nxt)
         raise InputError(
             "solve_equilibrium: no feasible start found: fibre nodes still penetrate obstacles "
             f"or other fibres after {max_rounds} lifting rounds (check that the attachment points "
             "lie outside the obstacles or set origin_body / insertion_body)"
         )
+
+    def _push_shallow(self, X, cs, gap, normal, target: float, prev, nxt) -> None:
+        """One lifting round for shallow overlaps only (a warm start after the obstacles
+        moved), ``X`` moved in place: each node of a violated row of ``cs`` (gaps ``gap``,
+        normals ``normal``) moves out by its overlap (half each for two free spheres of a
+        pair), across the fibre where possible."""
+        nb, m = cs.n_body, len(cs)
+        pair_free = self.is_free[cs.b[nb:]] if m > nb else np.zeros(0, bool)
+        need = (target - gap) * 1.01
+        need[nb:] *= np.where(pair_free, 0.5, 1.0)
+        node = np.concatenate((cs.a, cs.b[nb:][pair_free]))
+        n = np.concatenate((normal, -normal[nb:][pair_free]))
+        need = np.concatenate((need, need[nb:][pair_free]))
+        # across the fibre where possible (the part of n normal to the local direction)
+        t = X.take(nxt[node], axis=0) - X.take(prev[node], axis=0)
+        t /= np.sqrt(np.einsum("ij,ij->i", t, t))[:, None]
+        perp = n - np.einsum("ij,ij->i", n, t)[:, None] * t
+        cos = np.sqrt(np.einsum("ij,ij->i", perp, perp))
+        use = cos > 0.5
+        push = np.where(use[:, None], perp / np.where(use, cos * cos, 1.0)[:, None], n)
+        X += _scatter(node, need[:, None] * push, self.n_nodes)
+
+    def _push_deep(self, X, cs, gap, normal, dist, target: float, prev, nxt) -> None:
+        """One lifting round for deep overlaps, ``X`` moved in place: each node moves along
+        its rows' normals without their part along the fibre, a run of consecutive nodes in
+        obstacles to one side (see :meth:`lift`)."""
+        nb, m = cs.n_body, len(cs)
+        side, idx = self._side, np.arange(self.n_nodes)
+        # every row moves node a along +n; a fibre pair also moves node b along -n
+        row = np.concatenate((np.arange(m), np.arange(nb, m)))
+        node = np.concatenate((cs.a, cs.b[nb:]))
+        sign = np.concatenate((np.ones(m), -np.ones(m - nb)))
+        both = np.zeros(m, bool)
+        both[nb:] = self.is_free[cs.a[nb:]] & self.is_free[cs.b[nb:]]
+        ok = self.is_free[node]
+        row, node, sign = row[ok], node[ok], sign[ok]
+        # the local direction of each node's fibre
+        tan = X[nxt] - X[prev]
+        tan /= np.linalg.norm(tan, axis=1)[:, None]
+        # push along the normal without its part along the fibre; on the axis, to the side
+        n = sign[:, None] * normal[row]
+        t = tan[node]
+        perp = n - np.einsum("ij,ij->i", n, t)[:, None] * t
+        norm = np.linalg.norm(perp, axis=1)
+        dirn = sign[:, None] * side[cs.a[row]]
+        on = norm > 1e-8
+        dirn[on] = perp[on] / norm[on, None]
+        # the centre distance to gain: half each when both spheres of a pair are free
+        need = np.where(both[row], 0.5, 1.0) * (target - gap[row]) * 1.01
+        # a run of consecutive nodes in obstacles moves to one side: the violation-weighted
+        # mean of its push directions, or, when those cancel (a straight fibre through the
+        # middle of an obstacle), the fibre's fixed side
+        body = row < nb
+        wdir = _scatter(node[body], dirn[body] * need[body, None], self.n_nodes)
+        wlen = np.linalg.norm(wdir, axis=1)
+        pen = wlen > 0
+        start = pen & ~(pen[prev] & (self.fibre_of[prev] == self.fibre_of) & (prev != idx))
+        run = np.cumsum(start) - 1
+        nrun = int(start.sum())
+        d_run = _scatter(run[pen], wdir[pen], nrun)
+        mag = np.bincount(run[pen], weights=wlen[pen], minlength=nrun)
+        d_len = np.linalg.norm(d_run, axis=1)
+        unit_run = d_run / np.maximum(d_len, 1e-300)[:, None]
+        d_run = np.where((d_len > 0.2 * mag)[:, None], unit_run, side[np.flatnonzero(start)])
+        # a node whose own mean direction agrees with its run's keeps its own
+        own = wdir / np.maximum(wlen, 1e-300)[:, None]
+        use = dirn.copy()
+        mine, common = own[node[body]], d_run[run[node[body]]]
+        agree = np.einsum("ij,ij->i", mine, common) > 0.5
+        use[body] = np.where(agree[:, None], mine, common)
+        # fibre pairs push their nodes apart along their own directions; a node in an
+        # obstacle follows the obstacle's push only
+        step = self._push(use, n, dist[row], need)
+        length = np.linalg.norm(step, axis=1)
+        length[~body & pen[node]] = -1.0
+        order = np.lexsort((-length, node))
+        first = np.concatenate(([True], node[order][1:] != node[order][:-1]))
+        pick = order[first]
+        X[node[pick]] += step[pick]
 
     def _lift_segments(self, X, seg: SegmentSet, trigger: float, target: float) -> bool:
         """One round of lifting for the segment rows with gap <= ``trigger``; False if none.
