@@ -18,17 +18,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import InputError
+from .._validation import check_fibre_arguments
 from .materials import Material, Polynomial
 
 __all__ = ["Fibre", "spring_terms", "chain_energy", "chain_gradient", "chain_hessian"]
-
-
-def _point(value, name: str) -> np.ndarray:
-    p = np.asarray(value, dtype=float)
-    if p.shape != (3,) or not np.all(np.isfinite(p)):
-        raise InputError(f"Fibre.{name}: expected 3 finite coordinates, got {value!r}")
-    return p
 
 
 @dataclass(frozen=True, eq=False)
@@ -72,39 +65,18 @@ class Fibre:
 
     def __post_init__(self):
         label = f"Fibre {self.name!r}" if self.name else "Fibre"
-        o, i = _point(self.origin, "origin"), _point(self.insertion, "insertion")
+        o, i, r = check_fibre_arguments(
+            label, self.origin, self.insertion, self.n_spheres, self.radius, self.material,
+            self.reference_strain, self.rest_length, self.origin_body, self.insertion_body,
+        )  # fmt: skip
         n = self.n_spheres
-        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 3:
-            raise InputError(f"{label}.n_spheres: expected an integer >= 3, got {n!r}")
-        r = np.asarray(self.radius, dtype=float)
-        r = np.full(int(n), float(r)) if r.ndim == 0 else r
-        if r.shape != (n,) or not np.all(np.isfinite(r)) or np.any(r <= 0):
-            raise InputError(
-                f"{label}.radius: expected a number > 0 or ({n},) numbers > 0, got shape {r.shape}"
-            )
-        if not isinstance(self.material, Material):
-            raise InputError(
-                f"{label}.material: expected Funk, Blankevoort or Polynomial, got {self.material!r}"
-            )
         span = float(np.linalg.norm(i - o))
-        if span == 0.0:
-            raise InputError(f"{label}: origin and insertion coincide")
-        if self.rest_length is not None and self.reference_strain is not None:
-            raise InputError(f"{label}: give reference_strain or rest_length, not both")
         if self.rest_length is not None:
             total = float(self.rest_length)
-            if not np.isfinite(total) or total <= 0:
-                raise InputError(f"{label}.rest_length: expected a number > 0, got {total!r}")
             strain = span / total - 1.0
         else:
             strain = 0.0 if self.reference_strain is None else float(self.reference_strain)
-            if not np.isfinite(strain) or strain <= -1.0:
-                raise InputError(f"{label}.reference_strain: expected a number > -1, got {strain}")
             total = span / (1.0 + strain)
-        for body in ("origin_body", "insertion_body"):
-            b = getattr(self, body)
-            if b is not None and (isinstance(b, bool) or not isinstance(b, int | np.integer)):
-                raise InputError(f"{label}.{body}: expected an integer body id or None, got {b!r}")
         r.setflags(write=False)
         object.__setattr__(self, "origin", o)
         object.__setattr__(self, "insertion", i)

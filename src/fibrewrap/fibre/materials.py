@@ -17,23 +17,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
+from .._validation.api import check_bool, check_coefficients, check_positive
 
 __all__ = ["Material", "Polynomial", "Funk", "Blankevoort"]
 
 
 _MAX_EXPONENT = 700.0  # Funk: exp(B e) with B e capped here, exp(700) ~ 1e304 (no overflow)
-
-
-def _positive(value: float, cls: str, field: str) -> float:
-    """``value`` as a float, or an InputError naming ``cls.field`` when it is not finite and > 0."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise InputError(f"{cls}.{field}: expected a number > 0, got {value!r}") from None
-    if not np.isfinite(v) or v <= 0.0:
-        raise InputError(f"{cls}.{field}: expected a number > 0, got {value!r}")
-    return v
 
 
 class Material:
@@ -126,19 +115,13 @@ class Polynomial(Material):
     tension_only: bool = False
 
     def __post_init__(self):
-        try:
-            c = tuple(float(a) for a in np.atleast_1d(self.coefficients))
-        except (TypeError, ValueError):
-            raise InputError(
-                f"Polynomial.coefficients: expected numbers, got {self.coefficients!r}"
-            ) from None
-        if not c or not np.all(np.isfinite(c)) or not np.any(c):
-            raise InputError(
-                "Polynomial.coefficients: expected at least one finite, not all zero, "
-                f"coefficient, got {self.coefficients!r}"
-            )
+        c = check_coefficients(self.coefficients, "Polynomial.coefficients")
         object.__setattr__(self, "coefficients", c)
-        object.__setattr__(self, "tension_only", bool(self.tension_only))
+        object.__setattr__(
+            self,
+            "tension_only",
+            check_bool(self.tension_only, f"{type(self).__name__}.tension_only"),
+        )
 
     def _f(self, e):
         # F = sum_j a_j e^j, as a power series with a zero constant term
@@ -174,9 +157,13 @@ class Funk(Material):
     tension_only: bool = True
 
     def __post_init__(self):
-        object.__setattr__(self, "A", _positive(self.A, "Funk", "A"))
-        object.__setattr__(self, "B", _positive(self.B, "Funk", "B"))
-        object.__setattr__(self, "tension_only", bool(self.tension_only))
+        object.__setattr__(self, "A", check_positive(self.A, "Funk.A"))
+        object.__setattr__(self, "B", check_positive(self.B, "Funk.B"))
+        object.__setattr__(
+            self,
+            "tension_only",
+            check_bool(self.tension_only, f"{type(self).__name__}.tension_only"),
+        )
 
     # the exponent B e is capped (exp(700) ~ 1e304): a huge strain (a trial step of a
     # generic optimiser) has a finite, astronomically large force and energy, the same in
@@ -246,13 +233,15 @@ class Blankevoort(Material):
     _odd = True
 
     def __init__(self, stiffness: float = 1.0, transition_strain: float = 0.06, tension_only=True):
-        object.__setattr__(self, "stiffness_", _positive(stiffness, "Blankevoort", "stiffness"))
+        object.__setattr__(self, "stiffness_", check_positive(stiffness, "Blankevoort.stiffness"))
         object.__setattr__(
             self,
             "transition_strain",
-            _positive(transition_strain, "Blankevoort", "transition_strain"),
+            check_positive(transition_strain, "Blankevoort.transition_strain"),
         )
-        object.__setattr__(self, "tension_only", bool(tension_only))
+        object.__setattr__(
+            self, "tension_only", check_bool(tension_only, "Blankevoort.tension_only")
+        )
 
     def __repr__(self):
         return (

@@ -7,6 +7,7 @@ import os
 import numpy as np
 import trimesh
 
+from .._validation.mesh import check_closed, check_volume
 from ..errors import InputError
 from . import repair as _repair
 
@@ -92,7 +93,9 @@ def read_vtp(path: str) -> trimesh.Trimesh:
     return trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
 
 
-def repair_mesh(mesh: trimesh.Trimesh, name: str = "mesh") -> tuple[trimesh.Trimesh, str]:
+def repair_mesh(
+    mesh: trimesh.Trimesh, name: str = "mesh", close: bool = True
+) -> tuple[trimesh.Trimesh, str]:
     """Repair duplicates, degenerate and stray faces, small holes and normals.
 
     Parameters
@@ -100,6 +103,9 @@ def repair_mesh(mesh: trimesh.Trimesh, name: str = "mesh") -> tuple[trimesh.Trim
     mesh : trimesh.Trimesh
     name : str
         Used in the report.
+    close : bool
+        Close holes (boundary loops of up to 64 edges) by fans; False: refuse a surface
+        that is still open after the other repairs (InputError).
 
     Returns
     -------
@@ -144,6 +150,8 @@ def repair_mesh(mesh: trimesh.Trimesh, name: str = "mesh") -> tuple[trimesh.Trim
         faces = faces[keep]
     # consistent winding before holes are filled (the patch follows the loop direction)
     faces, flipped = _repair.orient_faces(faces)
+    if not close:
+        check_closed(faces, name)
     vertices, faces, filled = _repair.fill_holes(vertices, faces)
     if filled:
         done.append(f"filled {filled} hole" + ("s" if filled > 1 else ""))
@@ -167,29 +175,13 @@ def components(mesh: trimesh.Trimesh) -> list[trimesh.Trimesh]:
     return sorted(parts, key=lambda part: (-len(part.faces), -part.area))
 
 
-def _check_volume(mesh: trimesh.Trimesh, name: str) -> None:
-    """Raise InputError unless ``mesh`` encloses a volume (closed enough, non-flat)."""
-    if len(mesh.faces) < 4:
-        raise InputError(f"{name}: {len(mesh.faces)} triangles cannot enclose a volume")
-    extent = float(np.ptp(mesh.vertices, axis=0).max())
-    volume = _repair.signed_volume(mesh.vertices, mesh.faces)
-    if not np.isfinite(volume) or volume <= 1e-9 * extent**3:
-        raise InputError(f"{name}: the surface encloses no volume (flat or open sheet)")
-    _, _, counts = _repair._edge_counts(np.asarray(mesh.faces))
-    open_fraction = float(np.mean(counts == 1))
-    if open_fraction > 0.05:
-        raise InputError(
-            f"{name}: the surface is not closed ({int((counts == 1).sum())} open edges of "
-            f"{len(counts)}); expected a closed surface (try repair=True)"
-        )
-
-
 def load_mesh(
     path: str | os.PathLike,
     mesh_units: str = "m",
     units: str = "mm",
     component: int | None = None,
     repair: bool = True,
+    close: bool = True,
 ) -> tuple[trimesh.Trimesh, str]:
     """Load a triangle mesh, convert its units, repair it and optionally keep one component.
 
@@ -207,6 +199,8 @@ def load_mesh(
     repair : bool
         Merge duplicate vertices, drop degenerate, duplicate and stray faces, fill small
         holes and make the normals consistent and outward.
+    close : bool
+        With ``repair``: close holes (default); False: refuse an open surface.
 
     Returns
     -------
@@ -227,7 +221,7 @@ def load_mesh(
     scale = unit_scale(mesh_units, units)
     raw = _read(path)
     if repair:
-        mesh, report = repair_mesh(raw, name)
+        mesh, report = repair_mesh(raw, name, close=close)
     else:
         mesh = trimesh.Trimesh(raw.vertices, raw.faces, process=False)
         mesh.merge_vertices()
@@ -239,5 +233,5 @@ def load_mesh(
         mesh = parts[int(component)]
         report += f"; kept component {component} of {len(parts)} ({len(mesh.faces)} faces)"
     mesh.apply_scale(scale)
-    _check_volume(mesh, name)
+    check_volume(mesh, name)
     return mesh, report

@@ -11,12 +11,16 @@ first field is ``step`` is a header and is skipped; ``#`` starts a comment line.
 from __future__ import annotations
 
 import csv
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .._validation import parse_int, parse_number, read_text
+from .._validation.limits import BYTES_PER_POSE, fits_in_memory
+from .._validation.scene import POSE_COLUMNS, check_pose_numbers
 from ..errors import InputError
 
 
@@ -93,47 +97,45 @@ def read_motion(path: Path, body_names: list[str]) -> Motion:
     """
     index = {n: i for i, n in enumerate(body_names)}
     rows: dict[tuple[int, int], np.ndarray] = {}
-    with open(path, newline="") as fh:
-        lines = [(n, row) for n, row in enumerate(csv.reader(fh), start=1)]
+    text = read_text(path, "a motion file (CSV)")
+    lines = list(enumerate(csv.reader(io.StringIO(text, newline="")), start=1))
     for n, row in lines:
         row = [c.strip() for c in row]
         if not row or not any(row) or row[0].startswith("#"):
             continue
         if row[0].lower() == "step":
             continue
-        where = f"line {n}"
+        where = f"{path}: line {n}"
         if len(row) not in (8, 18):
             raise InputError(
-                f"{path}: {where}: expected step, body and 6 or 16 numbers, got {len(row)} fields"
+                f"{where}: expected step, body and 6 or 16 numbers, got {len(row)} fields"
             )
-        try:
-            step = int(row[0])
-        except ValueError:
-            raise InputError(
-                f"{path}: {where}: step: expected an integer, got {row[0]!r}"
-            ) from None
+        step = parse_int(row[0], f"{where}: step")
         if step < 0:
-            raise InputError(f"{path}: {where}: step: expected an integer >= 0, got {step}")
+            raise InputError(f"{where}: step: expected an integer >= 0, got {step}")
+        refusal = fits_in_memory((step + 1) * max(1, len(body_names)) * BYTES_PER_POSE)
+        if refusal:
+            raise InputError(f"{where}: step: expected a step number that fits in memory, got "
+                             f"{step} ({refusal} for the poses of steps 0 to {step})")  # fmt: skip
         if row[1] not in index:
             raise InputError(
-                f"{path}: {where}: body: expected one of {', '.join(body_names)}, got {row[1]!r}"
+                f"{where}: body: expected one of {', '.join(body_names)}, got {row[1]!r}"
             )
-        try:
-            numbers = np.array([float(c) for c in row[2:]])
-        except ValueError:
-            raise InputError(f"{path}: {where}: expected numbers after step and body") from None
-        if not np.all(np.isfinite(numbers)):
-            raise InputError(f"{path}: {where}: expected finite numbers")
+        names = POSE_COLUMNS[len(row) - 2]
+        numbers = np.array(
+            [parse_number(c, f"{where}: {name}") for c, name in zip(row[2:], names, strict=True)]
+        )
+        check_pose_numbers(numbers, where, names)
         key = (step, index[row[1]])
         if key in rows:
-            raise InputError(f"{path}: {where}: expected one row per step and body, got a repeat")
-        rows[key] = pose_matrix(numbers, path, where)
+            raise InputError(f"{where}: expected one row per step and body, got a repeat")
+        rows[key] = pose_matrix(numbers, path, f"line {n}")
     if not rows:
         raise InputError(f"{path}: expected at least one step, got none")
     steps = sorted({s for s, _ in rows})
     n_steps = steps[-1] + 1
-    missing = sorted(set(range(n_steps)) - set(steps))
-    if missing:
+    if len(steps) < n_steps:
+        missing = sorted(set(range(n_steps)) - set(steps))
         raise InputError(
             f"{path}: step: expected steps 0 to {n_steps - 1} without gaps, missing {missing[:5]}"
         )

@@ -12,7 +12,6 @@ The schema, field by field, is in ``docs/scene.md``.
 from __future__ import annotations
 
 import hashlib
-import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +19,18 @@ from typing import Any
 
 import numpy as np
 
+from .._validation import Checker, check_scene, read_text
+from .._validation.limits import (
+    MAX_FORCE,
+    MAX_FUNK_B,
+    MAX_ITERATIONS,
+    MAX_ROTATION,
+    MAX_STRAIN,
+    MAX_TRANSITION_STRAIN,
+    TOL_MAX,
+    TREE_LIMITS,
+)
+from .._validation.scene import polynomial_problem
 from ..errors import InputError
 from .motion import Motion, pose_matrix, read_motion
 
@@ -29,6 +40,8 @@ LENGTH_UNITS = {"mm": 1.0e-3, "m": 1.0}
 TREE_METHODS = ("burst", "hubbard", "octree")
 MATERIAL_LAWS = ("funk", "polynomial", "blankevoort")
 MYO_SIM_PREFIX = "myo-sim:"
+REPAIRS = ("refuse", "close")
+"""``body.repair``: refuse an open mesh (default), or close its holes."""
 
 
 @dataclass(frozen=True)
@@ -55,6 +68,8 @@ class BodySpec:
         The triangle mesh (resolved path); its unit is ``mesh_units``.
     component : int or None
         Keep only this connected component of the mesh (largest first).
+    repair : str
+        ``"refuse"``: an open mesh is refused; ``"close"``: its holes are closed.
     tree : TreeSpec
         How to turn the mesh into a sphere tree.
     spheres : Path or None
@@ -71,6 +86,7 @@ class BodySpec:
     mesh_ref: str = ""
     mesh_units: str = "mm"  # load_scene's default: the scene's units
     component: int | None = None
+    repair: str = "refuse"
     tree: TreeSpec = field(default_factory=TreeSpec)
     spheres: Path | None = None
     sphere_center: np.ndarray | None = None
@@ -162,59 +178,7 @@ class Scene:
         return self.motion.poses[step, body] @ self.bodies[body].placement
 
 
-class _Checker:
-    """Reads typed fields out of nested TOML tables, naming file and field in every error."""
-
-    def __init__(self, path: Path):
-        self.path = path
-
-    def fail(self, where: str, expected: str, got: Any = None, *, show_got: bool = True) -> None:
-        """Raise InputError ``FILE: WHERE: expected EXPECTED, got GOT``."""
-        tail = f", got {got!r}" if show_got else ""
-        raise InputError(f"{self.path}: {where}: expected {expected}{tail}")
-
-    def keys(self, table: dict, where: str, allowed: set[str], required: set[str] = frozenset()):
-        if not isinstance(table, dict):
-            self.fail(where, "a table", table)
-        prefix = f"{where}." if where else ""
-        for key in table:
-            if key not in allowed:
-                self.fail(
-                    f"{prefix}{key}",
-                    "one of the known keys " + ", ".join(sorted(allowed)),
-                    show_got=False,
-                )
-        for key in sorted(required):
-            if key not in table:
-                self.fail(f"{prefix}{key}", "this field (it is required)", show_got=False)
-
-    def number(self, value: Any, where: str, *, positive=False, nonneg=False, integer=False):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            self.fail(where, "an integer" if integer else "a number", value)
-        if integer and not isinstance(value, int):
-            self.fail(where, "an integer", value)
-        if not math.isfinite(value):
-            self.fail(where, "a finite number", value)
-        if positive and value <= 0:
-            self.fail(where, "a number > 0", value)
-        if nonneg and value < 0:
-            self.fail(where, "a number >= 0", value)
-        return value
-
-    def string(self, value: Any, where: str, choices: tuple[str, ...] | None = None) -> str:
-        if not isinstance(value, str):
-            self.fail(where, "a string", value)
-        if choices is not None and value not in choices:
-            self.fail(where, "one of " + ", ".join(repr(c) for c in choices), value)
-        return value
-
-    def vector(self, value: Any, where: str, n: int = 3) -> np.ndarray:
-        if not isinstance(value, list) or len(value) != n:
-            self.fail(where, f"a list of {n} numbers", value)
-        return np.array([self.number(v, f"{where}[{i}]") for i, v in enumerate(value)], float)
-
-
-def _resolve_mesh(ref: str, base: Path, chk: _Checker, where: str) -> Path:
+def _resolve_mesh(ref: str, base: Path, chk: Checker, where: str) -> Path:
     """The path of a mesh named in a scene: relative to the scene, or ``myo-sim:NAME``."""
     if ref.startswith(MYO_SIM_PREFIX):
         name = ref[len(MYO_SIM_PREFIX) :]
@@ -230,7 +194,7 @@ def _resolve_mesh(ref: str, base: Path, chk: _Checker, where: str) -> Path:
     return path
 
 
-def _read_placement(value: Any, chk: _Checker, where: str) -> np.ndarray:
+def _read_placement(value: Any, chk: Checker, where: str) -> np.ndarray:
     """A placement: ``{translation = [3], rotation = [3] (rotation vector, rad)}`` or 16 numbers."""
     if isinstance(value, list):
         if len(value) != 16:
@@ -241,16 +205,26 @@ def _read_placement(value: Any, chk: _Checker, where: str) -> np.ndarray:
     if "translation" in value:
         numbers[:3] = chk.vector(value["translation"], f"{where}.translation")
     if "rotation" in value:
-        numbers[3:] = chk.vector(value["rotation"], f"{where}.rotation")
+        numbers[3:] = chk.vector(value["rotation"], f"{where}.rotation", high=MAX_ROTATION)
     return pose_matrix(numbers, chk.path, where)
 
 
-def _read_body(table: dict, i: int, base: Path, chk: _Checker, units: str) -> BodySpec:
+def _read_body(table: dict, i: int, base: Path, chk: Checker, units: str) -> BodySpec:
     where = f"body[{i}]"
     chk.keys(
         table,
         where,
-        {"name", "mesh", "mesh_units", "component", "tree", "spheres", "sphere", "placement"},
+        {
+            "name",
+            "mesh",
+            "mesh_units",
+            "component",
+            "tree",
+            "repair",
+            "spheres",
+            "sphere",
+            "placement",
+        },
         {"name"},
     )
     name = chk.string(table["name"], f"{where}.name")
@@ -276,21 +250,19 @@ def _read_body(table: dict, i: int, base: Path, chk: _Checker, units: str) -> Bo
             )
         tree = table.get("tree", {})
         chk.keys(tree, f"{where}.tree", {"method", "levels", "branching", "samples", "seed"})
+        params = {}
+        for key, default in (("levels", 5), ("branching", 6), ("samples", 500), ("seed", 0)):
+            lo, hi = TREE_LIMITS[key]
+            params[key] = chk.number(
+                tree.get(key, default), f"{where}.tree.{key}", integer=True, low=lo, high=hi
+            )
         kwargs["tree"] = TreeSpec(
             method=chk.string(tree.get("method", "burst"), f"{where}.tree.method", TREE_METHODS),
-            levels=chk.number(
-                tree.get("levels", 5), f"{where}.tree.levels", integer=True, positive=True
-            ),
-            branching=chk.number(
-                tree.get("branching", 6), f"{where}.tree.branching", integer=True, positive=True
-            ),
-            samples=chk.number(
-                tree.get("samples", 500), f"{where}.tree.samples", integer=True, positive=True
-            ),
-            seed=chk.number(tree.get("seed", 0), f"{where}.tree.seed", integer=True, nonneg=True),
+            **params,
         )
+        kwargs["repair"] = chk.string(table.get("repair", "refuse"), f"{where}.repair", REPAIRS)
     else:
-        for key in ("mesh_units", "component", "tree"):
+        for key in ("mesh_units", "component", "tree", "repair"):
             if key in table:
                 chk.fail(f"{where}.{key}", "no such field without mesh", table[key])
     if "spheres" in table:
@@ -304,12 +276,12 @@ def _read_body(table: dict, i: int, base: Path, chk: _Checker, units: str) -> Bo
         chk.keys(sph, f"{where}.sphere", {"center", "radius"}, {"center", "radius"})
         kwargs["sphere_center"] = chk.vector(sph["center"], f"{where}.sphere.center")
         kwargs["sphere_radius"] = float(
-            chk.number(sph["radius"], f"{where}.sphere.radius", positive=True)
+            chk.length(sph["radius"], f"{where}.sphere.radius", positive=True)
         )
     return BodySpec(**kwargs)
 
 
-def _read_material(table: Any, chk: _Checker, where: str):
+def _read_material(table: Any, chk: Checker, where: str):
     """A material table -> a Polynomial, Funk or Blankevoort instance."""
     import fibrewrap as materials  # the public Funk, Polynomial, Blankevoort
 
@@ -330,39 +302,43 @@ def _read_material(table: Any, chk: _Checker, where: str):
             chk.fail(f"{where}.{key}", f"no such field for law = {law!r}", table[key])
     kw: dict[str, Any] = {}
     if "tension_only" in table:
-        if not isinstance(table["tension_only"], bool):
-            chk.fail(f"{where}.tension_only", "true or false", table["tension_only"])
-        kw["tension_only"] = table["tension_only"]
-    try:
-        if law == "funk":
-            chk.keys(table, where, allowed, {"A", "B"})
-            return materials.Funk(
-                A=chk.number(table["A"], f"{where}.A", positive=True),
-                B=chk.number(table["B"], f"{where}.B", positive=True),
-                **kw,
-            )
-        if law == "polynomial":
-            chk.keys(table, where, allowed, {"coefficients"})
-            coeffs = table["coefficients"]
-            if not isinstance(coeffs, list) or not coeffs:
-                chk.fail(f"{where}.coefficients", "a non-empty list of numbers", coeffs)
-            values = [chk.number(c, f"{where}.coefficients[{j}]") for j, c in enumerate(coeffs)]
-            return materials.Polynomial(coefficients=tuple(values), **kw)
-        chk.keys(table, where, allowed, {"stiffness"})
-        return materials.Blankevoort(
-            stiffness=chk.number(table["stiffness"], f"{where}.stiffness", positive=True),
-            transition_strain=chk.number(
-                table.get("transition_strain", 0.06), f"{where}.transition_strain", positive=True
-            ),
+        kw["tension_only"] = chk.boolean(table["tension_only"], f"{where}.tension_only")
+    if law == "funk":
+        chk.keys(table, where, allowed, {"A", "B"})
+        return materials.Funk(
+            A=chk.number(table["A"], f"{where}.A", positive=True, high=MAX_FORCE),
+            B=chk.number(table["B"], f"{where}.B", positive=True, high=MAX_FUNK_B),
             **kw,
         )
-    except InputError:
-        raise
-    except ValueError as exc:  # the material's own parameter check
-        chk.fail(where, f"valid {law} parameters ({exc})", show_got=False)
+    if law == "polynomial":
+        chk.keys(table, where, allowed, {"coefficients"})
+        coeffs = table["coefficients"]
+        if not isinstance(coeffs, list) or not coeffs:
+            chk.fail(f"{where}.coefficients", "a non-empty list of numbers", coeffs)
+        values = [
+            chk.number(c, f"{where}.coefficients[{j}]", low=-MAX_FORCE, high=MAX_FORCE)
+            for j, c in enumerate(coeffs)
+        ]
+        problem = polynomial_problem(values)
+        if problem:
+            chk.fail(f"{where}.coefficients", problem, coeffs)
+        return materials.Polynomial(coefficients=tuple(values), **kw)
+    chk.keys(table, where, allowed, {"stiffness"})
+    return materials.Blankevoort(
+        stiffness=chk.number(
+            table["stiffness"], f"{where}.stiffness", positive=True, high=MAX_FORCE
+        ),
+        transition_strain=chk.number(
+            table.get("transition_strain", 0.06),
+            f"{where}.transition_strain",
+            positive=True,
+            high=MAX_TRANSITION_STRAIN,
+        ),
+        **kw,
+    )
 
 
-def _read_attachment(value: Any, chk: _Checker, where: str, bodies: dict[str, int]):
+def _read_attachment(value: Any, chk: Checker, where: str, bodies: dict[str, int]):
     chk.keys(value, where, {"body", "point"}, {"body", "point"})
     body = chk.string(value["body"], f"{where}.body")
     if body not in bodies:
@@ -370,7 +346,7 @@ def _read_attachment(value: Any, chk: _Checker, where: str, bodies: dict[str, in
     return bodies[body], chk.vector(value["point"], f"{where}.point")
 
 
-def _read_fibre(table: dict, i: int, chk: _Checker, bodies: dict[str, int]) -> FibreSpec:
+def _read_fibre(table: dict, i: int, chk: Checker, bodies: dict[str, int]) -> FibreSpec:
     where = f"fibre[{i}]"
     chk.keys(
         table,
@@ -391,25 +367,25 @@ def _read_fibre(table: dict, i: int, chk: _Checker, bodies: dict[str, int]) -> F
     name = chk.string(table.get("name", f"fibre{i + 1}"), f"{where}.name")
     ob, op = _read_attachment(table["origin"], chk, f"{where}.origin", bodies)
     ib, ip = _read_attachment(table["insertion"], chk, f"{where}.insertion", bodies)
-    if ob == ib and np.allclose(op, ip):
-        chk.fail(f"{where}.insertion", "a point different from the origin", ip.tolist())
-    spheres = chk.number(table["spheres"], f"{where}.spheres", integer=True)
-    if spheres < 3:
-        chk.fail(f"{where}.spheres", "an integer >= 3", spheres)
-    radius = float(chk.number(table["radius"], f"{where}.radius", positive=True))
+    spheres = chk.number(table["spheres"], f"{where}.spheres", integer=True, low=3)
+    radius = float(chk.length(table["radius"], f"{where}.radius", positive=True))
     material = _read_material(table["material"], chk, f"{where}.material")
     has_strain, has_rest = "reference_strain" in table, "rest_length" in table
     if has_strain and has_rest:
         chk.fail(where, "one of reference_strain and rest_length, not both", show_got=False)
     reference_strain = rest_length = None
     if has_rest:
-        rest_length = float(chk.number(table["rest_length"], f"{where}.rest_length", positive=True))
+        rest_length = float(chk.length(table["rest_length"], f"{where}.rest_length", positive=True))
     else:
         reference_strain = float(
-            chk.number(table.get("reference_strain", 0.0), f"{where}.reference_strain")
+            chk.number(
+                table.get("reference_strain", 0.0),
+                f"{where}.reference_strain",
+                low=-1,
+                low_open=True,
+                high=MAX_STRAIN,
+            )
         )
-        if reference_strain <= -1:
-            chk.fail(f"{where}.reference_strain", "a number > -1", reference_strain)
     via_tables = table.get("via", [])
     if not isinstance(via_tables, list):
         chk.fail(f"{where}.via", "a list of { body = NAME, point = [x, y, z] }", via_tables)
@@ -453,12 +429,14 @@ def load_scene(path: str | Path) -> Scene:
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: expected an existing scene file")
+    text = read_text(path, "a scene file (TOML)")
     raw = path.read_bytes()
     try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: expected a TOML file ({exc})") from None
-    chk = _Checker(path)
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        one_line = " ".join(str(exc).split())
+        raise InputError(f"{path}: expected a TOML file ({one_line})") from None
+    chk = Checker(path)
     base = path.parent
     chk.keys(data, "", {"units", "body", "fibre", "motion", "solver"}, {"units", "body", "fibre"})
     units = chk.string(data["units"], "units", tuple(LENGTH_UNITS))
@@ -499,19 +477,22 @@ def load_scene(path: str | Path) -> Scene:
     clearance = solver_table.get("attachment_clearance")
     solver = SolverSpec(
         tolerance=float(
-            chk.number(solver_table.get("tolerance", 1e-8), "solver.tolerance", positive=True)
+            chk.number(
+                solver_table.get("tolerance", 1e-8), "solver.tolerance", positive=True, high=TOL_MAX
+            )
         ),
         max_iterations=chk.number(
             solver_table.get("max_iterations", 200),
             "solver.max_iterations",
             integer=True,
-            positive=True,
+            low=1,
+            high=MAX_ITERATIONS,
         ),
         attachment_clearance=None
         if clearance is None
-        else float(chk.number(clearance, "solver.attachment_clearance", nonneg=True)),
+        else float(chk.length(clearance, "solver.attachment_clearance", nonneg=True)),
     )
-    return Scene(
+    scene = Scene(
         path=path.resolve(),
         units=units,
         bodies=bodies,
@@ -520,3 +501,5 @@ def load_scene(path: str | Path) -> Scene:
         solver=solver,
         digest=digest.hexdigest(),
     )
+    check_scene(scene)
+    return scene

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._validation import check_obstacles, check_solve_options
 from ..contact.pairs import _SEG_KEY_OFFSET
 from ..errors import InputError
 from ..fibre.chain import Fibre
@@ -21,33 +22,8 @@ MAX_ESCAPES = 8  # saddle escapes (steps along negative curvature) per solve
 
 
 def _obstacles(obstacles, obstacle_body):
-    """Checked obstacle arrays (M, 3), (M,), (M,) int; M = 0 for None."""
-    if obstacles is None:
-        return np.zeros((0, 3)), np.zeros(0), np.zeros(0, dtype=np.intp)
-    try:
-        centers, radii = obstacles
-    except (TypeError, ValueError):
-        raise InputError("obstacles: expected a pair (centers (m, 3), radii (m,))") from None
-    centers = (
-        np.asarray(centers, dtype=float).reshape(-1, 3) if np.size(centers) else np.zeros((0, 3))
-    )
-    radii = np.asarray(radii, dtype=float).ravel()
-    if radii.shape != (len(centers),):
-        raise InputError(
-            f"obstacles: expected radii of shape ({len(centers)},), got {np.shape(radii)}"
-        )
-    if not (np.all(np.isfinite(centers)) and np.all(np.isfinite(radii)) and np.all(radii > 0)):
-        raise InputError("obstacles: expected finite centres and radii > 0")
-    if obstacle_body is None:
-        body = np.zeros(len(centers), dtype=np.intp)
-    else:
-        body = np.asarray(obstacle_body).ravel()
-        if body.shape != (len(centers),) or not np.issubdtype(body.dtype, np.integer):
-            raise InputError(
-                f"obstacle_body: expected ({len(centers)},) integer body ids, got "
-                f"{body.dtype} of shape {body.shape}"
-            )
-    return centers, radii, body.astype(np.intp)
+    """Checked obstacle arrays (M, 3), (M,), (M,) int; M = 0 for None (see _validation)."""
+    return check_obstacles(obstacles, obstacle_body)
 
 
 def _start(S: ChainSystem, x0):
@@ -259,15 +235,10 @@ def solve_equilibrium(
         raise InputError("fibres: expected a non-empty list of Fibre")
     if method not in METHODS:
         raise InputError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
-    if (
-        isinstance(tol, bool)
-        or not isinstance(tol, int | float | np.floating | np.integer)
-        or not (np.isfinite(tol) and 0 < tol <= TOL_MAX)
-    ):
-        raise InputError(f"tol: expected a number in (0, {TOL_MAX:g}], got {tol!r}")
-    if int(max_iterations) < 1:
-        raise InputError(f"max_iterations: expected an integer >= 1, got {max_iterations!r}")
-    centers, radii, body = _obstacles(obstacles, obstacle_body)
+    tol, max_iterations, attachment_clearance = check_solve_options(
+        tol, max_iterations, attachment_clearance, sum(f.n_spheres for f in fibres)
+    )
+    centers, radii, body = check_obstacles(obstacles, obstacle_body)
     via = _check_via(via, len(fibres))
     pre = None
     if presolve and method == "ipm" and x0 is None and warm is None:

@@ -11,6 +11,7 @@ import os
 
 import numpy as np
 
+from .._validation import check_sph_header, check_sph_rows
 from ..errors import InputError
 from .tree import SphereTree
 
@@ -81,25 +82,8 @@ def read_sph(path: str | os.PathLike, recenter: np.ndarray | object | None = Non
             lines = [line.split() for line in fh if line.strip()]
     except OSError as exc:
         raise InputError(f"{path}: cannot read the sphere tree ({exc.strerror})") from None
-    try:
-        L, B = int(lines[0][0]), int(lines[0][1])
-    except (IndexError, ValueError):
-        raise InputError(f"{name}: line 1: expected 'levels branching'") from None
-    if L < 1 or B < 1:
-        raise InputError(f"{name}: line 1: expected levels >= 1 and branching >= 1")
-    total = sum(B**k for k in range(L))
-    if len(lines) - 1 < total:
-        raise InputError(
-            f"{name}: expected {total} nodes for {L} levels of branching {B}, got {len(lines) - 1}"
-        )
-    try:
-        rows = np.array([[float(v) for v in line[:4]] for line in lines[1 : total + 1]])
-    except ValueError:
-        raise InputError(f"{name}: expected 'x y z r' numbers on every node line") from None
-    if rows.shape != (total, 4) or not np.isfinite(rows).all():
-        raise InputError(f"{name}: expected 4 finite numbers 'x y z r' on every node line")
-    if rows[0, 3] <= 0:
-        raise InputError(f"{name}: line 2: the root sphere is unused (r <= 0)")
+    L, B, total = check_sph_header(name, lines)
+    rows = check_sph_rows(name, lines, total)
     offset = np.zeros(3)
     if recenter is not None:
         if hasattr(recenter, "bounds"):

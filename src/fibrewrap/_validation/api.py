@@ -1,0 +1,199 @@
+"""Arguments of the Python API: :func:`fibrewrap.solve_equilibrium`, :class:`fibrewrap.Fibre`
+and the materials. Every message names the argument the caller passed."""
+
+from __future__ import annotations
+
+import numbers
+from typing import Any
+
+import numpy as np
+
+from ..errors import InputError
+from .checker import show
+from .limits import MAX_ITERATIONS, MAX_LENGTH, TOL_MAX
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool | np.bool_)
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool | np.bool_)
+
+
+def check_positive(value: Any, name: str, high: float = np.inf) -> float:
+    """``value`` as a float when it is a real number > 0 (and <= ``high``), else InputError."""
+    bound = "" if high == np.inf else f" and <= {high:g}"
+    if not _is_real(value) or not (np.isfinite(value) and 0.0 < float(value) <= high):
+        raise InputError(f"{name}: expected a number > 0{bound}, got {show(value)}")
+    return float(value)
+
+
+def check_coefficients(coefficients: Any, name: str) -> tuple:
+    """Polynomial coefficients: at least one, all finite real numbers, not all zero."""
+    try:
+        c = tuple(np.atleast_1d(coefficients))
+    except (TypeError, ValueError):
+        c = ()
+    if not c or not all(_is_real(a) and np.isfinite(a) for a in c) or not any(c):
+        raise InputError(f"{name}: expected at least one finite, not all zero, coefficient, got "
+                         f"{show(coefficients)}")  # fmt: skip
+    return tuple(float(a) for a in c)
+
+
+def check_bool(value: Any, name: str) -> bool:
+    """``value`` when it is a real bool (Python or numpy), else InputError naming ``name``."""
+    if not isinstance(value, bool | np.bool_):
+        raise InputError(f"{name}: expected True or False, got {show(value)}")
+    return bool(value)
+
+
+def _array(value: Any, name: str, what: str) -> np.ndarray:
+    """``value`` as a float array, refusing strings, objects and ragged lists."""
+    if isinstance(value, str | bytes) or (
+        isinstance(value, np.ndarray) and not np.issubdtype(value.dtype, np.number)
+    ):
+        raise InputError(f"{name}: expected {what}, got {show(value)}")
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: expected {what}, got {show(value)}") from None
+    return a
+
+
+def _finite_within(a: np.ndarray, name: str, what: str, high: float = MAX_LENGTH) -> None:
+    if not np.all(np.isfinite(a)) or np.any(np.abs(a) > high):
+        raise InputError(f"{name}: expected {what}, finite and of magnitude <= {high:g}")
+
+
+def check_point(value: Any, name: str) -> np.ndarray:
+    """A (3,) point, finite, each coordinate of magnitude <= MAX_LENGTH."""
+    p = _array(value, name, "3 coordinates")
+    if p.shape != (3,):
+        raise InputError(f"{name}: expected 3 coordinates, got shape {p.shape}")
+    _finite_within(p, name, "3 coordinates")
+    return p
+
+
+def check_fibre_arguments(label: str, origin, insertion, n_spheres, radius, material,
+                          reference_strain, rest_length, origin_body, insertion_body):  # fmt: skip
+    """Check the arguments of :class:`fibrewrap.Fibre`; return (origin, insertion, radii).
+
+    ``label`` is ``Fibre`` or ``Fibre 'NAME'``; every message is ``LABEL.ARGUMENT: ...``.
+    Returns the (3,) points and the (n,) radii as float arrays.
+    """
+    from ..fibre.materials import Material  # noqa: PLC0415 (fibre imports this module)
+
+    o = check_point(origin, f"{label}.origin")
+    i = check_point(insertion, f"{label}.insertion")
+    n = n_spheres
+    if not _is_int(n) or n < 3:
+        raise InputError(f"{label}.n_spheres: expected an integer >= 3, got {show(n)}")
+    from .limits import BYTES_PER_NODE, fits_in_memory  # noqa: PLC0415
+
+    refusal = fits_in_memory(int(n) * BYTES_PER_NODE)
+    if refusal:
+        raise InputError(f"{label}.n_spheres: expected a size that fits in memory, got {n} "
+                         f"({refusal})")  # fmt: skip
+    r = _array(radius, f"{label}.radius", f"a number > 0 or ({n},) numbers > 0")
+    if r.ndim == 0:
+        r = np.full(int(n), float(r))
+    if r.shape != (n,):
+        raise InputError(
+            f"{label}.radius: expected a number > 0 or ({n},) numbers > 0, got shape {r.shape}"
+        )
+    if not np.all(np.isfinite(r)) or np.any(r <= 0) or np.any(r > MAX_LENGTH):
+        bad = float(r[~(np.isfinite(r) & (r > 0) & (r <= MAX_LENGTH))][0])
+        raise InputError(f"{label}.radius: expected numbers > 0 and <= {MAX_LENGTH:g}, got {bad!r}")
+    if not isinstance(material, Material):
+        raise InputError(
+            f"{label}.material: expected Funk, Blankevoort or Polynomial, got {show(material)}"
+        )
+    if np.linalg.norm(i - o) == 0.0:
+        raise InputError(f"{label}.insertion: expected a point different from the origin, "
+                         f"got the origin {o.tolist()}")  # fmt: skip
+    if rest_length is not None and reference_strain is not None:
+        raise InputError(f"{label}: expected reference_strain or rest_length, not both")
+    if rest_length is not None and (
+        not _is_real(rest_length) or not 0 < float(rest_length) <= MAX_LENGTH
+    ):
+        raise InputError(f"{label}.rest_length: expected a number > 0 and <= {MAX_LENGTH:g}, "
+                         f"got {show(rest_length)}")  # fmt: skip
+    if reference_strain is not None and (
+        not _is_real(reference_strain) or not -1.0 < float(reference_strain) < np.inf
+    ):
+        raise InputError(f"{label}.reference_strain: expected a finite number > -1, got "
+                         f"{show(reference_strain)}")  # fmt: skip
+    for name, b in (("origin_body", origin_body), ("insertion_body", insertion_body)):
+        if b is not None and (not _is_int(b) or b < 0):
+            raise InputError(
+                f"{label}.{name}: expected an integer body id >= 0 or None, got {show(b)}"
+            )
+    return o, i, r
+
+
+def check_obstacles(obstacles, obstacle_body):
+    """Checked obstacle arrays (m, 3) float, (m,) float, (m,) int; m = 0 for None."""
+    if obstacles is None:
+        if obstacle_body is not None and np.size(obstacle_body):
+            raise InputError("obstacle_body: expected None without obstacles")
+        return np.zeros((0, 3)), np.zeros(0), np.zeros(0, dtype=np.intp)
+    if isinstance(obstacles, str | bytes | dict) or not hasattr(obstacles, "__len__"):
+        raise InputError(f"obstacles: expected a pair (centers (m, 3), radii (m,)), got "
+                         f"{show(obstacles)}")  # fmt: skip
+    if len(obstacles) != 2:
+        raise InputError(f"obstacles: expected a pair (centers (m, 3), radii (m,)), got "
+                         f"{len(obstacles)} items")  # fmt: skip
+    centers, radii = obstacles
+    c = _array(centers, "obstacles[0] (centers)", "an (m, 3) array of numbers")
+    r = _array(radii, "obstacles[1] (radii)", "an (m,) array of numbers")
+    if c.size == 0 and r.size == 0:
+        c, r = np.zeros((0, 3)), np.zeros(0)
+    if c.ndim != 2 or c.shape[1] != 3:
+        raise InputError(f"obstacles[0] (centers): expected shape (m, 3), got {c.shape}")
+    if r.shape != (len(c),):
+        raise InputError(
+            f"obstacles[1] (radii): expected shape ({len(c)},) for {len(c)} centres, got {r.shape}"
+        )
+    _finite_within(c, "obstacles[0] (centers)", "coordinates")
+    if not np.all(np.isfinite(r)) or np.any(r <= 0) or np.any(r > MAX_LENGTH):
+        raise InputError(f"obstacles[1] (radii): expected numbers > 0 and <= {MAX_LENGTH:g}")
+    if obstacle_body is None:
+        body = np.zeros(len(c), dtype=np.intp)
+    else:
+        body = np.asarray(obstacle_body).ravel() if not isinstance(obstacle_body, str) else None
+        if (
+            body is None
+            or body.shape != (len(c),)
+            or not np.issubdtype(body.dtype, np.integer)
+            or (body.size and body.min() < 0)
+        ):
+            raise InputError(
+                f"obstacle_body: expected ({len(c)},) integer body ids >= 0, got "
+                f"{show(obstacle_body)}"
+            )
+    return c, r, body.astype(np.intp)
+
+
+def check_solve_options(tol, max_iterations, attachment_clearance, n_nodes: int):
+    """Check ``tol``, ``max_iterations`` and ``attachment_clearance`` of solve_equilibrium.
+
+    Returns ``(tol, max_iterations, attachment_clearance)``: a float, an int, and None,
+    a float or an (n_nodes,) float array.
+    """
+    if not _is_real(tol) or not (np.isfinite(tol) and 0 < tol <= TOL_MAX):
+        raise InputError(f"tol: expected a number in (0, {TOL_MAX:g}], got {show(tol)}")
+    if not _is_int(max_iterations) or not 1 <= max_iterations <= MAX_ITERATIONS:
+        raise InputError(f"max_iterations: expected an integer from 1 to {MAX_ITERATIONS}, got "
+                         f"{show(max_iterations)}")  # fmt: skip
+    clear = attachment_clearance
+    if clear is not None:
+        what = f"a number >= 0 or ({n_nodes},) numbers >= 0 (one per node of all fibres)"
+        a = _array(clear, "attachment_clearance", what)
+        if a.ndim != 0 and a.shape != (n_nodes,):
+            raise InputError(f"attachment_clearance: expected {what}, got shape {a.shape}")
+        if not np.all(np.isfinite(a)) or np.any(a < 0) or np.any(a > MAX_LENGTH):
+            raise InputError(f"attachment_clearance: expected {what}, finite and <= "
+                             f"{MAX_LENGTH:g}, got {show(clear)}")  # fmt: skip
+        clear = float(a) if a.ndim == 0 else a
+    return float(tol), int(max_iterations), clear

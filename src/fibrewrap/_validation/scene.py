@@ -1,0 +1,222 @@
+"""Checks of a whole scene: what no single field shows (steps, sizes, bodies, materials)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+from .limits import (
+    BYTES_PER_NODE,
+    BYTES_PER_SAMPLE,
+    BYTES_PER_TREE_SPHERE,
+    COINCIDE,
+    fits_in_memory,
+    tree_spheres,
+)
+
+
+def polynomial_problem(coefficients) -> str | None:
+    """Why a polynomial law F(e) = sum_j a_j e^j is refused, or None.
+
+    Refused: all coefficients zero, or a force F(e) < 0 for some strain e > 0 (a spring
+    that pushes when stretched has no equilibrium worth the name).
+    """
+    a = np.asarray(coefficients, dtype=float)
+    if not np.any(a):
+        return "at least one coefficient that is not zero"
+    # F(e) = e q(e) with q(e) = a1 + a2 e + ...: q must not be negative for e > 0
+    q = np.polynomial.Polynomial(a)
+    roots = q.roots()
+    real = np.sort(
+        roots.real[(np.abs(roots.imag) <= 1e-9 * (1 + np.abs(roots))) & (roots.real > 0)]
+    )
+    probes = np.concatenate([[0.0], real, [2.0 * real[-1] + 1.0 if len(real) else 1.0]])
+    tests = np.concatenate([0.5 * (probes[:-1] + probes[1:]), [1e-12, probes[-1] * 10 + 10]])
+    tests = tests[tests > 0]
+    values = q(tests)
+    if np.any(values < -1e-12 * np.abs(a).max()) or a[np.flatnonzero(a)[-1]] < 0:
+        bad = float(tests[np.argmin(values)])
+        return f"a force >= 0 at every strain > 0 (it is {bad * q(bad):.3g} N at strain {bad:.3g})"
+    return None
+
+
+def _world(poses: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """(steps, 3): ``point`` (a body-frame point) in the world at every step; poses (s, 4, 4)."""
+    return poses[:, :3, :3] @ point + poses[:, :3, 3]
+
+
+def _poses(scene, body: int) -> np.ndarray:
+    """(steps, 4, 4) world poses of one body: motion @ placement."""
+    return scene.motion.poses[:, body] @ scene.bodies[body].placement
+
+
+def check_scene(scene) -> None:
+    """Checks of a loaded scene that need the motion: sizes and coincident attachments.
+
+    Raises
+    ------
+    InputError
+        A fibre or tree too big for the machine's memory (with the estimate), or a fibre
+        whose origin and insertion are at the same world point at some step (closer than
+        :data:`~.limits.COINCIDE`, an absolute tolerance in the scene's unit).
+    """
+    path = scene.path
+    for i, b in enumerate(scene.bodies):
+        if b.mesh is None:
+            continue
+        t = b.tree
+        branching = 8 if t.method == "octree" else t.branching
+        need = tree_spheres(t.levels, branching) * BYTES_PER_TREE_SPHERE
+        need += t.samples * BYTES_PER_SAMPLE * (t.method != "octree")
+        refusal = fits_in_memory(need)
+        if refusal:
+            raise InputError(f"{path}: body[{i}].tree: expected a tree that fits in memory, got "
+                             f"levels = {t.levels}, branching = {branching}, samples = {t.samples} "
+                             f"({refusal})")  # fmt: skip
+    nodes = 0
+    for i, f in enumerate(scene.fibres):
+        nodes += f.spheres
+        refusal = fits_in_memory(f.spheres * BYTES_PER_NODE)
+        if refusal:
+            raise InputError(f"{path}: fibre[{i}].spheres: expected a number of spheres that fits "
+                             f"in memory, got {f.spheres} ({refusal})")  # fmt: skip
+    refusal = fits_in_memory(nodes * BYTES_PER_NODE)
+    if refusal:
+        raise InputError(f"{path}: fibre: expected fibres that fit in memory, got {nodes} spheres "
+                         f"in all ({refusal})")  # fmt: skip
+    tol = COINCIDE[scene.units]
+    for i, f in enumerate(scene.fibres):
+        o = _world(_poses(scene, f.origin_body), f.origin_point)
+        e = _world(_poses(scene, f.insertion_body), f.insertion_point)
+        d = np.linalg.norm(e - o, axis=1)
+        if not np.all(np.isfinite(d)):
+            raise InputError(f"{path}: fibre[{i}]: expected finite world attachment points")
+        close = np.flatnonzero(d <= tol)
+        if len(close):
+            s = int(close[0])
+            raise InputError(
+                f"{path}: fibre[{i}].insertion.point: expected a point at least {tol:g} "
+                f"{scene.units} from the origin in the world at every step, got "
+                f"{d[s]:.3g} {scene.units} at step {s}"
+            )
+
+
+def _inside(kind: str, shape, points: np.ndarray) -> np.ndarray:
+    """(n,) bool: which body-frame ``points`` lie inside a body (mesh, sphere or leaves)."""
+    if len(points) == 0:
+        return np.zeros(0, bool)
+    if kind == "sphere":
+        center, radius = shape
+        return np.linalg.norm(points - center, axis=1) < radius * (1 - 1e-9)
+    if kind == "leaves":
+        centers, radii = shape
+        out = np.zeros(len(points), bool)
+        for k in range(0, len(points), 256):
+            p = points[k : k + 256]
+            d = np.linalg.norm(p[:, None, :] - centers[None], axis=2)
+            out[k : k + 256] = (d < radii * (1 - 1e-9)).any(axis=1)
+        return out
+    from ..mesh import contains  # noqa: PLC0415
+
+    lo, hi = shape.bounds
+    box = np.all((points >= lo) & (points <= hi), axis=1)
+    out = np.zeros(len(points), bool)
+    if box.any():
+        out[box] = contains(shape, points[box])
+    return out
+
+
+def check_attachments_outside_bodies(scene, loaded) -> None:
+    """Refuse an attachment point that lies inside a body it is not attached to, at any step.
+
+    Such a fibre has no start outside the bodies at that step (a fixed end cannot be
+    lifted). Tested against the meshes (generalised winding number), exact spheres and
+    ready ``.sph`` trees (their leaves), in each body's frame, before any tree is built.
+
+    Parameters
+    ----------
+    scene : Scene
+    loaded : list of (BodySpec, trimesh.Trimesh or None, str)
+        What :func:`fibrewrap.scene.bodies.load_bodies` returned.
+
+    Raises
+    ------
+    InputError
+        ``FILE: fibre[i].origin.point: expected a point outside the other bodies at every
+        step, got a point inside body 'NAME' at step S``.
+    """
+    shapes = []
+    for i, (spec, mesh, _note) in enumerate(loaded):
+        if mesh is not None:
+            shapes.append(("mesh", mesh))
+        elif spec.sphere_radius is not None:
+            shapes.append(("sphere", (np.asarray(spec.sphere_center, float), spec.sphere_radius)))
+        elif spec.spheres is not None:
+            from ..spheretree import read_sph  # noqa: PLC0415
+
+            try:
+                c, r = (np.asarray(a, float) for a in read_sph(spec.spheres).leaves)
+            except InputError as exc:
+                raise InputError(f"{scene.path}: body[{i}].spheres: {exc}") from None
+            shapes.append(("leaves", (c, r)))
+        else:
+            shapes.append(None)
+    n_steps = scene.motion.n_steps
+    first: tuple | None = None  # (fibre, end, step, body) of the first offender
+    for b, shape in enumerate(shapes):
+        if shape is None:
+            continue
+        inv = np.linalg.inv(_poses(scene, b))  # (steps, 4, 4) world -> body b
+        for i, f in enumerate(scene.fibres):
+            for end, (body, point) in enumerate(
+                ((f.origin_body, f.origin_point), (f.insertion_body, f.insertion_point))
+            ):
+                if body == b or (first is not None and (i, end) > first[:2]):
+                    continue
+                world = _world(_poses(scene, body), point)
+                local = np.einsum("sij,sj->si", inv[:, :3, :3], world) + inv[:, :3, 3]
+                unique, back = np.unique(local, axis=0, return_inverse=True)
+                hit = _inside(shape[0], shape[1], unique)[back.ravel()]
+                if hit.any():
+                    s = int(np.argmax(hit))
+                    key = (i, end, s, b)
+                    if first is None or key < first:
+                        first = key
+    if first is not None:
+        i, end, s, b = first
+        which = ("origin", "insertion")[end]
+        at = f" at step {s}" if n_steps > 1 else ""
+        raise InputError(
+            f"{scene.path}: fibre[{i}].{which}.point: expected a point outside the other bodies "
+            f"at every step, got a point inside body {scene.bodies[b].name!r}{at}"
+        )
+
+
+POSE_COLUMNS = {
+    6: ("tx", "ty", "tz", "rx", "ry", "rz"),
+    16: tuple(f"m{i}{j}" for i in range(4) for j in range(4)),
+}
+"""Names of the numbers of a motion row, for its messages."""
+
+
+def check_pose_numbers(numbers: np.ndarray, where: str, names: tuple[str, ...]) -> None:
+    """Refuse translations beyond MAX_LENGTH and rotation vectors beyond MAX_ROTATION.
+
+    ``numbers`` are the 6 (translation, rotation vector) or 16 (a 4x4 matrix, row-major)
+    numbers of a motion row; ``where`` starts the message (``FILE: line N``).
+    """
+    from .limits import MAX_LENGTH, MAX_ROTATION  # noqa: PLC0415
+
+    if len(numbers) == 6:
+        limits = [MAX_LENGTH] * 3 + [MAX_ROTATION] * 3
+    else:
+        limits = [
+            MAX_LENGTH if j == 3 and i < 3 else 1.0 + 1e-6 for i in range(4) for j in range(4)
+        ]
+    for value, limit, name in zip(numbers, limits, names, strict=True):
+        if abs(value) > limit:
+            raise InputError(f"{where}: {name}: expected a number of magnitude <= {limit:g}, "
+                             f"got {value:g}")  # fmt: skip
+    if len(numbers) == 6 and np.linalg.norm(numbers[3:]) > MAX_ROTATION:
+        raise InputError(f"{where}: rx, ry, rz: expected a rotation vector of norm <= "
+                         f"{MAX_ROTATION:g} rad")  # fmt: skip
