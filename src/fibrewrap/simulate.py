@@ -27,7 +27,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from tqdm import tqdm
 
-from ._validation import check_attachments_outside_bodies
+from ._validation import check_bodies
 from ._version import __version__
 from .errors import InputError
 from .fibre import Fibre
@@ -539,7 +539,7 @@ def run_scene(
     # 1. everything that can be wrong with the input is found before anything is written
     scene = load_scene(scene_path)
     loaded = load_bodies(scene)
-    check_attachments_outside_bodies(scene, loaded)
+    check_bodies(scene, loaded)
     out = Path(out_dir)
     n_steps = scene.motion.n_steps
     if figure_step is not None and not 0 <= figure_step < n_steps:

@@ -17,11 +17,12 @@ from .api import (
 from .checker import Checker
 from .files import check_sph_header, check_sph_rows, parse_int, parse_number, read_text
 from .limits import estimate_text, fits_in_memory
-from .scene import check_attachments_outside_bodies, check_scene
+from .scene import check_attachments_outside_bodies, check_bodies, check_scene
 
 __all__ = [
     "Checker",
     "check_attachments_outside_bodies",
+    "check_bodies",
     "check_bool",
     "check_fibre_arguments",
     "check_obstacles",

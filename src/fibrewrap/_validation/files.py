@@ -31,7 +31,7 @@ def read_text(path: Path | str, what: str = "a text file") -> str:
     nul = raw.find(b"\x00")
     if nul >= 0:
         raise InputError(
-            f"{path}: expected {what} (UTF-8), got binary data (a NUL byte at byte {nul})"
+            f"{path}: expected {what} in UTF-8, got binary data (a NUL byte at byte {nul})"
         )
     try:
         return raw.decode("utf-8-sig")

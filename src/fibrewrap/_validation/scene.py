@@ -220,3 +220,25 @@ def check_pose_numbers(numbers: np.ndarray, where: str, names: tuple[str, ...]) 
     if len(numbers) == 6 and np.linalg.norm(numbers[3:]) > MAX_ROTATION:
         raise InputError(f"{where}: rx, ry, rz: expected a rotation vector of norm <= "
                          f"{MAX_ROTATION:g} rad")  # fmt: skip
+
+
+def check_bodies(scene, loaded) -> None:
+    """The last input checks of a run, once the meshes are read; then say what repair did.
+
+    Refuses attachment points inside other bodies
+    (:func:`check_attachments_outside_bodies`). When the input is accepted, prints one
+    line on stderr for each body whose open mesh ``repair = "close"`` closed (the solid
+    the fibres wrap is then not the file's surface), and nothing else.
+
+    Parameters
+    ----------
+    scene : Scene
+    loaded : list of (BodySpec, trimesh.Trimesh or None, str)
+        What :func:`fibrewrap.scene.bodies.load_bodies` returned.
+    """
+    import sys  # noqa: PLC0415
+
+    check_attachments_outside_bodies(scene, loaded)
+    for i, (spec, _mesh, note) in enumerate(loaded):
+        if spec.mesh is not None and spec.repair == "close" and "filled" in note:
+            print(f'{scene.path}: body[{i}].repair = "close": {note}', file=sys.stderr)

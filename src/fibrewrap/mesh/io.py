@@ -104,8 +104,7 @@ def repair_mesh(
     name : str
         Used in the report.
     close : bool
-        Close holes (boundary loops of up to 64 edges) by fans; False: refuse a surface
-        that is still open after the other repairs (InputError).
+        Close holes (boundary loops of up to 64 edges) by fans; False: leave them open.
 
     Returns
     -------
@@ -150,9 +149,9 @@ def repair_mesh(
         faces = faces[keep]
     # consistent winding before holes are filled (the patch follows the loop direction)
     faces, flipped = _repair.orient_faces(faces)
-    if not close:
-        check_closed(faces, name)
-    vertices, faces, filled = _repair.fill_holes(vertices, faces)
+    filled = 0
+    if close:
+        vertices, faces, filled = _repair.fill_holes(vertices, faces)
     if filled:
         done.append(f"filled {filled} hole" + ("s" if filled > 1 else ""))
     faces, flipped2 = _repair.orient_faces(faces)
@@ -200,7 +199,8 @@ def load_mesh(
         Merge duplicate vertices, drop degenerate, duplicate and stray faces, fill small
         holes and make the normals consistent and outward.
     close : bool
-        With ``repair``: close holes (default); False: refuse an open surface.
+        With ``repair``: close holes (default); False: refuse a surface (the component
+        kept) with open edges.
 
     Returns
     -------
@@ -232,6 +232,8 @@ def load_mesh(
             raise InputError(f"{name}: component: expected 0 to {len(parts) - 1}, got {component}")
         mesh = parts[int(component)]
         report += f"; kept component {component} of {len(parts)} ({len(mesh.faces)} faces)"
+    if not close:
+        check_closed(mesh.faces, name)
     mesh.apply_scale(scale)
     check_volume(mesh, name)
     return mesh, report

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import sys
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -58,9 +57,8 @@ def load_bodies(scene: Scene) -> list[tuple[BodySpec, trimesh.Trimesh | None, st
     Raises
     ------
     InputError
-        A mesh that cannot be read, is open (unless the body's ``repair = "close"``; what
-        closing did is then printed on stderr, one line) or cannot enclose a volume, naming
-        the scene field.
+        A mesh that cannot be read, is open (unless the body's ``repair = "close"``) or
+        cannot enclose a volume, naming the scene field.
     """
     from ..mesh import load_mesh  # noqa: PLC0415
 
@@ -83,9 +81,6 @@ def load_bodies(scene: Scene) -> list[tuple[BodySpec, trimesh.Trimesh | None, st
                 f' (body[{i}].repair = "close" closes it)'
             )  # fmt: skip
             raise InputError(f"{scene.path}: body[{i}].mesh: {exc}{hint}") from None
-        if close and "filled" in note:
-            # say what closing did: the solid the fibres wrap is not the file's surface
-            print(f'{scene.path}: body[{i}].repair = "close": {note}', file=sys.stderr)
         out.append((spec, mesh, note))
     return out
 

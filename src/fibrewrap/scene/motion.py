@@ -116,7 +116,7 @@ def read_motion(path: Path, body_names: list[str]) -> Motion:
         refusal = fits_in_memory((step + 1) * max(1, len(body_names)) * BYTES_PER_POSE)
         if refusal:
             raise InputError(f"{where}: step: expected a step number that fits in memory, got "
-                             f"{step} ({refusal} for the poses of steps 0 to {step})")  # fmt: skip
+                             f"{step} (the poses of steps 0 to {step}: {refusal})")  # fmt: skip
         if row[1] not in index:
             raise InputError(
                 f"{where}: body: expected one of {', '.join(body_names)}, got {row[1]!r}"
