@@ -10,7 +10,7 @@ import numpy as np
 
 from ..errors import InputError
 from .checker import show
-from .limits import MAX_ITERATIONS, MAX_LENGTH, TOL_MAX
+from .limits import MAX_FORCE, MAX_ITERATIONS, MAX_LENGTH, TOL_MAX
 
 
 def _is_real(value: Any) -> bool:
@@ -124,6 +124,18 @@ def check_fibre_arguments(label: str, origin, insertion, n_spheres, radius, mate
     ):
         raise InputError(f"{label}.reference_strain: expected a finite number > -1, got "
                          f"{show(reference_strain)}")  # fmt: skip
+    span = float(np.linalg.norm(i - o))
+    strain = (
+        span / float(rest_length) - 1.0
+        if rest_length is not None
+        else float(reference_strain or 0.0)
+    )
+    force = float(material.force(strain))
+    if not abs(force) <= MAX_FORCE:
+        name = "rest_length" if rest_length is not None else "reference_strain"
+        raise InputError(f"{label}.{name}: expected a strain of the straight fibre at which its "
+                         f"force is <= {MAX_FORCE:g} N, got strain {strain:.3g} "
+                         f"(force {force:.3g} N)")  # fmt: skip
     for name, b in (("origin_body", origin_body), ("insertion_body", insertion_body)):
         if b is not None and (not _is_int(b) or b < 0):
             raise InputError(
@@ -161,7 +173,10 @@ def check_obstacles(obstacles, obstacle_body):
     if obstacle_body is None:
         body = np.zeros(len(c), dtype=np.intp)
     else:
-        body = np.asarray(obstacle_body).ravel() if not isinstance(obstacle_body, str) else None
+        try:
+            body = None if isinstance(obstacle_body, str) else np.asarray(obstacle_body).ravel()
+        except (TypeError, ValueError):
+            body = None
         if (
             body is None
             or body.shape != (len(c),)

@@ -10,6 +10,7 @@ from .limits import (
     BYTES_PER_SAMPLE,
     BYTES_PER_TREE_SPHERE,
     COINCIDE,
+    MAX_FORCE,
     fits_in_memory,
     tree_spheres,
 )
@@ -85,6 +86,7 @@ def check_scene(scene) -> None:
         raise InputError(f"{path}: fibre: expected fibres that fit in memory, got {nodes} spheres "
                          f"in all ({refusal})")  # fmt: skip
     tol = COINCIDE[scene.units]
+    straight = []
     for i, f in enumerate(scene.fibres):
         o = _world(_poses(scene, f.origin_body), f.origin_point)
         e = _world(_poses(scene, f.insertion_body), f.insertion_point)
@@ -99,6 +101,18 @@ def check_scene(scene) -> None:
                 f"{scene.units} from the origin in the world at every step, got "
                 f"{d[s]:.3g} {scene.units} at step {s}"
             )
+        straight.append(d)
+    # the fibre is at least as long as its straight line: a motion that stretches that line
+    # to astronomical forces has no equilibrium to compute (exp(B e) overflows)
+    for i, (f, d) in enumerate(zip(scene.fibres, straight, strict=True)):
+        rest = f.rest_length if f.rest_length is not None else d[0] / (1.0 + f.reference_strain)
+        force = np.abs(f.material.force(d / rest - 1.0))
+        if not np.all(force <= MAX_FORCE):
+            s = int(np.argmax(~(force <= MAX_FORCE)))
+            name = "rest_length" if f.rest_length is not None else "reference_strain"
+            raise InputError(f"{path}: fibre[{i}].{name}: expected a fibre whose straight line's "
+                             f"force is <= {MAX_FORCE:g} N at every step, got {force[s]:.3g} N "
+                             f"at step {s} (strain {d[s] / rest - 1.0:.3g})")  # fmt: skip
 
 
 def _inside(kind: str, shape, points: np.ndarray) -> np.ndarray:
