@@ -150,11 +150,10 @@ def mutated_scenes(draw):
         if action == "delete":
             del parent[where[-1]]
         elif action == "add" and isinstance(parent, dict):
-            parent[draw(st.sampled_from(["colour", "repair", "via", "rest_length", "mesh"]))] = (
-                draw(BAD_VALUES)
-            )
+            key = draw(st.sampled_from(["colour", "repair", "via", "rest_length", "mesh"]))
+            parent[key] = copy.deepcopy(draw(BAD_VALUES))  # sampled lists are shared objects
         else:
-            parent[where[-1]] = draw(BAD_VALUES)
+            parent[where[-1]] = copy.deepcopy(draw(BAD_VALUES))
     return scene, motion, kind
 
 
@@ -184,7 +183,7 @@ def run_files(scene_text: str | bytes, motion: bytes | None, sph: bytes | None, 
         check_promise(code, err, d / "out")
 
 
-@settings(FUZZ, max_examples=220)
+@settings(FUZZ, max_examples=600)
 @given(mutated_scenes())
 def test_fuzz_scene_files(case):
     scene, motion, kind = case
@@ -248,7 +247,7 @@ def motion_files(draw):
     return text.encode()
 
 
-@settings(FUZZ, max_examples=120)
+@settings(FUZZ, max_examples=400)
 @given(motion_files())
 def test_fuzz_motion_files(motion):
     scene = copy.deepcopy(BASE) | {"motion": {"file": "motion.csv"}}
@@ -297,7 +296,7 @@ def sph_files(draw):
     return ("\n".join(lines) + "\n").encode()
 
 
-@settings(FUZZ, max_examples=100)
+@settings(FUZZ, max_examples=200)
 @given(sph_files())
 def test_fuzz_sph_files(sph):
     scene = copy.deepcopy(BASE)
@@ -360,7 +359,7 @@ def obstacle_values(draw):
     return (c.reshape(m, cols), r)
 
 
-@settings(FUZZ, max_examples=300)
+@settings(FUZZ, max_examples=800)
 @given(
     st.dictionaries(st.sampled_from(FIBRE_ARGS), ARG_VALUES, max_size=2),
     st.dictionaries(

@@ -97,7 +97,7 @@ def test_out_of_range_numbers(tmp_path, old, new, field):
 
 def test_funk_b_message_states_the_bound(tmp_path):
     line = refused(tmp_path, TINY.replace("B = 10.0", "B = 1e300"), "fibre[0].material.B")
-    assert line.endswith("fibre[0].material.B: expected a number > 0 and <= 1000, got 1e+300")
+    assert line.endswith("fibre[0].material.B: expected a number >= 1e-06 and <= 1000, got 1e+300")
 
 
 def test_a_polynomial_that_stiffens_is_accepted(tmp_path):

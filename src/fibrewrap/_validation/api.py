@@ -10,7 +10,7 @@ import numpy as np
 
 from ..errors import InputError
 from .checker import show
-from .limits import MAX_FORCE, MAX_ITERATIONS, MAX_LENGTH, TOL_MAX
+from .limits import MAX_FORCE, MAX_ITERATIONS, MAX_LENGTH, MIN_FORCE, TOL_MAX
 
 
 def _is_real(value: Any) -> bool:
@@ -21,11 +21,10 @@ def _is_int(value: Any) -> bool:
     return isinstance(value, numbers.Integral) and not isinstance(value, bool | np.bool_)
 
 
-def check_positive(value: Any, name: str, high: float = np.inf) -> float:
-    """``value`` as a float when it is a real number > 0 (and <= ``high``), else InputError."""
-    bound = "" if high == np.inf else f" and <= {high:g}"
-    if not _is_real(value) or not (np.isfinite(value) and 0.0 < float(value) <= high):
-        raise InputError(f"{name}: expected a number > 0{bound}, got {show(value)}")
+def check_positive(value: Any, name: str, low: float = MIN_FORCE) -> float:
+    """``value`` as a float when it is a finite real number >= ``low`` (> 0), else InputError."""
+    if not _is_real(value) or not (np.isfinite(value) and low <= float(value)):
+        raise InputError(f"{name}: expected a finite number >= {low:g}, got {show(value)}")
     return float(value)
 
 

@@ -23,6 +23,12 @@ MAX_ROTATION = 1e3
 MAX_FORCE = 1e9
 """Largest force parameter (Funk A, Blankevoort stiffness, polynomial coefficients), N."""
 
+MIN_FORCE = 1e-9
+"""Smallest force parameter, N (below it the Newton scales underflow)."""
+
+MIN_FUNK_B = 1e-6
+"""Smallest Funk exponent B and Blankevoort transition strain."""
+
 MAX_FUNK_B = 1e3
 """Largest Funk exponent B (exp(B e) overflows a double at B e ~ 709)."""
 

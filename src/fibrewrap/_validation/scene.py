@@ -23,8 +23,10 @@ def polynomial_problem(coefficients) -> str | None:
     that pushes when stretched has no equilibrium worth the name).
     """
     a = np.asarray(coefficients, dtype=float)
-    if not np.any(a):
-        return "at least one coefficient that is not zero"
+    from .limits import MIN_FORCE  # noqa: PLC0415
+
+    if not np.abs(a).max() >= MIN_FORCE:
+        return f"at least one coefficient of magnitude >= {MIN_FORCE:g} N"
     # F(e) = e q(e) with q(e) = a1 + a2 e + ...: q must not be negative for e > 0
     q = np.polynomial.Polynomial(a)
     roots = q.roots()

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._validation.api import check_bool, check_coefficients, check_positive
+from .._validation.limits import MIN_FUNK_B
 
 __all__ = ["Material", "Polynomial", "Funk", "Blankevoort"]
 
@@ -158,7 +159,7 @@ class Funk(Material):
 
     def __post_init__(self):
         object.__setattr__(self, "A", check_positive(self.A, "Funk.A"))
-        object.__setattr__(self, "B", check_positive(self.B, "Funk.B"))
+        object.__setattr__(self, "B", check_positive(self.B, "Funk.B", MIN_FUNK_B))
         object.__setattr__(
             self,
             "tension_only",
@@ -237,7 +238,7 @@ class Blankevoort(Material):
         object.__setattr__(
             self,
             "transition_strain",
-            check_positive(transition_strain, "Blankevoort.transition_strain"),
+            check_positive(transition_strain, "Blankevoort.transition_strain", MIN_FUNK_B),
         )
         object.__setattr__(
             self, "tension_only", check_bool(tension_only, "Blankevoort.tension_only")

@@ -27,6 +27,8 @@ from .._validation.limits import (
     MAX_ROTATION,
     MAX_STRAIN,
     MAX_TRANSITION_STRAIN,
+    MIN_FORCE,
+    MIN_FUNK_B,
     TOL_MAX,
     TREE_LIMITS,
 )
@@ -306,8 +308,8 @@ def _read_material(table: Any, chk: Checker, where: str):
     if law == "funk":
         chk.keys(table, where, allowed, {"A", "B"})
         return materials.Funk(
-            A=chk.number(table["A"], f"{where}.A", positive=True, high=MAX_FORCE),
-            B=chk.number(table["B"], f"{where}.B", positive=True, high=MAX_FUNK_B),
+            A=chk.number(table["A"], f"{where}.A", low=MIN_FORCE, high=MAX_FORCE),
+            B=chk.number(table["B"], f"{where}.B", low=MIN_FUNK_B, high=MAX_FUNK_B),
             **kw,
         )
     if law == "polynomial":
@@ -331,7 +333,7 @@ def _read_material(table: Any, chk: Checker, where: str):
         transition_strain=chk.number(
             table.get("transition_strain", 0.06),
             f"{where}.transition_strain",
-            positive=True,
+            low=MIN_FUNK_B,
             high=MAX_TRANSITION_STRAIN,
         ),
         **kw,
