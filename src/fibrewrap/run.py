@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from ._validation import check_bodies
 from ._version import __version__
 from .errors import InputError
 from .results import store
@@ -280,6 +281,7 @@ def run_scene(
         raise InputError("--resume, --force: expected one of them, got both")
     scene = load_scene(scene_path)
     loaded = load_bodies(scene)
+    check_bodies(scene, loaded)
     n_steps = scene.motion.n_steps
     if figure_step is not None and not 0 <= figure_step < n_steps:
         raise InputError(

@@ -57,7 +57,8 @@ def load_bodies(scene: Scene) -> list[tuple[BodySpec, trimesh.Trimesh | None, st
     Raises
     ------
     InputError
-        A mesh that cannot be read or cannot enclose a volume, naming the scene field.
+        A mesh that cannot be read, is open (unless the body's ``repair = "close"``) or
+        cannot enclose a volume, naming the scene field.
     """
     from ..mesh import load_mesh  # noqa: PLC0415
 
@@ -66,12 +67,20 @@ def load_bodies(scene: Scene) -> list[tuple[BodySpec, trimesh.Trimesh | None, st
         if spec.mesh is None:
             out.append((spec, None, ""))
             continue
+        close = spec.repair == "close"
         try:
             mesh, note = load_mesh(
-                spec.mesh, mesh_units=spec.mesh_units, units=scene.units, component=spec.component
+                spec.mesh,
+                mesh_units=spec.mesh_units,
+                units=scene.units,
+                component=spec.component,
+                close=close,
             )
         except InputError as exc:
-            raise InputError(f"{scene.path}: body[{i}].mesh: {exc}") from None
+            hint = "" if close or "closed surface, got" not in str(exc) else (
+                f' (body[{i}].repair = "close" closes it)'
+            )  # fmt: skip
+            raise InputError(f"{scene.path}: body[{i}].mesh: {exc}{hint}") from None
         out.append((spec, mesh, note))
     return out
 
