@@ -226,3 +226,25 @@ def test_compiled_segment_blocks_equal_the_numpy_composition():
     near, out = segment_blocks(s, n, d, u, lam, sigma, floor=1e-12)
     np.testing.assert_array_equal(near, np.arange(20, q))  # far rows are left out
     np.testing.assert_allclose(out, ref[20:], rtol=1e-12, atol=1e-12)
+
+
+def test_second_order_test_survives_an_arpack_failure(monkeypatch):
+    # ARPACK can fail to converge (or break down on extreme entries); the test then asks the
+    # banded eigensolver and reports the same smallest curvature
+    import importlib
+
+    from scipy.sparse.linalg import ArpackNoConvergence
+
+    so = importlib.import_module("fibrewrap.solve.second_order")
+
+    fibres, obstacles = octree_ball()[:2]
+    ref = solve_equilibrium(fibres, obstacles=obstacles)
+    assert ref.converged and ref.min_curvature > 0
+
+    def fail(*args, **kwargs):
+        raise ArpackNoConvergence("no convergence", np.zeros(0), np.zeros((0, 0)))
+
+    monkeypatch.setattr(so, "eigsh", fail)
+    res = solve_equilibrium(fibres, obstacles=obstacles)
+    assert res.converged
+    np.testing.assert_allclose(res.min_curvature, ref.min_curvature, rtol=1e-6)

@@ -18,7 +18,7 @@ import numpy as np
 from scipy.linalg import eig_banded, eigh
 from scipy.linalg.blas import dsbmv
 from scipy.linalg.lapack import dpbtrf, dpbtrs
-from scipy.sparse.linalg import LinearOperator, eigsh
+from scipy.sparse.linalg import ArpackError, LinearOperator, eigsh
 
 from .system import ChainSystem, ContactRows
 
@@ -120,6 +120,11 @@ def _inverse_iteration(K, shift: float):
         return float(eig_banded(ab, lower=False, eigvals_only=True)[0])
     op = LinearOperator((n, n), matvec=lambda x: dpbtrs(c, x, lower=0)[0], dtype=float)
     A = LinearOperator((n, n), matvec=lambda x: dsbmv(u, 1.0, ab, x, lower=0), dtype=float)
-    w = eigsh(A, k=1, sigma=-shift, which="LM", OPinv=op, return_eigenvectors=False,
-              v0=np.ones(n), tol=1e-10)  # fmt: skip
+    try:
+        w = eigsh(A, k=1, sigma=-shift, which="LM", OPinv=op, return_eigenvectors=False,
+                  v0=np.ones(n), tol=1e-10)  # fmt: skip
+    except ArpackError:
+        # no convergence (or a breakdown on extreme entries): the banded eigensolver decides
+        return float(eig_banded(ab, lower=False, select="i", select_range=(0, 0),
+                                eigvals_only=True)[0])  # fmt: skip
     return float(w[0])
