@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._validation import check_obstacles
 from ..errors import InputError
 from ..fibre.chain import Fibre
 from .result import pierced_segments
@@ -68,8 +69,6 @@ def certify(fibres, nodes, obstacles=None, obstacle_body=None,
     >>> certify([fib], [fib.straight_nodes()], (np.zeros((1, 3)), np.array([0.5]))).pierced
     1
     """
-    from . import _obstacles  # noqa: PLC0415 - the package's one obstacle check
-
     if isinstance(fibres, Fibre):
         fibres = [fibres]
     fibres = list(fibres)
@@ -81,7 +80,7 @@ def certify(fibres, nodes, obstacles=None, obstacle_body=None,
         x = np.asarray(x, dtype=float)
         if x.shape != (f.n_spheres, 3) or not np.all(np.isfinite(x)):
             raise InputError(f"nodes[{i}]: expected finite nodes of shape ({f.n_spheres}, 3)")
-    centers, radii, body = _obstacles(obstacles, obstacle_body)
+    centers, radii, body = check_obstacles(obstacles, obstacle_body)
     S = ChainSystem(fibres, centers, radii, body, attachment_clearance)
     X = np.concatenate([np.asarray(x, dtype=float) for x in nodes])
     S.build_index(X, pad=4.0 * float(S.radii.max()), reach=float(S.radii.max()))

@@ -1,0 +1,419 @@
+"""solve_equilibrium: the front end of the solver, from checked input to a certified result."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._validation import check_obstacles, check_solve_options
+from ..contact.pairs import _SEG_KEY_OFFSET, Contacts
+from ..errors import InputError
+from ..fibre.chain import Fibre
+from .ipm import candidate_margin, candidate_shell, carry_candidates, interior_point
+from .result import EquilibriumResult, make_result
+from .second_order import CURVATURE_TOL, second_order
+from .start import sweep_start
+from .system import ChainSystem
+
+__all__ = ["solve_equilibrium", "EquilibriumResult", "ChainSystem"]
+
+METHODS = ("ipm", "slsqp", "ipopt")
+TOL_MAX = 1e-2  # a looser stopping test would not certify an equilibrium
+MAX_ESCAPES = 8  # saddle escapes (steps along negative curvature) per solve
+
+
+def _start(S: ChainSystem, x0):
+    """(N, 3) start nodes: the straight lines, or ``x0`` with the ends reset to the attachments."""
+    if x0 is None:
+        return S.straight()
+    if len(x0) != len(S.fibres):
+        raise InputError(f"x0: expected {len(S.fibres)} arrays (one per fibre), got {len(x0)}")
+    shapes = [np.shape(xi) for xi in x0]
+    for i, f in enumerate(S.fibres):
+        if shapes[i] != (f.n_spheres, 3):
+            raise InputError(f"x0[{i}]: expected finite nodes of shape ({f.n_spheres}, 3)")
+    X = np.concatenate(x0).astype(float, copy=False)
+    if not np.all(np.isfinite(X)):
+        bad = next(i for i, xi in enumerate(x0) if not np.all(np.isfinite(xi)))
+        n = S.fibres[bad].n_spheres
+        raise InputError(f"x0[{bad}]: expected finite nodes of shape ({n}, 3)")
+    # the ends sit on their attachment points
+    X[S.offsets[:-1]] = S._ends[:, 0]
+    X[S.offsets[1:] - 1] = S._ends[:, 1]
+    return X
+
+
+def _check_via(via, n_fibres: int):
+    """Checked via points: None, or a list of n_fibres (k_i, 3) float arrays (k_i may be 0)."""
+    if via is None:
+        return None
+    if isinstance(via, np.ndarray) or not isinstance(via, list | tuple) or len(via) != n_fibres:
+        raise InputError(f"via: expected a list of {n_fibres} entries (one per fibre, None "
+                         "for none), each of shape (k, 3)")  # fmt: skip
+    out = []
+    for i, v in enumerate(via):
+        if v is None:
+            out.append(np.zeros((0, 3)))
+            continue
+        try:
+            a = np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            raise InputError(f"via[{i}]: expected points of shape (k, 3), got {v!r}") from None
+        if a.size == 0:
+            a = np.zeros((0, 3))
+        if a.ndim != 2 or a.shape[1] != 3 or not np.all(np.isfinite(a)):
+            raise InputError(f"via[{i}]: expected finite points of shape (k, 3), got shape "
+                             f"{a.shape}")  # fmt: skip
+        out.append(a)
+    return out
+
+
+def _check_warm(S: ChainSystem, warm) -> Contacts:
+    """The contacts of a previous solution ``warm``; refuse one of other fibres or obstacles."""
+    if isinstance(warm, EquilibriumResult):
+        c = warm.contacts
+        same = len(warm.nodes) == len(S.fibres) and all(
+            len(x) == f.n_spheres for x, f in zip(warm.nodes, S.fibres, strict=True)
+        )
+    elif isinstance(warm, Contacts):
+        c, same = warm, True
+    else:
+        raise InputError(
+            f"warm: expected an EquilibriumResult or Contacts, got {type(warm).__name__}"
+        )
+    if len(c):
+        sizes = np.array([f.n_spheres for f in S.fibres])
+        fa, na = np.asarray(c.fibre_a), np.asarray(c.node_a)
+        same = same and int(fa.max()) < len(sizes) and bool(np.all(na < sizes[fa]))
+        same = same and int(np.max(c.obstacle)) < len(S.centers)
+    if not same:
+        raise InputError("warm: expected a solution of the same fibres and obstacles")
+    return c
+
+
+def _warm_multipliers(S: ChainSystem, c: Contacts):
+    """Candidate keys (sorted) and forces of the contacts ``c`` of a previous solution.
+
+    The keys are those of :attr:`ContactSet.keys` (node rows, and segment rows offset apart).
+    """
+    off = S.offsets
+    a = off[c.fibre_a] + c.node_a
+    body = c.kind == 1
+    b = np.where(body, 0, off[np.maximum(c.fibre_b, 0)] + c.node_b)
+    M, N = len(S.centers), S.n_nodes
+    # the keys of ContactSet.build and SegmentSet.build: body rows a (M + 1) + k, fibre rows
+    # offset + a (N + 1) + b (b the other fibre's node of a segment row)
+    key = np.where(
+        body,
+        a.astype(np.int64) * (M + 1) + c.obstacle,
+        np.int64(N + 1) * np.int64(M + 1) + a.astype(np.int64) * (N + 1) + b,
+    )
+    key = np.where(c.segment, _SEG_KEY_OFFSET + key, key)
+    order = np.argsort(key)
+    return key[order], np.asarray(c.force, float)[order]
+
+
+def _check_ends(fibres, centers, radii, body, S: ChainSystem | None = None) -> None:
+    """Refuse an attachment point inside an obstacle sphere of a body it is not attached to.
+
+    A fixed end cannot be lifted, and a fibre starting inside another body has no
+    non-penetrating configuration at all; say so at once instead of iterating to the limit.
+    With ``S`` (the solve's system, its obstacle index up to date), the spheres near the
+    attachment points are remembered for as long as that index serves: a later step tests
+    only those.
+    """
+    if len(radii) == 0:
+        return
+    points = np.array([p for f in fibres for p in (f.origin, f.insertion)], dtype=float)
+    own = np.array([-1 if b is None else b for f in fibres
+                    for b in (f.origin_body, f.insertion_body)])  # fmt: skip
+    index = None if S is None else S.index
+    if index is not None and S._ends_near is not None and S._ends_near[0] is index:
+        # spheres that were within 2 drift limits of a point when the index was new enough:
+        # no other sphere can have reached it since (each moved less than that)
+        hit_p, hit_k = S._ends_near[1]
+        d = points[hit_p] - centers[hit_k]
+        inside = np.einsum("ij,ij->i", d, d) < radii[hit_k] ** 2
+        hit_p, hit_k = hit_p[inside], hit_k[inside]
+    else:
+        # squared distances of every attachment point to every centre, as one product
+        # (|c|^2 - 2 c.p + |p|^2); hits are checked again exactly below
+        d2 = points @ (-2.0 * centers.T)
+        d2 += np.einsum("ij,ij->i", points, points)[:, None]
+        d2 += np.einsum("ij,ij->i", centers, centers)
+        hit_p, hit_k = np.nonzero(d2 < radii * radii)
+        if index is not None and index.covers(points):
+            grow = radii + 2.0 * index.drift_limit + index.drift
+            S._ends_near = (index, np.nonzero(d2 < grow * grow))
+    # inside an obstacle sphere of another body (or of any body for an unattached end);
+    # the first offender, fibre by fibre, origin first
+    bad = (own[hit_p] < 0) | (body[hit_k] != own[hit_p])
+    for j, k in zip(hit_p[bad], hit_k[bad], strict=True):
+        if np.linalg.norm(centers[k] - points[j]) < radii[k]:
+            i, which = divmod(int(j), 2)
+            which = ("origin", "insertion")[which]
+            raise InputError(
+                f"fibres[{i}].{which}: no feasible start: the point lies inside obstacle "
+                f"sphere {int(k)} of body {int(body[k])}, which it is not attached to "
+                f"(expected a point outside the other bodies, or {which}_body = {int(body[k])})"
+            )
+
+
+def solve_equilibrium(
+    fibres,
+    obstacles=None,
+    obstacle_body=None,
+    x0=None,
+    tol: float = 1e-8,
+    max_iterations: int = 200,
+    attachment_clearance=None,
+    method: str = "ipm",
+    warm=None,
+    presolve: bool = True,
+    via=None,
+    obstacle_index=None,
+) -> EquilibriumResult:
+    """Frictionless equilibrium of fibres with fixed ends over obstacle spheres.
+
+    Minimises the total elastic energy of the fibres' springs subject to
+    |x_a - x_b| >= r_a + r_b for spheres of different fibres and |x_a - c_k| >= r_a + R_k for
+    fibre spheres against obstacle spheres (see ``docs/solver.md``).
+
+    Parameters
+    ----------
+    fibres : list of Fibre
+    obstacles : tuple ((m, 3) float, (m,) float) or None
+        Obstacle sphere centres and radii (e.g. the sphere-tree leaves of all bodies in the
+        world frame), length unit.
+    obstacle_body : (m,) int or None
+        Body id of each obstacle sphere (default all 0); a fibre end with ``origin_body`` or
+        ``insertion_body`` equal to it is exempt from contact with it near the attachment.
+    x0 : list of (n_i, 3) float or None
+        Warm start (e.g. the previous step's nodes); None: the straight lines. The end nodes
+        are always put at the attachment points; penetrating nodes are lifted out first.
+    tol : float
+        Stopping tolerance on the scaled stationarity and complementarity (default 1e-8).
+    max_iterations : int
+        Newton iterations (``ipm``) or the back end's iteration limit (default 200).
+    attachment_clearance : float, (N,) float or None
+        Nodes closer than this to their origin (insertion) point, measured on the straight
+        line between the ends, are exempt from contact with the origin (insertion) body, and
+        from contact with the nodes of other fibres attached within the clearance;
+        None: 2 * the node's radius.
+    method : {"ipm", "slsqp", "ipopt"}
+        ``ipm``: the banded primal-dual interior-point method of this package (default);
+        ``slsqp``: scipy's SLSQP; ``ipopt``: IPOPT (cyipopt) with the exact Hessian. The
+        comparison back ends solve the same formulation and re-solve with an enlarged contact
+        set while the solution penetrates an unlisted pair.
+    warm : EquilibriumResult, Contacts or None
+        A previous solution of the same fibres over the same obstacle spheres (same order),
+        e.g. the previous quasi-static step: its nodes are the start unless ``x0`` is given,
+        and (for ``ipm``) its contact forces are the initial multipliers, so that a small
+        change takes a few iterations. Its ``Contacts`` alone (with ``x0``) give the
+        multipliers only: a start that depends on saved arrays alone.
+    presolve : bool
+        For a cold ``ipm`` solve (no ``x0``, no ``warm``) of stiffening fibres (Funk,
+        Blankevoort): first solve with their linear stand-ins (:meth:`Fibre.linearised`) and
+        start from that equilibrium (default True). The lifted straight lines can stretch a
+        spring several times over, where an exponential law's forces are astronomical; the
+        linear problem finds the wrap without them. ``iterations`` and ``cycles`` count both
+        solves; ``max_iterations`` applies to each.
+
+    via : list of (k_i, 3) float or None, optional
+        Per fibre (None or an empty array for none), via points that a cold start passes
+        through in order, world frame, length unit: the side of each obstacle the fibre
+        starts on, as OpenSim users give path points. The equilibrium is found from there;
+        the via points are not constraints. Ignored with ``x0`` or ``warm``.
+    obstacle_index : ObstacleIndex or None, optional
+        The ``obstacle_index`` of an earlier result over the same obstacle spheres (same
+        order; they may have moved), reused for the contact search while it covers them: a
+        cache, the result does not depend on it.
+
+    Returns
+    -------
+    EquilibriumResult
+        Nodes, energy, per-spring lengths / strains / tensions, contacts and the certificate
+        (``max_penetration``, ``kkt_residual``).
+
+    Raises
+    ------
+    InputError
+        Bad fibres, obstacles, x0 or options, or no feasible start found.
+    """
+    if isinstance(fibres, Fibre):
+        fibres = [fibres]
+    fibres = list(fibres)
+    if not fibres or not all(isinstance(f, Fibre) for f in fibres):
+        raise InputError("fibres: expected a non-empty list of Fibre")
+    if method not in METHODS:
+        raise InputError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
+    tol, max_iterations, attachment_clearance = check_solve_options(
+        tol, max_iterations, attachment_clearance, sum(f.n_spheres for f in fibres)
+    )
+    centers, radii, body = check_obstacles(obstacles, obstacle_body)
+    via = _check_via(via, len(fibres))
+    pre = None
+    if presolve and method == "ipm" and x0 is None and warm is None:
+        soft = [f.linearised() for f in fibres]
+        if any(s is not f for s, f in zip(soft, fibres, strict=True)):
+            pre = solve_equilibrium(
+                soft, obstacles=(centers, radii), obstacle_body=body, tol=tol,
+                max_iterations=max_iterations, attachment_clearance=attachment_clearance,
+                presolve=False, via=via,
+            )  # fmt: skip
+            # its last iterate is feasible and free of the huge forces even when it stopped early
+            x0 = pre.nodes
+    S, same = _system(fibres, (centers, radii, body), attachment_clearance, warm, pre,
+                      obstacle_index)  # fmt: skip
+    warm_contacts = None
+    if warm is not None:
+        warm_contacts = _check_warm(S, warm)
+        if x0 is None:
+            if not isinstance(warm, EquilibriumResult):
+                raise InputError("x0: expected the nodes to start from with warm contacts")
+            x0 = warm.nodes
+    _check_ends(fibres, centers, radii, body, S)
+    X, cs, X_cs, gaps, carried, lam0 = _feasible_start(
+        S, x0, warm, warm_contacts, via, carry=same and method == "ipm"
+    )
+    if method == "ipm":
+        return _solve_ipm(S, X, cs, X_cs, gaps, tol=tol, max_iterations=int(max_iterations),
+                          warm=x0 is not None, lam0=lam0, carried=carried, pre=pre)  # fmt: skip
+    from .backends import solve_generic
+
+    margin = candidate_margin(S, warm=x0 is not None)
+    return solve_generic(
+        S, X, cs, margin, method=method, tol=tol, max_iterations=int(max_iterations)
+    )
+
+
+def _system(fibres, obstacles, attachment_clearance, warm, pre, obstacle_index):
+    """The ChainSystem of this solve, and whether it is ``warm``'s of the same fibres.
+
+    A quasi-static step of the same fibres (``warm.system``) only takes the new obstacles;
+    otherwise a new system, searching with the obstacle index of the presolve, of ``warm``
+    or the one given (caches: the result does not depend on them).
+    """
+    centers, radii, body = obstacles
+    prev = getattr(warm, "system", None)
+    same = isinstance(prev, ChainSystem) and prev.same_fibres(fibres, attachment_clearance)
+    if same:
+        S = prev.with_obstacles(centers, radii, body)
+    else:
+        S = ChainSystem(fibres, centers, radii, body, attachment_clearance)
+        if pre is not None:
+            # the presolve searched the same obstacles: its index serves while it covers
+            S.reuse_index(pre.obstacle_index)
+    if warm is not None:
+        S.reuse_index(getattr(warm, "obstacle_index", None))
+    if obstacle_index is not None and S.index is None:
+        S.reuse_index(obstacle_index)
+    return S, same
+
+
+def _feasible_start(S: ChainSystem, x0, warm, warm_contacts, via, carry: bool):
+    """A strictly feasible start and its candidates: (X, cs, X_cs, gaps, carried, lam0).
+
+    Penetrating (or touching) nodes are lifted out, to a tenth of a radius from a cold start
+    (tiny gaps would start the barrier with huge contact forces), to a hundredth from a warm
+    one: small against a step's motion, and not so small that the log barrier of the lifted
+    gaps dominates the first line search (at a thousandth, case (c) of the benchmark wasted
+    its first iteration on a 0.01 step). A cold start is first swept out of the obstacles
+    fibre by fibre (:func:`fibrewrap.solve.start.sweep_start`). ``carry``: the previous
+    step's candidates are tried first (:func:`carry_candidates`); the multipliers of a warm
+    start come with them, or by candidate key from ``warm_contacts``.
+    """
+    X = _start(S, x0)
+    margin = candidate_margin(S, warm=x0 is not None)
+    carried = carry_candidates(S, warm.candidates, margin) if carry else None
+    lift_to = (1e-2 if x0 is not None else 0.1) * float(S.radii.min())
+    shell = candidate_shell(S, warm=x0 is not None)
+    if x0 is None:
+        X = sweep_start(S, lift_to, via)
+    X, cs, X_cs, gaps = S.lift(
+        X, trigger=0.0, target=lift_to, margin=margin, shell=shell,
+        found=None if carried is None else carried.cs,
+        X_found=None if carried is None else carried.X_ref,
+        rows=None if carried is None else carried.rows, return_gaps=True,
+    )  # fmt: skip
+    if carried is not None and cs is not carried.cs:
+        carried = None  # the lift had to search again
+    lam0 = None
+    if warm is not None and carried is None:
+        # the previous contact forces by candidate key, for the new candidates
+        lam0 = _warm_multipliers(S, warm_contacts)
+    return X, cs, X_cs, gaps, carried, lam0
+
+
+def _solve_ipm(S: ChainSystem, X, cs, X_cs, gaps, *, tol, max_iterations, warm, lam0,
+               carried, pre) -> EquilibriumResult:  # fmt: skip
+    """The interior-point solve from the feasible start X, then the second-order test.
+
+    A converged point whose smallest curvature on the active tangent space is negative (a
+    saddle) is left along that direction and solved again (:func:`_escape`), at most
+    MAX_ESCAPES times. ``pre``: the presolve, whose iterations and cycles are counted in.
+    """
+    st = interior_point(S, X, cs, X_cs, tol=tol, max_iterations=max_iterations, warm=warm,
+                        lam0=lam0, carried=carried, gaps0=gaps)  # fmt: skip
+    iterations, cycles = st.iterations, st.cycles
+    curvature = float("nan")
+    for _ in range(MAX_ESCAPES + 1):
+        if not st.converged:
+            break
+        last = st.candidates  # the final rows and matrix scatter, in S's node order
+        curvature, scale, v = second_order(
+            S, st.X, st.cs, st.lam, rows=None if last is None else last.rows,
+            scatter=None if last is None else last.scatter, vector=True,
+        )  # fmt: skip
+        if curvature >= -CURVATURE_TOL * scale:
+            break
+        # a saddle: step along the negative curvature and solve again from there
+        escaped = _escape(S, st, v, tol, max_iterations)
+        if escaped is None:
+            st.converged, st.status = False, 2
+            st.message = "saddle point: no step along the negative curvature lowers the energy"
+            break
+        st, spent = escaped
+        iterations, cycles = iterations + spent[0], cycles + spent[1]
+    else:
+        st.converged, st.status = False, 2
+        st.message = f"still a saddle point after {MAX_ESCAPES} escapes"
+    return make_result(
+        S, st.X, st.cs, st.lam,
+        iterations=iterations + (pre.iterations if pre is not None else 0),
+        cycles=cycles + (pre.cycles if pre is not None else 0),
+        converged=st.converged, status=st.status, message=st.message, method="ipm",
+        complete=True, springs=st.springs, gaps=st.gaps, energy=st.energy,
+        candidates=st.candidates, kkt=st.kkt, min_curvature=curvature, tol=tol,
+    )  # fmt: skip
+
+
+def _escape(S: ChainSystem, st, v, tol: float, max_iterations: int):
+    """Leave the saddle ``st`` along the eigenvector ``v`` (band order of the free nodes).
+
+    Tries both signs and shrinking lengths (from three mean radii: far enough off the saddle
+    for the solve to leave it in a few steps, down to a tenth); each feasible
+    move (every gap positive, a fresh search) is lifted and solved again warm. Returns the
+    first solve that converges to a lower energy than the saddle's, with the iterations and
+    cycles it spent, or None.
+    """
+    d = v.reshape(-1, 3)
+    d = d / max(float(np.abs(d).max()), 1e-300)
+    e0 = float(st.energy)
+    spent = [0, 0]
+    lift_to = 1e-2 * float(S.radii.min())
+    margin, shell = candidate_margin(S, warm=True), candidate_shell(S, warm=True)
+    for length in S.r_ref * np.array([3.0, 1.0, 0.3, 0.1]):
+        for sign in (1.0, -1.0):
+            X = st.X.copy()
+            X[S.free] += sign * length * d
+            g = S.all_gaps(X, S.candidates(X, 0.0))
+            if g.size and g.min() <= 0:
+                continue
+            X, cs, X_cs = S.lift(X, trigger=0.0, target=lift_to, margin=margin, shell=shell)
+            new = interior_point(S, X, cs, X_cs, tol=tol, max_iterations=max_iterations,
+                                 warm=True)  # fmt: skip
+            spent[0] += new.iterations
+            spent[1] += new.cycles
+            if new.converged and new.energy < e0 - 1e-12 * max(1.0, abs(e0)):
+                return new, spent
+    return None
