@@ -248,3 +248,23 @@ def test_second_order_test_survives_an_arpack_failure(monkeypatch):
     res = solve_equilibrium(fibres, obstacles=obstacles)
     assert res.converged
     np.testing.assert_allclose(res.min_curvature, ref.min_curvature, rtol=1e-6)
+
+
+def test_inertia_retries_count_the_failed_factorisations(monkeypatch):
+    # every Newton matrix that is not positive definite (a failed Cholesky, then delta I) is
+    # counted in the result, the presolve's and the saddle escapes' included
+    from fibrewrap.solve.linalg import BlockMatrix
+
+    failed = []
+    factor = BlockMatrix.factor
+
+    def counting(self, delta, overwrite=False):
+        ok = factor(self, delta, overwrite)
+        failed.append(not ok)
+        return ok
+
+    monkeypatch.setattr(BlockMatrix, "factor", counting)
+    fibres, obstacles = dome_sheet()
+    res = solve_equilibrium(fibres, obstacles=obstacles)
+    assert res.converged and res.inertia_retries > 0  # the stretched start is not convex
+    assert res.inertia_retries == sum(failed)

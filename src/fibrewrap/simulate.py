@@ -61,6 +61,9 @@ class StepResult:
         forces plus contact forces).
     contacts_fibre_fibre, contacts_fibre_body : int
         Number of active contacts of each kind.
+    inertia_retries : int
+        Factorisations of the Newton matrix that were not positive definite (inertia
+        corrections) over the step's solves.
     """
 
     step: int
@@ -85,6 +88,7 @@ class StepResult:
     body_forces: np.ndarray
     contacts_fibre_fibre: int
     contacts_fibre_body: int
+    inertia_retries: int = 0
     warm: WarmState | None = None
 
 
@@ -504,6 +508,7 @@ def iter_steps(
             ),
             contacts_fibre_fibre=int(np.sum(kinds == 0)),
             contacts_fibre_body=int(np.sum(kinds == 1)),
+            inertia_retries=int(res.inertia_retries),
             warm=state,
         )
         if state is not None:

@@ -501,6 +501,7 @@ def load_steps(folder: Path, fibre_sizes, body_names) -> list:
                 ).reshape(n_bodies, 6),
                 contacts_fibre_fibre=int(steps["contacts_fibre_fibre"][i]),
                 contacts_fibre_body=int(steps["contacts_fibre_body"][i]),
+                inertia_retries=int(steps["inertia_retries"][i]),
             )
         )
     return out

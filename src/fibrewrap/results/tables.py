@@ -2,9 +2,9 @@
 
 Files (all in the output folder; lengths in the scene unit, forces in N):
 
-- ``steps.csv``: step, time_s, cycles, iterations, converged, energy, max_penetration,
-  kkt_residual, pierced, max_link_ratio, min_curvature, contacts_fibre_fibre,
-  contacts_fibre_body, message
+- ``steps.csv``: step, time_s, cycles, iterations, inertia_retries, converged, energy,
+  max_penetration, kkt_residual, pierced, max_link_ratio, min_curvature,
+  contacts_fibre_fibre, contacts_fibre_body, message
 - ``nodes.csv``: step, fibre, node, x, y, z, radius, contact_fibre, contact_body (world frame)
 - ``segments.csv``: step, fibre, segment, length, strain, force
 - ``fibres.csv``: step, fibre, length, straight_length, max_force
@@ -30,6 +30,7 @@ COLUMNS = {
         "time_s",
         "cycles",
         "iterations",
+        "inertia_retries",
         "converged",
         "energy",
         "max_penetration",
@@ -161,6 +162,7 @@ class StepTables:
                 f"{r.time_s:.6f}",
                 r.cycles,
                 r.iterations,
+                r.inertia_retries,
                 int(r.converged),
                 _g(r.energy),
                 _g(r.max_penetration),

@@ -354,7 +354,7 @@ def _solve_ipm(S: ChainSystem, X, cs, X_cs, gaps, *, tol, max_iterations, warm, 
     """
     st = interior_point(S, X, cs, X_cs, tol=tol, max_iterations=max_iterations, warm=warm,
                         lam0=lam0, carried=carried, gaps0=gaps)  # fmt: skip
-    iterations, cycles = st.iterations, st.cycles
+    iterations, cycles, retries = st.iterations, st.cycles, st.retries
     curvature = float("nan")
     for _ in range(MAX_ESCAPES + 1):
         if not st.converged:
@@ -374,6 +374,7 @@ def _solve_ipm(S: ChainSystem, X, cs, X_cs, gaps, *, tol, max_iterations, warm, 
             break
         st, spent = escaped
         iterations, cycles = iterations + spent[0], cycles + spent[1]
+        retries += spent[2]
     else:
         st.converged, st.status = False, 2
         st.message = f"still a saddle point after {MAX_ESCAPES} escapes"
@@ -384,6 +385,7 @@ def _solve_ipm(S: ChainSystem, X, cs, X_cs, gaps, *, tol, max_iterations, warm, 
         converged=st.converged, status=st.status, message=st.message, method="ipm",
         complete=True, springs=st.springs, gaps=st.gaps, energy=st.energy,
         candidates=st.candidates, kkt=st.kkt, min_curvature=curvature, tol=tol,
+        inertia_retries=retries + (pre.inertia_retries if pre is not None else 0),
     )  # fmt: skip
 
 
@@ -393,13 +395,13 @@ def _escape(S: ChainSystem, st, v, tol: float, max_iterations: int):
     Tries both signs and shrinking lengths (from three mean radii: far enough off the saddle
     for the solve to leave it in a few steps, down to a tenth); each feasible
     move (every gap positive, a fresh search) is lifted and solved again warm. Returns the
-    first solve that converges to a lower energy than the saddle's, with the iterations and
-    cycles it spent, or None.
+    first solve that converges to a lower energy than the saddle's, with the iterations,
+    cycles and inertia retries it spent, or None.
     """
     d = v.reshape(-1, 3)
     d = d / max(float(np.abs(d).max()), 1e-300)
     e0 = float(st.energy)
-    spent = [0, 0]
+    spent = [0, 0, 0]
     lift_to = 1e-2 * float(S.radii.min())
     margin, shell = candidate_margin(S, warm=True), candidate_shell(S, warm=True)
     for length in S.r_ref * np.array([3.0, 1.0, 0.3, 0.1]):
@@ -414,6 +416,7 @@ def _escape(S: ChainSystem, st, v, tol: float, max_iterations: int):
                                  warm=True)  # fmt: skip
             spent[0] += new.iterations
             spent[1] += new.cycles
+            spent[2] += new.retries
             if new.converged and new.energy < e0 - 1e-12 * max(1.0, abs(e0)):
                 return new, spent
     return None

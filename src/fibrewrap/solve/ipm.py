@@ -162,6 +162,7 @@ class IPMState:
     energy: float = None  # S.energy(X)
     candidates: CandidateState = None  # the final candidates, for a warm-started next solve
     kkt: float = None  # max |grad E - J^T lam| at X (N), when the loop ended on its test
+    retries: int = 0  # factorisations that failed (not positive definite) before delta I helped
 
 
 def _carry(old_key, old_lam, new_key, default):
@@ -205,6 +206,7 @@ class _Iterate:
     shell: float = 0.0
     cycles: int = 0
     delta_last: float = 0.0
+    retries: int = 0  # failed factorisations (inertia corrections)
 
     def set_candidates(self, S: ChainSystem, cs, X_ref, rows, st) -> None:
         """Take the candidate set ``cs`` found at ``X_ref``, with its rows and scatter."""
@@ -290,7 +292,7 @@ def interior_point(
                                S.index.current, it.margin, it.lam)  # fmt: skip
     return IPMState(
         it.X, it.cs, it.lam, k, it.cycles, converged, status, message, it.mu, it.sp,
-        (it.gap, it.geo), it.energy, carry, kkt,
+        (it.gap, it.geo), it.energy, carry, kkt, it.retries,
     )  # fmt: skip
 
 
@@ -430,6 +432,7 @@ def _newton_matrix(S: ChainSystem, it: _Iterate):
         if M.factor(delta, overwrite=True):
             if delta > 0:
                 it.delta_last = delta
+            it.retries += tries
             return M, sigma
         if delta == 0.0:
             # relative to the spring stiffness (the barrier terms can be far larger)
@@ -439,6 +442,7 @@ def _newton_matrix(S: ChainSystem, it: _Iterate):
             # faster after ten tries: a badly stretched start has entries far above the
             # nominal stiffness
             delta *= 8.0 if tries < 10 else 1e4
+    it.retries += 40
     return None, sigma
 
 

@@ -60,6 +60,10 @@ class EquilibriumResult:
         The smallest eigenvalue of the Hessian of the Lagrangian on the tangent space of the
         strongly active constraints, N / length unit (the second-order test; >= 0 up to
         round-off at a minimum, negative at a saddle; NaN where it was not computed).
+    inertia_retries : int
+        Factorisations of the Newton matrix that failed (not positive definite) before an
+        added delta I made it so (``ipm``; 0 for the other methods): a measure of how far
+        from convex the iterates were.
     obstacle_index : ObstacleIndex or None
         The obstacle search structure of this solve; a warm-started solve
         (``solve_equilibrium(..., warm=this)``) reuses it while the obstacles moved little.
@@ -91,6 +95,7 @@ class EquilibriumResult:
     max_link_ratio: float = float("nan")
     pierced: int = 0
     min_curvature: float = float("nan")
+    inertia_retries: int = 0
     obstacle_index: object = field(default=None, repr=False, compare=False)
     system: object = field(default=None, repr=False, compare=False)
     candidates: object = field(default=None, repr=False, compare=False)
@@ -136,7 +141,7 @@ def contact_forces(S: ChainSystem, X, cs, lam, geo=None) -> np.ndarray:
 def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, status, message,
                 method, complete=False, springs=None, gaps=None,
                 energy=None, candidates=None, kkt=None, min_curvature=float("nan"),
-                tol=None) -> EquilibriumResult:  # fmt: skip
+                tol=None, inertia_retries=0) -> EquilibriumResult:  # fmt: skip
     """Collect per-fibre quantities and the certificate at the nodes ``X`` (N, 3).
 
     ``complete``: ``cs`` is known to hold every pair that could penetrate at X (the
@@ -191,6 +196,7 @@ def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, st
         max_link_ratio=link,
         pierced=int(n_pierced),
         min_curvature=float(min_curvature),
+        inertia_retries=int(inertia_retries),
         obstacle_index=S.index,
         system=S,
         candidates=candidates,

@@ -1,0 +1,192 @@
+"""Benchmark of the solver at scale: crossing bundles of fibres over a bumpy field of spheres.
+
+Each case is a field of overlapping spheres (``bumpy_surface``: spacing 1, radius 0.8) under
+two bundles of Funk fibres (A = 5 N, B = 40, radius 1, 2 % reference strain) that cross at
+right angles: the first bundle runs along x just above the field, the second along y above
+the first, so that the fibres wrap the relief and press on each other where they cross. The
+field is sized to the fibres (about 0.8 length units per sphere). A cold solve finds the
+first equilibrium; then the field slides 0.1 along x per step and each step is solved warm
+from the previous one (``warm=previous result``), as the quasi-static steps of a motion.
+
+For each size: the obstacles, the cold solve's time and iterations, and the median warm step
+(ms, iterations, ms per iteration), its time split by what the iteration does (from
+cProfile over the warm steps: assembly of the Newton matrix, its factorisation, the candidate
+search, the line search with its trial points, the rest), and IPOPT (exact Hessian) on the
+small sizes, warm-started from its own previous solution, with its energy against ours.
+
+Run:  OPENBLAS_NUM_THREADS=1 python benchmarks/scale.py [--sizes 4x40,16x100] [--steps 5]
+      [--ipopt-max 16x100] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import json
+import os
+import platform
+import pstats
+import statistics
+import sys
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+import scipy  # noqa: E402
+
+from fibrewrap import Fibre, Funk, solve_equilibrium  # noqa: E402
+from fibrewrap.solve.examples import bumpy_surface  # noqa: E402
+
+SIZES = ((4, 40), (16, 100), (64, 100), (100, 100), (100, 200))
+SPACING = 2.2  # between fibres of a bundle (radius 1)
+
+# where the time of an iteration goes: profiled functions, by part
+PARTS = {
+    "assembly": ("newton_stack", "slot_blocks", "assemble"),
+    "factorisation": ("factor",),
+    "search": ("candidates",),
+    "line search": ("_line_search",),
+}
+
+
+def crossing_bundles(n_fibres: int, n_spheres: int, shift: float = 0.0):
+    """(fibres, (centers, radii)): two crossing bundles over a field sized to them.
+
+    Bundle one (the first half, at least one fibre) runs along x at height 1.6, bundle two
+    along y at height 3.8; fibres of a bundle are SPACING apart. Both ends of every fibre
+    are attached to body 0 (the field).
+    """
+    length = 0.8 * n_spheres
+    n_a = max(1, n_fibres // 2) if n_fibres > 4 else n_fibres
+    n_b = n_fibres - n_a
+    half = 0.5 * length + 2.0
+    centers, radii = bumpy_surface(half_width=half, shift=shift)
+    kw = dict(n_spheres=n_spheres, radius=1.0, material=Funk(A=5.0, B=40.0),
+              reference_strain=0.02, origin_body=0, insertion_body=0)  # fmt: skip
+    fibres = []
+    for i, c in enumerate(SPACING * (np.arange(n_a) - 0.5 * (n_a - 1))):
+        fibres.append(Fibre(origin=(-length / 2, c, 1.6), insertion=(length / 2, c, 1.6),
+                            name=f"a{i}", **kw))  # fmt: skip
+    for i, c in enumerate(SPACING * (np.arange(n_b) - 0.5 * (n_b - 1))):
+        fibres.append(Fibre(origin=(c, -length / 2, 3.8), insertion=(c, length / 2, 3.8),
+                            name=f"b{i}", **kw))  # fmt: skip
+    return fibres, (centers, radii)
+
+
+def _solve(fibres, obstacles, method="ipm", warm=None):
+    t = time.perf_counter()
+    res = solve_equilibrium(fibres, obstacles=obstacles, method=method, warm=warm,
+                            max_iterations=500)  # fmt: skip
+    return res, 1e3 * (time.perf_counter() - t)
+
+
+def _split(profile: pstats.Stats, iterations: int) -> dict:
+    """Per iteration ms of each part of PARTS (cumulative times of its functions)."""
+    out = {}
+    for part, names in PARTS.items():
+        total = 0.0
+        for (_, _, fn), (_, _, _, cum, _) in profile.stats.items():
+            if fn in names:
+                total += cum
+        out[part] = 1e3 * total / max(iterations, 1)
+    return out
+
+
+def run_size(n_fibres: int, n_spheres: int, steps: int, ipopt: bool) -> dict:
+    fibres, obstacles = crossing_bundles(n_fibres, n_spheres)
+    cold, cold_ms = _solve(fibres, obstacles)
+    row = {
+        "size": f"{n_fibres}x{n_spheres}",
+        "nodes": n_fibres * n_spheres,
+        "obstacles": len(obstacles[1]),
+        "cold_ms": cold_ms,
+        "cold_iterations": cold.iterations,
+        "cold_converged": bool(cold.converged),
+    }
+    fields = [crossing_bundles(n_fibres, n_spheres, shift=0.1 * k)[1] for k in range(1, steps + 1)]
+    times, its, prev, warm_ok = [], [], cold, True
+    prof = cProfile.Profile()
+    for obs in fields:
+        prof.enable()
+        res, ms = _solve(fibres, obs, warm=prev)
+        prof.disable()
+        times.append(ms)
+        its.append(res.iterations)
+        warm_ok &= bool(res.converged) and res.pierced == 0
+        prev = res
+    # the timed runs above include the profiler's overhead: time them again without it
+    prev, clean = cold, []
+    for obs in fields:
+        res, ms = _solve(fibres, obs, warm=prev)
+        clean.append(ms)
+        prev = res
+    warm_ms = statistics.median(clean)
+    warm_it = statistics.median(its)
+    row.update(
+        warm_ms=warm_ms,
+        warm_iterations=warm_it,
+        ms_per_iteration=warm_ms / max(warm_it, 1),
+        warm_converged=warm_ok,
+        energy=float(prev.energy),
+        split=_split(pstats.Stats(prof), int(sum(its))),
+    )
+    if ipopt:
+        prev, itimes, energy = cold, [], float("nan")
+        for obs in fields:
+            res, ms = _solve(fibres, obs, method="ipopt", warm=prev)
+            itimes.append(ms)
+            prev, energy = res, float(res.energy)
+        row["ipopt_ms"] = statistics.median(itimes)
+        row["ipopt_ratio"] = row["ipopt_ms"] / warm_ms
+        row["ipopt_energy_rel"] = (energy - row["energy"]) / abs(row["energy"])
+    return row
+
+
+def machine() -> str:
+    return (f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+            f"numpy {np.__version__}, scipy {scipy.__version__}, "
+            f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")  # fmt: skip
+
+
+def table(rows) -> str:
+    head = ("| fibres x spheres | obstacles | cold ms (it) | warm ms | iterations | ms / iteration "
+            "| assembly | factorisation | search | line search | IPOPT ratio |")  # fmt: skip
+    lines = [head, "|" + "---|" * 11]
+    for r in rows:
+        s = r["split"]
+        ipopt = (f"{r['ipopt_ratio']:.0f}x (energy {r['ipopt_energy_rel']:+.1e})"
+                 if "ipopt_ratio" in r else "-")  # fmt: skip
+        ok = "" if r["warm_converged"] and r["cold_converged"] else " (not all converged)"
+        lines.append(
+            f"| {r['size']}{ok} | {r['obstacles']:,} | {r['cold_ms']:.0f} ({r['cold_iterations']}) "
+            f"| {r['warm_ms']:.1f} | {r['warm_iterations']:g} | {r['ms_per_iteration']:.2f} "
+            f"| {s['assembly']:.2f} | {s['factorisation']:.2f} | {s['search']:.2f} "
+            f"| {s['line search']:.2f} | {ipopt} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--sizes", default=",".join(f"{a}x{b}" for a, b in SIZES))
+    p.add_argument("--steps", type=int, default=5, help="warm steps per size (default 5)")
+    p.add_argument("--ipopt-max", default="16x100", help="IPOPT up to this many nodes' size")
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args(argv)
+    sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
+    limit = np.prod([int(v) for v in args.ipopt_max.split("x")])
+    try:
+        import cyipopt  # noqa: F401, PLC0415
+    except ImportError:
+        limit = 0
+    rows = []
+    for nf, ns in sizes:
+        rows.append(run_size(nf, ns, args.steps, ipopt=nf * ns <= limit))
+        print(f"{rows[-1]['size']}: warm {rows[-1]['warm_ms']:.1f} ms", file=sys.stderr)
+    print(json.dumps(rows, indent=2) if args.json else f"{machine()}\n\n{table(rows)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
