@@ -35,7 +35,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 import scipy  # noqa: E402
 
-from fibrewrap import Fibre, Funk, solve_equilibrium  # noqa: E402
+from fibrewrap import Fibre, Funk, InputError, solve_equilibrium  # noqa: E402
 from fibrewrap.solve.examples import bumpy_surface  # noqa: E402
 
 SIZES = ((4, 40), (16, 100), (64, 100), (100, 100), (100, 200))
@@ -95,7 +95,12 @@ def _split(profile: pstats.Stats, iterations: int) -> dict:
 
 def run_size(n_fibres: int, n_spheres: int, steps: int, ipopt: bool) -> dict:
     fibres, obstacles = crossing_bundles(n_fibres, n_spheres)
-    cold, cold_ms = _solve(fibres, obstacles)
+    t = time.perf_counter()
+    try:
+        cold, cold_ms = _solve(fibres, obstacles)
+    except InputError as exc:  # no feasible start: a result of the benchmark too
+        return {"size": f"{n_fibres}x{n_spheres}", "obstacles": len(obstacles[1]),
+                "failed": f"{exc} ({time.perf_counter() - t:.0f} s)"}  # fmt: skip
     row = {
         "size": f"{n_fibres}x{n_spheres}",
         "nodes": n_fibres * n_spheres,
@@ -154,6 +159,10 @@ def table(rows) -> str:
             "| assembly | factorisation | search | line search | IPOPT ratio |")  # fmt: skip
     lines = [head, "|" + "---|" * 11]
     for r in rows:
+        if "failed" in r:
+            lines.append(f"| {r['size']} | {r['obstacles']:,} | cold solve failed: {r['failed']} "
+                         "|" + " |" * 8)  # fmt: skip
+            continue
         s = r["split"]
         ipopt = (f"{r['ipopt_ratio']:.0f}x (energy {r['ipopt_energy_rel']:+.1e})"
                  if "ipopt_ratio" in r else "-")  # fmt: skip
@@ -183,7 +192,7 @@ def main(argv=None) -> int:
     rows = []
     for nf, ns in sizes:
         rows.append(run_size(nf, ns, args.steps, ipopt=nf * ns <= limit))
-        print(f"{rows[-1]['size']}: warm {rows[-1]['warm_ms']:.1f} ms", file=sys.stderr)
+        print(f"{rows[-1]['size']}: {rows[-1].get('warm_ms', 'failed')}", file=sys.stderr)
     print(json.dumps(rows, indent=2) if args.json else f"{machine()}\n\n{table(rows)}")
     return 0
 

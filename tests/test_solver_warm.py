@@ -460,3 +460,27 @@ def test_newton_matrix_with_segment_rows_is_the_lagrangian_hessian(crossing):
     assert M.banded == (not crossing)  # both storages
     ref = 0.5 * (fd + fd.T) + J.T @ (sigma[:, None] * J) + np.diag(np.repeat(shift, 3))
     np.testing.assert_allclose(full, ref, rtol=1e-5, atol=1e-5 * np.abs(ref).max())
+
+
+def test_a_warm_start_leaves_the_previous_result_as_it_was():
+    # a warm solve that carries the previous candidates and then searches again (reordering
+    # the nodes) must not write into the previous result's node order: solving twice from the
+    # same result gives the same answer (it once gave a dense matrix and a 30x slower step)
+    from fibrewrap.solve.examples import bumpy_surface, fibres_over_surface
+
+    fibres = fibres_over_surface((-3.3, -1.1, 1.1, 3.3))
+    prev = solve_equilibrium(fibres, obstacles=bumpy_surface())
+    refreshed = 0
+    for k in range(1, 7):  # the surface slides 0.2 a step; step 5 searches again mid-solve
+        order = prev.candidates.pos.copy(), prev.candidates.free.copy()
+        moved = bumpy_surface(shift=0.2 * k)
+        res = solve_equilibrium(fibres, obstacles=moved, warm=prev)
+        assert res.converged
+        refreshed += res.cycles
+        np.testing.assert_array_equal(prev.candidates.pos, order[0])
+        np.testing.assert_array_equal(prev.candidates.free, order[1])
+        again = solve_equilibrium(fibres, obstacles=moved, warm=prev)
+        assert again.iterations == res.iterations
+        np.testing.assert_array_equal(np.concatenate(again.nodes), np.concatenate(res.nodes))
+        prev = res
+    assert refreshed >= 1

@@ -193,8 +193,12 @@ class ChainSystem:
         n = self.n_free
         r, c = np.concatenate((pi[keep], pj[keep])), np.concatenate((pj[keep], pi[keep]))
         perm = reverse_cuthill_mckee(_csr(r, c, np.ones(len(r)), (n, n)), symmetric_mode=True)
+        # new arrays, never written in place: a previous result's candidate state keeps the
+        # order its rows and matrix scatter were built for (a warm start may reuse it again)
         self.free = self.free[perm]
-        self.pos[self.free] = np.arange(n)
+        pos = self.pos.copy()
+        pos[self.free] = np.arange(n)
+        self.pos = pos
 
     # -- geometry of the nodes ------------------------------------------------------------
     def straight(self) -> np.ndarray:
