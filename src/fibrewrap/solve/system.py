@@ -59,6 +59,12 @@ def _perpendicular(t: np.ndarray) -> np.ndarray:
     return p / np.linalg.norm(p)
 
 
+# rounds of the lift before it gives up: crossing bundles of 64 fibres x 100 spheres, swept
+# out of a bumpy field into each other, took 307 (each round moves a node by its own
+# overlap, so a pile of overlaps clears a layer a round)
+LIFT_ROUNDS = 1000
+
+
 class ChainSystem:
     """Stacked nodes, springs and candidate contacts of fibres over obstacle spheres.
 
@@ -538,7 +544,7 @@ class ChainSystem:
 
     # -- a feasible start -------------------------------------------------------------------
     def lift(self, X, trigger: float, target: float, margin: float = 0.0, shell=None,
-             max_rounds: int = 200, found=None, X_found=None, rows=None,
+             max_rounds: int = LIFT_ROUNDS, found=None, X_found=None, rows=None,
              return_gaps: bool = False):  # fmt: skip
         """Move penetrating free nodes out of the obstacles and other fibres.
 
