@@ -384,3 +384,8 @@ def test_fuzz_api_arguments(fibre_kw, solve_kw, material):
         assert named in passed or named == "Fibre", message
         return
     assert isinstance(res.converged, bool)
+    if res.converged:
+        # a converged result is a certified equilibrium, whatever the arguments were
+        assert np.isfinite(res.energy) and np.isfinite(res.kkt_residual)
+        assert res.pierced == 0 and res.max_penetration <= 1e-6 * fib.radius
+        assert all(np.all(np.isfinite(x)) for x in res.nodes)

@@ -261,7 +261,10 @@ class Blankevoort(Material):
 
     def _f(self, e):
         k, et = self.stiffness_, self.transition_strain
-        return np.where(e <= et, k * e * e / (2 * et), k * (e - et / 2))
+        # np.where evaluates both branches: the toe at min(e, e_t), which it only takes there
+        # (a huge strain must not overflow the branch it does not use)
+        t = np.minimum(e, et)
+        return np.where(e <= et, k * t * t / (2 * et), k * (e - et / 2))
 
     def _df(self, e):
         k, et = self.stiffness_, self.transition_strain
@@ -270,6 +273,6 @@ class Blankevoort(Material):
     def _w(self, e):
         k, et = self.stiffness_, self.transition_strain
         # toe: k e^3 / (6 e_t); linear: toe energy at e_t plus k ((e - e_t/2)^2 - (e_t/2)^2) / 2
-        toe = k * e**3 / (6 * et)
+        toe = k * np.minimum(e, et) ** 3 / (6 * et)
         lin = k * et**2 / 6 + 0.5 * k * ((e - et / 2) ** 2 - (et / 2) ** 2)
         return np.where(e <= et, toe, lin)
