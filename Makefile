@@ -36,6 +36,7 @@ bench: $(BIN)/python
 	$(BIN)/python -m pip install -q -e ".[bench$(shell pkg-config --exists ipopt 2>/dev/null && echo ,ipopt)]"
 	$(BIN)/python benchmarks/solver.py
 	$(BIN)/python benchmarks/scale.py
+	$(BIN)/python benchmarks/demo.py
 	$(BIN)/python benchmarks/spheretrees.py
 
 clean:
