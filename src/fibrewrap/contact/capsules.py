@@ -28,6 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from .keys import body_keys, pair_keys
+
 __all__ = [
     "SegmentSet",
     "segment_geometry",
@@ -72,10 +74,8 @@ class SegmentSet:
     @staticmethod
     def build(a_body, k_body, a_node, p_node, n_nodes: int, n_obstacles: int) -> SegmentSet:
         """Stack body rows (segment, obstacle) and node rows (segment, node), sorted by key."""
-        kb = a_body.astype(np.int64) * (n_obstacles + 1) + k_body
-        kn = np.int64(n_nodes + 1) * np.int64(n_obstacles + 1) + (
-            a_node.astype(np.int64) * (n_nodes + 1) + p_node
-        )
+        kb = body_keys(a_body, k_body, n_obstacles)
+        kn = pair_keys(a_node, p_node, n_nodes, n_obstacles)
         ob, on = np.argsort(kb), np.argsort(kn)
         return SegmentSet(
             a=np.concatenate((a_body[ob], a_node[on])).astype(np.intp),

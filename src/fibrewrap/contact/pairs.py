@@ -18,6 +18,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .capsules import SegmentSet
+from .keys import SEG_KEY_OFFSET, body_keys, pair_keys
 
 __all__ = ["Contacts", "ContactSet", "ObstacleIndex", "gaps_and_normals"]
 
@@ -25,9 +26,6 @@ __all__ = ["Contacts", "ContactSet", "ObstacleIndex", "gaps_and_normals"]
 # gap of its pairs outside the candidate set) from where the set was found: below one half,
 # since both nodes of a pair may move, so no unlisted pair can close before the next search
 MOVE_FRACTION = 0.45
-
-# segment-row keys follow every node-row key (those stay below (N + 1)^2 (M + 1) + ...)
-_SEG_KEY_OFFSET = np.int64(1) << np.int64(60)
 
 
 @dataclass(frozen=True)
@@ -113,22 +111,21 @@ class ContactSet:
     @property
     def keys(self) -> np.ndarray:
         """(n_rows,) int64 keys of the node rows, then of the segment rows (offset apart)."""
-        return np.concatenate((self.key, _SEG_KEY_OFFSET + self.seg.key))
+        return np.concatenate((self.key, SEG_KEY_OFFSET + self.seg.key))
 
     @staticmethod
     def build(a_body, k_body, a_pair, b_pair, n_nodes: int, n_obstacles: int,
               clearance=None, seg: SegmentSet | None = None) -> ContactSet:  # fmt: skip
         """Stack body rows (node, obstacle) and fibre rows (node a, node b), each sorted by key."""
-        kb = a_body.astype(np.int64) * (n_obstacles + 1) + k_body
-        kf = a_pair.astype(np.int64) * (n_nodes + 1) + b_pair
+        # fibre-fibre keys lie above every body key (fibrewrap.contact.keys)
+        kb = body_keys(a_body, k_body, n_obstacles)
+        kf = pair_keys(a_pair, b_pair, n_nodes, n_obstacles)
         ob, of = np.argsort(kb), np.argsort(kf)
-        # fibre-fibre keys are offset so that the two groups never collide
-        offset = np.int64(n_nodes + 1) * np.int64(n_obstacles + 1)
         return ContactSet(
             a=np.concatenate([a_body[ob], a_pair[of]]).astype(np.intp),
             b=np.concatenate([np.full(len(ob), -1), b_pair[of]]).astype(np.intp),
             k=np.concatenate([k_body[ob], np.full(len(of), -1)]).astype(np.intp),
-            key=np.concatenate([kb[ob], offset + kf[of]]),
+            key=np.concatenate([kb[ob], kf[of]]),
             n_body=len(ob),
             clearance=clearance,
             seg=SegmentSet.empty() if seg is None else seg,

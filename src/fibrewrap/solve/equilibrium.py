@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import check_obstacles, check_solve_options
-from ..contact.pairs import _SEG_KEY_OFFSET, Contacts
+from ..contact.keys import SEG_KEY_OFFSET, body_keys, pair_keys
+from ..contact.pairs import Contacts
 from ..errors import InputError
 from ..fibre.chain import Fibre
 from .ipm import candidate_margin, candidate_shell, carry_candidates, interior_point
@@ -100,14 +101,9 @@ def _warm_multipliers(S: ChainSystem, c: Contacts):
     body = c.kind == 1
     b = np.where(body, 0, off[np.maximum(c.fibre_b, 0)] + c.node_b)
     M, N = len(S.centers), S.n_nodes
-    # the keys of ContactSet.build and SegmentSet.build: body rows a (M + 1) + k, fibre rows
-    # offset + a (N + 1) + b (b the other fibre's node of a segment row)
-    key = np.where(
-        body,
-        a.astype(np.int64) * (M + 1) + c.obstacle,
-        np.int64(N + 1) * np.int64(M + 1) + a.astype(np.int64) * (N + 1) + b,
-    )
-    key = np.where(c.segment, _SEG_KEY_OFFSET + key, key)
+    # b is the other fibre's node of a fibre row or a node-segment row
+    key = np.where(body, body_keys(a, c.obstacle, M), pair_keys(a, b, N, M))
+    key = np.where(c.segment, SEG_KEY_OFFSET + key, key)
     order = np.argsort(key)
     return key[order], np.asarray(c.force, float)[order]
 
