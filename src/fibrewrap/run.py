@@ -29,7 +29,7 @@ from .results import store
 from .results.tables import StepTables, fibres_columns, steps_columns
 from .scene.bodies import Body, build_bodies, load_bodies
 from .scene.schema import Scene, load_scene
-from .simulate import StepResult, attachments, body_poses, iter_steps
+from .simulate import StepResult, attachments, body_poses, iter_steps, to_world
 
 TABLES = ("steps.csv", "nodes.csv", "segments.csv", "fibres.csv", "forces.csv")
 
@@ -133,14 +133,10 @@ def scene_label(scene: Scene) -> str:
     return scene.path.parent.name if scene.path.stem == "scene" else scene.path.stem
 
 
-def _to_world(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
-    return points @ pose[:3, :3].T + pose[:3, 3]
-
-
 def _meshes_world(bodies: list[Body], poses: np.ndarray):
     """[(vertices (v, 3), faces (f, 3))] of every body at ``poses``, world frame."""
     return [
-        (_to_world(p, np.asarray(b.mesh.vertices)), np.asarray(b.mesh.faces))
+        (to_world(p, np.asarray(b.mesh.vertices)), np.asarray(b.mesh.faces))
         for b, p in zip(bodies, poses, strict=True)
     ]
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 from scipy.sparse import coo_matrix
@@ -92,8 +92,7 @@ class StepResult:
     warm: WarmState | None = None
 
 
-_CONTACT_FIELDS = ("kind", "fibre_a", "node_a", "fibre_b", "node_b", "obstacle", "body", "gap",
-                   "force", "normal", "segment_s", "segment")  # fmt: skip
+_CONTACT_FIELDS = tuple(f.name for f in fields(Contacts))  # the arrays a WarmState keeps
 
 
 @dataclass(frozen=True, eq=False)
@@ -181,16 +180,15 @@ def body_poses(scene: Scene, step: int) -> np.ndarray:
     return np.stack([scene.body_pose(step, b) for b in range(len(scene.bodies))])
 
 
-def _to_world(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
+def to_world(pose: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """``points`` (k, 3) or (3,) of a body placed at ``pose`` (4, 4), in the world frame."""
     return points @ pose[:3, :3].T + pose[:3, 3]
 
 
 def attachments(scene: Scene, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """World origin and insertion points of every fibre, each (fibres, 3)."""
-    origins = np.array([_to_world(poses[f.origin_body], f.origin_point) for f in scene.fibres])
-    inserts = np.array(
-        [_to_world(poses[f.insertion_body], f.insertion_point) for f in scene.fibres]
-    )
+    origins = np.array([to_world(poses[f.origin_body], f.origin_point) for f in scene.fibres])
+    inserts = np.array([to_world(poses[f.insertion_body], f.insertion_point) for f in scene.fibres])
     return origins, inserts
 
 
@@ -421,7 +419,7 @@ def iter_steps(
     for step in range(start_step, scene.motion.n_steps):
         poses = body_poses(scene, step)
         origins, inserts = attachments(scene, poses)
-        centers = np.concatenate([_to_world(p, c) for p, c in zip(poses, local_c, strict=True)])
+        centers = np.concatenate([to_world(p, c) for p, c in zip(poses, local_c, strict=True)])
         fibres = [
             Fibre(
                 origin=origins[i],
@@ -438,7 +436,7 @@ def iter_steps(
         ]
         # via points in the world at this step (for cold starts)
         via = [
-            np.array([_to_world(poses[b], p[None])[0] for b, p in f.via]).reshape(-1, 3)
+            np.array([to_world(poses[b], p[None])[0] for b, p in f.via]).reshape(-1, 3)
             for f in scene.fibres
         ]
         x0 = warm = None
