@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import sys
 import tempfile
@@ -24,6 +23,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from fibrewrap.cli import demo_scene  # noqa: E402
 from fibrewrap.scene import build_bodies, load_bodies, load_scene  # noqa: E402
 from fibrewrap.simulate import iter_steps  # noqa: E402
+from solver import machine  # noqa: E402  (benchmarks/solver.py: one machine line)
 
 
 def run(cache: Path) -> dict:
@@ -59,8 +59,7 @@ def main(argv=None) -> int:
     if args.json:
         print(json.dumps(r, indent=2))
         return 0
-    print(f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-          f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")  # fmt: skip
+    print(machine())
     print(f"{r['converged']} of {r['steps']} steps converged; solve time {r['solve_s']:.2f} s "
           f"(first step {r['first_step_ms']:.0f} ms, median warm step {r['median_warm_ms']:.1f} "
           f"ms); {r['iterations']} iterations (median warm {r['median_warm_iterations']:g}), "

@@ -24,7 +24,6 @@ import argparse
 import cProfile
 import json
 import os
-import platform
 import pstats
 import statistics
 import sys
@@ -33,10 +32,10 @@ import time
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
-import scipy  # noqa: E402
 
 from fibrewrap import Fibre, Funk, InputError, solve_equilibrium  # noqa: E402
 from fibrewrap.solve.examples import bumpy_surface  # noqa: E402
+from solver import machine  # noqa: E402  (benchmarks/solver.py: one machine line)
 
 SIZES = ((4, 40), (16, 100), (64, 100), (100, 100), (100, 200))
 SPACING = 2.2  # between fibres of a bundle (radius 1)
@@ -146,12 +145,6 @@ def run_size(n_fibres: int, n_spheres: int, steps: int, ipopt: bool) -> dict:
         row["ipopt_ratio"] = row["ipopt_ms"] / warm_ms
         row["ipopt_energy_rel"] = (energy - row["energy"]) / abs(row["energy"])
     return row
-
-
-def machine() -> str:
-    return (f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
-            f"numpy {np.__version__}, scipy {scipy.__version__}, "
-            f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}")  # fmt: skip
 
 
 def table(rows) -> str:
