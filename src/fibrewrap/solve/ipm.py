@@ -423,12 +423,11 @@ def _newton_matrix(S: ChainSystem, it: _Iterate):
     B = S.newton_stack(sp, it.geo.normal[:m], it.geo.dist[:m], lam[:m], sigma[:m])
     # segment rows far from contact (weights below FAR_WEIGHT of the nominal stiffness) are
     # left out of the matrix: an inexact Newton matrix, exact residuals
-    slot = (rows.slot_blocks(it.geo, lam[m:], sigma[m:], FAR_WEIGHT * S.k_ref)
-            if rows.q else None)  # fmt: skip
+    seg = rows.segment_terms(it.geo, lam[m:], sigma[m:], FAR_WEIGHT * S.k_ref) if rows.q else None
     rho = _proximal(S, sp)
     delta = 0.0
     for tries in range(40):
-        M = it.st.assemble(B, rho, slot)
+        M = it.st.assemble(B, rho, segments=seg)
         if M.factor(delta, overwrite=True):
             if delta > 0:
                 it.delta_last = delta

@@ -15,6 +15,8 @@ from numba import njit
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from scipy.linalg.lapack import dpbtrf, dpbtrs
 
+from ..contact.capsules import segment_blocks
+
 __all__ = ["BlockMatrix", "BlockScatter", "NewtonStructure", "SYM_I", "SYM_J", "SYM_DIAG"]
 
 # a symmetric 3x3 block is stored as its upper triangle (xx, xy, xz, yy, yz, zz):
@@ -176,11 +178,14 @@ class NewtonStructure:
 
 
 class BlockScatter:
-    """The Newton matrix from stacked blocks in one ``np.bincount``, fixed per candidate set.
+    """The Newton matrix from stacked blocks, by one compiled pass, fixed per candidate set.
 
-    The same matrix as :class:`NewtonStructure` (entry for entry, summed in the same order),
-    but each value of the stacked source blocks goes straight to its place in the banded (or
-    dense) storage through one precomputed index map, without the intermediate per-node sums.
+    The same matrix as :class:`NewtonStructure`, entry for entry and summed in the same
+    order (the upper six entries of each diagonal contribution, then each node's diagonal
+    shift, then minus each off-diagonal block, then the full blocks over the node slots of
+    the segment rows), written straight into the banded (or dense) storage by a compiled
+    loop (numba): nothing but the positions is precomputed, so a new candidate set costs
+    little.
 
     Parameters
     ----------
@@ -194,95 +199,122 @@ class BlockScatter:
         and its source row, entered with a minus sign.
     n_src : int
         Number of rows of the stacked blocks (see :meth:`assemble`).
+    slots : (r, 3) int or None
+        Free-node positions (-1: fixed, or an obstacle) of the three node slots of each
+        segment row (point, x_a, x_{a+1}), for their full 9 x 9 blocks.
     """
 
     def __init__(self, n_free: int, diag_pos, diag_src, off_i, off_j, off_src, n_src: int,
                  slots=None):  # fmt: skip
         self.n_free, n = n_free, 3 * n_free
-        self.n = n
+        self.n, self.n_src = n, n_src
         # contributions touching a fixed node are dropped
         kd = diag_pos >= 0
-        dp, ds = diag_pos[kd], diag_src[kd]
+        self._dp, self._ds = (np.ascontiguousarray(v[kd], np.intp) for v in (diag_pos, diag_src))
         ko = (off_i >= 0) & (off_j >= 0)
-        lo, hi, os_ = np.minimum(off_i, off_j)[ko], np.maximum(off_i, off_j)[ko], off_src[ko]
-        self.u = int(3 * (hi - lo).max() + 2) if len(lo) else 2
-        # full 9 x 9 blocks over three node slots (segment rows), (q, 3) free positions or -1
+        self._lo = np.ascontiguousarray(np.minimum(off_i, off_j)[ko], np.intp)
+        self._hi = np.ascontiguousarray(np.maximum(off_i, off_j)[ko], np.intp)
+        self._os = np.ascontiguousarray(off_src[ko], np.intp)
+        self.u = int(3 * (self._hi - self._lo).max() + 2) if len(self._lo) else 2
         slots = np.zeros((0, 3), np.intp) if slots is None else np.asarray(slots, np.intp)
+        self.slots = np.ascontiguousarray(slots)
         self.n_slots = len(slots)
         if len(slots):
-            pi = np.repeat(slots, 3, axis=1)  # (q, 9): the node of each of the nine unknowns
-            R = np.where(pi >= 0, 3 * pi + np.tile(np.arange(3), 3), -1)
-            valid = (R[:, :, None] >= 0) & (R[:, None, :] >= 0)
-            Rr = np.broadcast_to(R[:, :, None], valid.shape)
-            Cc = np.broadcast_to(R[:, None, :], valid.shape)
-            span = np.abs(Rr - Cc)[valid]
+            # the widest span between two free slots of a row (+2: the unknowns of a node)
+            big = np.where(slots >= 0, slots, -(1 << 40))
+            small = np.where(slots >= 0, slots, 1 << 40)
+            span = big.max(axis=1) - small.min(axis=1)
+            span = span[span >= 0]
             if span.size:
-                self.u = max(self.u, int(span.max()))
+                self.u = max(self.u, int(3 * span.max() + 2))
         self.banded = self.u < max(8, _BAND_FRACTION * n)
-        unknowns = np.arange(n)  # node p's diagonal shift goes to unknowns 3 p .. 3 p + 2
-        # (row, col, source value) of every entry: the upper six of each diagonal block, then
-        # each node's three diagonal shifts (after its blocks, as NewtonStructure adds them),
-        # then the nine of each off-diagonal block (lo < hi: all above the diagonal)
-        r = np.concatenate(
-            (((3 * dp)[:, None] + SYM_I).ravel(), unknowns, ((3 * lo)[:, None] + _FULL_I).ravel())
-        )
-        c = np.concatenate(
-            (((3 * dp)[:, None] + SYM_J).ravel(), unknowns, ((3 * hi)[:, None] + _FULL_J).ravel())
-        )
-        self.src = np.concatenate(
-            (
-                ((6 * ds)[:, None] + np.arange(6)).ravel(),
-                6 * n_src + unknowns // 3,
-                ((6 * os_)[:, None] + np.array(SYM_FULL)).ravel(),
-            )
-        )
-        self.n_plus = 6 * len(dp) + 3 * n_free  # the entries before these are added, then minus
-        if self.banded:
-            self.size = (self.u + 1) * n
-            self.flat = (self.u + r - c) + c * (self.u + 1)  # column-major banded storage
-        else:
-            # dense: both triangles, the strictly upper entries mirrored after all the others
-            self.size = n * n
-            strict = np.flatnonzero(r != c)
-            self.flat = np.concatenate((r * n + c, c[strict] * n + r[strict]))
-            self.src = np.concatenate((self.src, self.src[strict]))
-            self._minus = np.concatenate((np.arange(len(r)) >= self.n_plus, strict >= self.n_plus))
-        self.slot_map = np.zeros((0, 81), np.intp)
-        if len(slots):
-            # where each of the 81 entries of a row's full block lands in the storage, -1 where
-            # it does not: an unknown fixed, or (banded) below the diagonal
-            keep = valid & (Rr <= Cc) if self.banded else valid
-            if self.banded:
-                flat = (self.u + Rr - Cc) + Cc * (self.u + 1)
-            else:
-                flat = Rr * n + Cc
-            self.slot_map = np.where(keep, flat, -1).reshape(len(slots), 81)
+        self.size = (self.u + 1) * n if self.banded else n * n
 
-    def assemble(self, blocks, shift, slot_blocks=None) -> BlockMatrix:
+    def assemble(self, blocks, shift, slot_blocks=None, segments=None) -> BlockMatrix:
         """The matrix from ``blocks`` (n_src, 6), symmetric 3x3 blocks as their upper triangles
         (xx, xy, xz, yy, yz, zz), ``shift`` (n_free,) added to each node's diagonal, and the
-        full symmetric blocks over the node slots given at construction, as ``slot_blocks`` =
-        (rows (r,) int, blocks (r, 9, 9)) for the rows that carry any (see
-        :func:`fibrewrap.contact.capsules.segment_blocks`)."""
-        w = np.concatenate((blocks.ravel(), shift))[self.src]
-        if self.banded:
-            np.negative(w[self.n_plus :], out=w[self.n_plus :])
-        else:
-            np.negative(w, out=w, where=self._minus)
-        A = np.bincount(self.flat, weights=w, minlength=self.size)
+        full symmetric blocks over the node slots given at construction, either computed
+        (``slot_blocks`` = (rows (r,) int, blocks (r, 9, 9)), see
+        :func:`fibrewrap.contact.capsules.segment_blocks`) or computed here from the rows'
+        geometry (``segments`` = (s, normal, dist, u, lam, sigma, floor), the arguments of
+        that function, one row per slot row)."""
+        A = np.zeros(self.size)
+        _add_blocks(A, self.banded, self.u, self.n, np.ascontiguousarray(blocks),
+                    np.ascontiguousarray(shift, dtype=float), self._dp, self._ds, self._lo,
+                    self._hi, self._os)  # fmt: skip
+        if self.n_slots and segments is not None:
+            slot_blocks = segment_blocks(*segments)
         if self.n_slots and slot_blocks is not None and len(slot_blocks[0]):
             near, full = slot_blocks
-            _add_slots(A, self.slot_map, np.asarray(near, np.intp),
-                       np.ascontiguousarray(full).reshape(len(near), 81))  # fmt: skip
+            _add_slots(A, self.banded, self.u, self.n, self.slots, np.asarray(near, np.intp),
+                       np.ascontiguousarray(full).reshape(len(near), 9, 9))  # fmt: skip
         return BlockMatrix(self.n, self.banded, self.u, A)
 
 
+@njit(cache=True, inline="always")
+def _add(A, banded, u, n, r, c, v):  # pragma: no cover - compiled
+    """A[r, c] += v for an entry on or above the diagonal (r <= c); dense: its mirror too."""
+    if banded:
+        A[(u + r - c) + c * (u + 1)] += v
+    else:
+        A[r * n + c] += v
+
+
 @njit(cache=True)
-def _add_slots(A, slot_map, near, full):  # pragma: no cover - compiled
-    """A[slot_map[near[o], e]] += full[o, e] where the map is not -1."""
+def _add_blocks(A, banded, u, n, blocks, shift, dp, ds, lo, hi, os_):  # pragma: no cover
+    """The diagonal contributions, the shifts and minus the off-diagonal blocks, in this order.
+
+    Dense: the strictly upper entries are mirrored (after the upper ones, as each lower
+    entry only ever receives mirrors, the order per entry is that of the upper ones).
+    """
+    sym = ((0, 1, 2), (1, 3, 4), (2, 4, 5))
+    for e in range(dp.shape[0]):
+        p, src = 3 * dp[e], ds[e]
+        for a in range(3):
+            for b in range(a, 3):
+                _add(A, banded, u, n, p + a, p + b, blocks[src, sym[a][b]])
+    for i in range(n):
+        _add(A, banded, u, n, i, i, shift[i // 3])
+    for e in range(lo.shape[0]):
+        p, q, src = 3 * lo[e], 3 * hi[e], os_[e]
+        for a in range(3):
+            for b in range(3):
+                _add(A, banded, u, n, p + a, q + b, -blocks[src, sym[a][b]])
+    if not banded:
+        for r in range(n):
+            for c in range(r + 1, n):
+                A[c * n + r] = A[r * n + c]
+
+
+@njit(cache=True, inline="always")
+def _add_full(A, banded, u, n, slot, full, R):  # pragma: no cover - compiled
+    """Add a full symmetric 9 x 9 block over the node slots ``slot`` (3,) (-1: left out);
+    ``R`` (9,) is a work array (the unknowns of the nine entries)."""
+    for i in range(9):
+        si = slot[i // 3]
+        R[i] = 3 * si + i % 3 if si >= 0 else -1
+    if banded:
+        for j in range(9):
+            C = R[j]
+            if C < 0:
+                continue
+            col = u - C + C * (u + 1)
+            for i in range(9):
+                if 0 <= R[i] <= C:
+                    A[col + R[i]] += full[i, j]
+    else:
+        for i in range(9):
+            if R[i] < 0:
+                continue
+            row = R[i] * n
+            for j in range(9):
+                if R[j] >= 0:
+                    A[row + R[j]] += full[i, j]
+
+
+@njit(cache=True)
+def _add_slots(A, banded, u, n, slots, near, full):  # pragma: no cover - compiled
+    """The given full blocks ``full`` (r, 9, 9) of the slot rows ``near`` (r,)."""
+    R = np.empty(9, np.intp)
     for o in range(near.shape[0]):
-        row = slot_map[near[o]]
-        for e in range(81):
-            t = row[e]
-            if t >= 0:
-                A[t] += full[o, e]
+        _add_full(A, banded, u, n, slots[near[o]], full[o], R)

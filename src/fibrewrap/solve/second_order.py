@@ -81,8 +81,8 @@ def second_order(S: ChainSystem, X, cs, lam, rows: ContactRows | None = None,
         sigma = rho * active
         B = S.newton_stack(sp, geo.normal[:m], geo.dist[:m], lam[:m], sigma[:m])
         # far candidates (weights below FAR_WEIGHT of the nominal stiffness) change nothing
-        slot = rows.slot_blocks(geo, lam[m:], sigma[m:], FAR_WEIGHT * S.k_ref) if rows.q else None
-        return st.assemble(B, zero, slot)
+        seg = rows.segment_terms(geo, lam[m:], sigma[m:], FAR_WEIGHT * S.k_ref) if rows.q else None
+        return st.assemble(B, zero, segments=seg)
 
     H = assemble(0.0)
     # the stiffness scale: the largest diagonal entry, at least the nominal spring stiffness

@@ -895,6 +895,12 @@ class ContactRows:
                   vals.ravel())  # fmt: skip
         return D
 
+    def segment_terms(self, geo: RowGeometry, lam, sigma, floor: float = 0.0):
+        """The segment rows' part of the Newton matrix, for :meth:`BlockScatter.assemble`
+        (``segments=``): the blocks of :meth:`slot_blocks`, computed as they are added."""
+        m = self.m
+        return geo.s, geo.normal[m:], geo.dist[m:], geo.u, lam, sigma, floor
+
     def slot_blocks(self, geo: RowGeometry, lam, sigma, floor: float = 0.0):
         """Newton blocks sigma J_r^T J_r - lam H_r of the segment rows that carry any weight.
 
