@@ -12,6 +12,7 @@ from __future__ import annotations
 import copy
 
 import numpy as np
+from numba import njit
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 from scipy.spatial import cKDTree
@@ -802,7 +803,9 @@ class ContactRows:
         # the Jacobian pattern, row by row: three entries for node a, and for a fibre pair three
         # for node b (a fixed b: three zeros in column 0, so that every fibre row has six);
         # nine for a segment row (a fixed slot: three zeros in column 0)
-        b_pos = S.pos[self.bf]
+        b_pos = self.b_pos = np.ascontiguousarray(S.pos[self.bf], dtype=np.intp)
+        self.a_pos = np.ascontiguousarray(self.a_pos, dtype=np.intp)
+        self.slots = np.ascontiguousarray(self.slots, dtype=np.intp)
         c3 = np.arange(3)
         cols_body = (3 * self.a_pos[:nb])[:, None] + c3
         cols_b = np.where((b_pos >= 0)[:, None], (3 * b_pos)[:, None] + c3, 0)
@@ -876,14 +879,24 @@ class ContactRows:
         return self.J
 
     def jt(self, geo: RowGeometry, w) -> np.ndarray:
-        """J^T w in the free coordinates (3 n_free,)."""
-        self._set(geo)
-        return self.JT @ w
+        """J^T w in the free coordinates (3 n_free,), by a compiled pass over the rows (the
+        products of :meth:`jacobian`, summed in the same order)."""
+        out = np.zeros(3 * self.n_free)
+        if len(w):
+            _jt(self.a_pos, self.b_pos, self.slots, geo.normal, self._w(geo),
+                np.ascontiguousarray(w, dtype=float), out)  # fmt: skip
+        return out
 
     def jdx(self, geo: RowGeometry, dx) -> np.ndarray:
         """J dx (n_rows,): the linearised change of each gap for the step ``dx`` (3 n_free,)."""
-        self._set(geo)
-        return self.J @ dx
+        out = np.empty(self.m + self.q)
+        _jdx(self.a_pos, self.b_pos, self.slots, geo.normal, self._w(geo),
+             np.ascontiguousarray(dx, dtype=float), out)  # fmt: skip
+        return out
+
+    def _w(self, geo: RowGeometry) -> np.ndarray:
+        """The segment rows' gradient weights (q, 3) (an empty array without segment rows)."""
+        return geo.w if self.q else np.zeros((0, 3))
 
     def segment_jacobian(self, geo: RowGeometry, rows) -> np.ndarray:
         """Dense rows (r, 3 n_free) of J for the segment rows ``rows`` (r,) (0-based among
@@ -913,3 +926,48 @@ class ContactRows:
         """
         m = self.m
         return segment_blocks(geo.s, geo.normal[m:], geo.dist[m:], geo.u, lam, sigma, floor)
+
+
+@njit(cache=True)
+def _jt(a_pos, b_pos, slots, normal, w, lam, out):  # pragma: no cover - compiled
+    """out += J^T lam: node rows +n at node a and -n at a free node b (the fibre rows, the
+    last ``len(b_pos)`` node rows), segment rows w_i n at their free slots i."""
+    m, nb = a_pos.shape[0], a_pos.shape[0] - b_pos.shape[0]
+    for r in range(m):
+        p = 3 * a_pos[r]
+        for k in range(3):
+            out[p + k] += normal[r, k] * lam[r]
+        if r >= nb and b_pos[r - nb] >= 0:
+            q = 3 * b_pos[r - nb]
+            for k in range(3):
+                out[q + k] += -normal[r, k] * lam[r]
+    for r in range(slots.shape[0]):
+        for i in range(3):
+            if slots[r, i] >= 0:
+                p = 3 * slots[r, i]
+                for k in range(3):
+                    out[p + k] += w[r, i] * normal[m + r, k] * lam[m + r]
+
+
+@njit(cache=True)
+def _jdx(a_pos, b_pos, slots, normal, w, dx, out):  # pragma: no cover - compiled
+    """out = J dx (see :func:`_jt`)."""
+    m, nb = a_pos.shape[0], a_pos.shape[0] - b_pos.shape[0]
+    for r in range(m):
+        p = 3 * a_pos[r]
+        acc = 0.0
+        for k in range(3):
+            acc += normal[r, k] * dx[p + k]
+        if r >= nb and b_pos[r - nb] >= 0:
+            q = 3 * b_pos[r - nb]
+            for k in range(3):
+                acc += -normal[r, k] * dx[q + k]
+        out[r] = acc
+    for r in range(slots.shape[0]):
+        acc = 0.0
+        for i in range(3):
+            if slots[r, i] >= 0:
+                p = 3 * slots[r, i]
+                for k in range(3):
+                    acc += w[r, i] * normal[m + r, k] * dx[p + k]
+        out[m + r] = acc
