@@ -314,6 +314,56 @@ def test_carried_candidates_solve_like_a_fresh_search():
     assert 0 in cycles[1:]  # the first warm step follows a cold one (a wider margin): it searches
 
 
+def _moved(fibres, obstacles, d):
+    """New Fibre objects and obstacles, all moved by ``d`` (3,) (a quasi-static step that
+    moves the attachments with the bodies, as ``iter_steps`` makes them)."""
+    moved = [_refibre(f, origin=f.origin + d, insertion=f.insertion + d) for f in fibres]
+    return moved, (obstacles[0] + d, obstacles[1])
+
+
+def _refibre(f, **change):
+    """A new Fibre like ``f`` (same rest length) with some arguments changed."""
+    args = dict(origin=f.origin, insertion=f.insertion, n_spheres=f.n_spheres,
+                radius=float(f.radii[0]), material=f.material, rest_length=f.rest_length,
+                name=f.name, origin_body=f.origin_body, insertion_body=f.insertion_body)  # fmt: skip
+    args.update(change)
+    return Fibre(**args)
+
+
+def test_candidates_carry_over_new_fibres_with_moved_ends():
+    # a simulation makes new Fibre objects each step, their attachments moved with the
+    # bodies: the candidates are keyed on the topology, the ends' move charged to the
+    # clearances; a saved state (arrays only) carries exactly as the in-memory one
+    from fibrewrap.solve.ipm import CandidateState
+
+    fibres, obstacles = _scene()
+    prev = solve_equilibrium(fibres, obstacles=obstacles)
+    carried_steps = 0
+    for k in range(1, 5):
+        f_k, o_k = _moved(fibres, obstacles, np.array([0.01, 0.0, 0.005]) * k)
+        x0 = [x + np.array([0.01, 0.0, 0.005]) for x in prev.nodes]
+        fresh = solve_equilibrium(f_k, obstacles=o_k, x0=x0, warm=prev.contacts)
+        saved = CandidateState.from_arrays(prev.candidates.to_arrays(), prev.candidates.centers)
+        res = solve_equilibrium(f_k, obstacles=o_k, x0=x0, warm=prev.contacts, candidates=saved)
+        again = solve_equilibrium(f_k, obstacles=o_k, x0=x0, warm=prev.contacts,
+                                  candidates=prev.candidates)  # fmt: skip
+        assert res.converged and fresh.converged
+        np.testing.assert_array_equal(res.x, again.x)  # the saved state is the state
+        assert res.energy == pytest.approx(fresh.energy, rel=1e-8)
+        np.testing.assert_allclose(res.x, fresh.x, atol=1e-5)
+        assert _brute_penetration(res, f_k, o_k) <= 1e-12
+        carried_steps += res.cycles == 0
+        prev = res
+    assert carried_steps >= 2
+    # another topology (a fibre radius changed) is not carried
+    thick = [_refibre(f, radius=1.1) for f in f_k]
+    S = _system(thick, o_k)
+    from fibrewrap.solve.ipm import carry_candidates
+
+    assert S.carry_signature() != prev.candidates.signature
+    assert carry_candidates(S, prev.candidates, margin=prev.candidates.margin) is None
+
+
 def test_carried_clearance_drops_by_the_obstacle_drift():
     from fibrewrap.solve.ipm import carry_candidates
 

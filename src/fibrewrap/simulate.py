@@ -24,6 +24,7 @@ from .fibre import Fibre
 from .scene.bodies import Body
 from .scene.schema import Scene
 from .solve import solve_equilibrium
+from .solve.ipm import CandidateState
 
 
 @dataclass(frozen=True, eq=False)
@@ -115,6 +116,10 @@ class WarmState:
         Its body poses.
     contacts : dict of str to array
         Its contacts, the arrays of :class:`fibrewrap.Contacts` by field name.
+    candidates : dict of str to array, or None
+        Its solve's candidate contacts, node order and multipliers
+        (:meth:`fibrewrap.solve.ipm.CandidateState.to_arrays`), which the next step carries
+        instead of searching again while they hold.
     """
 
     step: int
@@ -123,6 +128,7 @@ class WarmState:
     insertions: np.ndarray
     poses: np.ndarray
     contacts: dict
+    candidates: dict | None = None
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         """A flat dict of arrays (names ``nodes_0 ...``, ``contacts_kind ...``)."""
@@ -135,6 +141,7 @@ class WarmState:
         }
         out.update({f"nodes_{i}": np.asarray(x) for i, x in enumerate(self.nodes)})
         out.update({f"contacts_{k}": np.asarray(v) for k, v in self.contacts.items()})
+        out.update({f"candidates_{k}": v for k, v in (self.candidates or {}).items()})
         return out
 
     @classmethod
@@ -148,6 +155,12 @@ class WarmState:
             insertions=np.asarray(arrays["insertions"], float),
             poses=np.asarray(arrays["poses"], float),
             contacts={k: np.asarray(arrays[f"contacts_{k}"]) for k in _CONTACT_FIELDS},
+            candidates={
+                k[len("candidates_") :]: np.asarray(arrays[k])
+                for k in arrays
+                if k.startswith("candidates_")
+            }
+            or None,  # fmt: skip
         )
 
 
@@ -439,11 +452,16 @@ def iter_steps(
             np.array([to_world(poses[b], p[None])[0] for b, p in f.via]).reshape(-1, 3)
             for f in scene.fibres
         ]
-        x0 = warm = None
+        x0 = warm = carried = None
         if last is not None:
             warm = Contacts(**last.contacts)
             x0 = carry_nodes(last.nodes, (last.origins, last.insertions), (origins, inserts))
             x0 = ride_bodies(x0, last.nodes, warm, last.poses, poses)
+            if last.candidates is not None:
+                # the last step's candidates, for its obstacle centres (the same arrays as
+                # its solve had, in the uninterrupted run and in a resumed one alike)
+                before = [to_world(p, c) for p, c in zip(last.poses, local_c, strict=True)]
+                carried = CandidateState.from_arrays(last.candidates, np.concatenate(before))
         t0 = time.perf_counter()
         try:
             res = solve_equilibrium(
@@ -454,6 +472,7 @@ def iter_steps(
                 warm=warm,
                 via=via,
                 obstacle_index=index,
+                candidates=carried,
                 **options,
             )
             index = res.obstacle_index
@@ -479,6 +498,7 @@ def iter_steps(
                 insertions=inserts,
                 poses=poses,
                 contacts={k: np.asarray(getattr(res.contacts, k)) for k in _CONTACT_FIELDS},
+                candidates=None if res.candidates is None else res.candidates.to_arrays(),
             )
         kinds = np.asarray(res.contacts.kind)
         result = StepResult(

@@ -167,6 +167,7 @@ def solve_equilibrium(
     presolve: bool = True,
     via=None,
     obstacle_index=None,
+    candidates=None,
 ) -> EquilibriumResult:
     """Frictionless equilibrium of fibres with fixed ends over obstacle spheres.
 
@@ -223,6 +224,12 @@ def solve_equilibrium(
         The ``obstacle_index`` of an earlier result over the same obstacle spheres (same
         order; they may have moved), reused for the contact search while it covers them: a
         cache, the result does not depend on it.
+    candidates : CandidateState or None, optional
+        The ``candidates`` of a previous solution of fibres of the same topology over the
+        same obstacle spheres (both may have moved; default: ``warm.candidates``): its
+        candidate set, node order and multipliers are the start while its clearances
+        still hold (:func:`fibrewrap.solve.ipm.carry_candidates`), instead of a fresh
+        search. :meth:`CandidateState.to_arrays` saves it with a step.
 
     Returns
     -------
@@ -258,7 +265,7 @@ def solve_equilibrium(
             )  # fmt: skip
             # its last iterate is feasible and free of the huge forces even when it stopped early
             x0 = pre.nodes
-    S, same = _system(fibres, (centers, radii, body), attachment_clearance, warm, pre,
+    S = _system(fibres, (centers, radii, body), attachment_clearance, warm, pre,
                       obstacle_index)  # fmt: skip
     warm_contacts = None
     if warm is not None:
@@ -268,8 +275,10 @@ def solve_equilibrium(
                 raise InputError("x0: expected the nodes to start from with warm contacts")
             x0 = warm.nodes
     _check_ends(fibres, centers, radii, body, S)
+    if candidates is None:
+        candidates = getattr(warm, "candidates", None)
     X, cs, X_cs, gaps, carried, lam0 = _feasible_start(
-        S, x0, warm, warm_contacts, via, carry=same and method == "ipm"
+        S, x0, warm, warm_contacts, via, candidates if method == "ipm" else None
     )
     if method == "ipm":
         return _solve_ipm(S, X, cs, X_cs, gaps, tol=tol, max_iterations=int(max_iterations),
@@ -283,7 +292,7 @@ def solve_equilibrium(
 
 
 def _system(fibres, obstacles, attachment_clearance, warm, pre, obstacle_index):
-    """The ChainSystem of this solve, and whether it is ``warm``'s of the same fibres.
+    """The ChainSystem of this solve.
 
     A quasi-static step of the same fibres (``warm.system``) only takes the new obstacles;
     otherwise a new system, searching with the obstacle index of the presolve, of ``warm``
@@ -303,10 +312,10 @@ def _system(fibres, obstacles, attachment_clearance, warm, pre, obstacle_index):
         S.reuse_index(getattr(warm, "obstacle_index", None))
     if obstacle_index is not None and S.index is None:
         S.reuse_index(obstacle_index)
-    return S, same
+    return S
 
 
-def _feasible_start(S: ChainSystem, x0, warm, warm_contacts, via, carry: bool):
+def _feasible_start(S: ChainSystem, x0, warm, warm_contacts, via, candidates):
     """A strictly feasible start and its candidates: (X, cs, X_cs, gaps, carried, lam0).
 
     Penetrating (or touching) nodes are lifted out, to a tenth of a radius from a cold start
@@ -314,13 +323,13 @@ def _feasible_start(S: ChainSystem, x0, warm, warm_contacts, via, carry: bool):
     one: small against a step's motion, and not so small that the log barrier of the lifted
     gaps dominates the first line search (at a thousandth, case (c) of the benchmark wasted
     its first iteration on a 0.01 step). A cold start is first swept out of the obstacles
-    fibre by fibre (:func:`fibrewrap.solve.start.sweep_start`). ``carry``: the previous
-    step's candidates are tried first (:func:`carry_candidates`); the multipliers of a warm
-    start come with them, or by candidate key from ``warm_contacts``.
+    fibre by fibre (:func:`fibrewrap.solve.start.sweep_start`). ``candidates``: a previous
+    solve's candidate state, tried first (:func:`carry_candidates`); the multipliers of a
+    warm start come with it, or by candidate key from ``warm_contacts``.
     """
     X = _start(S, x0)
     margin = candidate_margin(S, warm=x0 is not None)
-    carried = carry_candidates(S, warm.candidates, margin) if carry else None
+    carried = carry_candidates(S, candidates, margin) if x0 is not None else None
     lift_to = (1e-2 if x0 is not None else 0.1) * float(S.radii.min())
     shell = candidate_shell(S, warm=x0 is not None)
     if x0 is None:

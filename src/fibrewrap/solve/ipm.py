@@ -45,7 +45,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..contact.pairs import MOVE_FRACTION, ContactSet, ObstacleIndex
+from ..contact.capsules import SegmentSet
+from ..contact.pairs import MOVE_FRACTION, ContactSet
 from .linalg import BlockScatter
 from .second_order import FAR_WEIGHT
 from .system import ChainSystem, ContactRows
@@ -81,67 +82,118 @@ _MARGIN_GROWTH, _MARGIN_CAP = 1.5, 4.0  # the margin grows by this a wider refre
 
 @dataclass(frozen=True)
 class CandidateState:
-    """A candidate set and what the Newton iteration builds from it, for the next solve.
+    """A candidate set and its node order, for the next solve of the same fibres.
 
-    A quasi-static step moves the obstacles a little; while the candidate set of the last
-    step still holds (see :func:`carry_candidates`), the next solve starts from it instead
-    of searching again, and keeps its node order, Jacobian pattern and matrix scatter.
+    A quasi-static step moves the obstacles and the attachment points a little; while the
+    candidate set of the last step still holds (see :func:`carry_candidates`), the next
+    solve starts from it instead of searching again, with its node order and multipliers.
+    Every field is an array (or a number), so that the state can be saved with a step and
+    a resumed run carries exactly what the uninterrupted one did
+    (:meth:`to_arrays`, :meth:`from_arrays`); ``rows`` and ``scatter`` are optional caches.
 
     Attributes
     ----------
     cs : ContactSet
-        Candidates, with the clearance (N,) valid for the obstacles at ``centers``.
+        Candidates, with the clearance (N,) valid for the obstacles at ``centers`` and the
+        attachment points ``ends``.
     X_ref : (N, 3) float
         The nodes the candidates were searched at.
     free, pos : (n_free,), (N,) int
-        The node order ``rows`` and ``scatter`` are for.
-    rows : ContactRows
-    scatter : BlockScatter
-    index : ObstacleIndex
-        The obstacle index of the search.
-    centers : (k, 3) float
-        The centres of the indexed obstacles (``index.index``) the clearance holds for.
+        The node order of the solve (the band order of its Newton matrix).
+    centers : (M, 3) float
+        All obstacle centres the clearance holds for.
+    ends : (fibres, 2, 3) float
+        The attachment points (origin, insertion) it holds for.
+    signature : str
+        :meth:`ChainSystem.carry_signature` of the system: the candidates serve only a
+        system with the same one (fibres, radii, obstacle radii and exemptions).
     margin : float
         The candidate margin of the search, length unit.
     lam : (m,) float
         The final multipliers of the rows of ``cs`` (N).
+    rows, scatter : ContactRows, BlockScatter or None
+        Built for ``pos`` (caches: rebuilt when None).
     """
 
     cs: ContactSet
     X_ref: np.ndarray
     free: np.ndarray
     pos: np.ndarray
-    rows: ContactRows
-    scatter: BlockScatter
-    index: ObstacleIndex
     centers: np.ndarray
+    ends: np.ndarray
+    signature: str
     margin: float
     lam: np.ndarray
+    rows: ContactRows | None = None
+    scatter: BlockScatter | None = None
+
+    _CS = ("a", "b", "k", "key", "clearance")
+    _SEG = ("a", "k", "p", "key")
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """A flat dict of arrays (names ``cs_a ...``, ``seg_a ...``), without the caches and
+        the obstacle centres (the caller knows them: see :meth:`from_arrays`)."""
+        out = {f"cs_{k}": np.asarray(getattr(self.cs, k)) for k in self._CS}
+        out.update({f"seg_{k}": np.asarray(getattr(self.cs.seg, k)) for k in self._SEG})
+        out.update(cs_n_body=np.array(self.cs.n_body), seg_n_body=np.array(self.cs.seg.n_body),
+                   X_ref=self.X_ref, free=self.free, pos=self.pos, ends=self.ends,
+                   margin=np.array(self.margin), lam=self.lam,
+                   signature=np.array(self.signature))  # fmt: skip
+        return out
+
+    @classmethod
+    def from_arrays(cls, arr, centers) -> CandidateState:
+        """The state saved by :meth:`to_arrays`, for the obstacle centres ``centers`` (M, 3)
+        of its solve."""
+        seg = SegmentSet(*(np.asarray(arr[f"seg_{k}"]) for k in cls._SEG),
+                         int(arr["seg_n_body"]))  # fmt: skip
+        cs = ContactSet(*(np.asarray(arr[f"cs_{k}"]) for k in cls._CS[:4]),
+                        int(arr["cs_n_body"]), np.asarray(arr["cs_clearance"]), seg)  # fmt: skip
+        return cls(cs, *(np.asarray(arr[k]) for k in ("X_ref", "free", "pos")),
+                   np.asarray(centers, float), np.asarray(arr["ends"]), str(arr["signature"]),
+                   float(arr["margin"]), np.asarray(arr["lam"]))  # fmt: skip
 
 
 def carry_candidates(S: ChainSystem, state: CandidateState | None,
                      margin: float) -> CandidateState | None:  # fmt: skip
-    """The candidates of a previous solve of the same fibres, for the obstacles of ``S`` now.
+    """The candidates of a previous solve of the same fibres, for the obstacles and
+    attachment points of ``S`` now.
 
-    Valid while ``S`` searches with the same obstacle index (so every obstacle that could
-    come near was indexed, with the same radius): the clearance of every node drops by the
-    largest move of an indexed obstacle since, which keeps it a lower bound on the gap of
-    every unlisted pair. Returns None when the state cannot be carried, or when it was
-    searched with a wider ``margin`` than this solve's (a cold start's many candidates would
-    slow every iteration); a node whose clearance is used up makes the lift or the Newton
-    loop search again.
+    The clearance of every node drops by the largest move of an obstacle or of an
+    attachment point since, whichever is larger (an unlisted pair of a free node is with an
+    obstacle, with another free node, whose move is budgeted like its own, or with another
+    fibre's end node), which keeps it a lower bound on the gap of every unlisted pair.
+    Returns None when the state cannot be carried (another system signature or obstacle
+    count), or when it was searched with a wider ``margin`` than this solve's (a cold
+    start's many candidates would slow every iteration); a node whose clearance is used up
+    makes the lift or the Newton loop search again. The rows and matrix scatter are built
+    for the state's node order unless cached; ``S``'s own order is left as it is (the
+    solve takes the carried one only if the lift does not search again).
     """
-    if state is None or S.index is None or state.index is not S.index or state.margin > margin:
+    if (state is None or state.margin > margin or state.signature != S.carry_signature()
+            or state.centers.shape != S.centers.shape):  # fmt: skip
         return None
-    now = S.index.current  # the indexed centres now (ObstacleIndex.update)
-    if now.shape != state.centers.shape:
-        return None
-    d = now - state.centers
-    drift = float(np.sqrt(np.einsum("ij,ij->i", d, d).max())) if len(d) else 0.0
+    drift = max(_largest_move(S.centers, state.centers),
+                _largest_move(S._ends.reshape(-1, 3), state.ends.reshape(-1, 3)))  # fmt: skip
     cs = copy.copy(state.cs)
     object.__setattr__(cs, "clearance", state.cs.clearance - drift)
-    return CandidateState(cs, state.X_ref, state.free, state.pos, state.rows.moved(S),
-                          state.scatter, state.index, now, state.margin, state.lam)  # fmt: skip
+    if state.rows is None or state.scatter is None:
+        own = S.free, S.pos
+        S.free, S.pos = state.free, state.pos
+        rows, scatter = ContactRows(S, cs), S.newton_scatter(cs)
+        S.free, S.pos = own
+    else:
+        rows, scatter = state.rows.moved(S), state.scatter
+    return CandidateState(cs, state.X_ref, state.free, state.pos, S.centers, S._ends.copy(),
+                          state.signature, state.margin, state.lam, rows, scatter)  # fmt: skip
+
+
+def _largest_move(a, b) -> float:
+    """max_i |a_i - b_i| over the rows of two (k, 3) arrays (0 for none)."""
+    if len(a) == 0:
+        return 0.0
+    d = a - b
+    return float(np.sqrt(np.einsum("ij,ij->i", d, d).max()))
 
 
 @dataclass
@@ -286,10 +338,8 @@ def interior_point(
             status, message = 2, "line search failed (no acceptable step)"
             break
 
-    carry = None
-    if S.index is not None:
-        carry = CandidateState(it.cs, it.X_ref, S.free, S.pos, it.rows, it.st, S.index,
-                               S.index.current, it.margin, it.lam)  # fmt: skip
+    carry = CandidateState(it.cs, it.X_ref, S.free, S.pos, S.centers, S._ends.copy(),
+                           S.carry_signature(), it.margin, it.lam, it.rows, it.st)  # fmt: skip
     return IPMState(
         it.X, it.cs, it.lam, k, it.cycles, converged, status, message, it.mu, it.sp,
         (it.gap, it.geo), it.energy, carry, kkt, it.retries,

@@ -10,6 +10,7 @@ contacts between neighbouring fibres couple nearby unknowns and the Newton matri
 from __future__ import annotations
 
 import copy
+import hashlib
 
 import numpy as np
 from numba import njit
@@ -157,6 +158,7 @@ class ChainSystem:
         self._side = None  # each node's fibre's fixed side for the lift (see lift)
         self._ends_near = None  # (index, spheres near the attachment points), see solve
         self._grad_free = None  # the node order free_gradient's spring indices are for
+        self._signature = None  # carry_signature, once computed
 
     def same_fibres(self, fibres, attachment_clearance=None) -> bool:
         """True when ``fibres`` are this system's Fibre objects, with the same clearance."""
@@ -170,6 +172,34 @@ class ChainSystem:
             and all(f is g for f, g in zip(fibres, self.fibres, strict=True))
         )
 
+    def carry_signature(self) -> str:
+        """What a carried candidate set depends on besides positions: a digest of the fibre
+        sizes, node and obstacle radii, obstacle bodies and the contact exemptions.
+
+        Two systems with the same signature list the same pairs for the same nodes and
+        obstacle centres, so the candidates of one serve the other while the positions stay
+        within the clearances (:func:`fibrewrap.solve.ipm.carry_candidates`); the
+        attachment points may differ (a quasi-static step moves them).
+        """
+        if self._signature is None:
+            h = hashlib.blake2b(digest_size=16)
+            near = np.flatnonzero(self.exempt_any)
+            pa, pb = np.repeat(near, len(near)), np.tile(near, len(near))
+            for v in (
+                self.offsets,
+                self.radii,
+                self.obst_radii,
+                self.body,
+                self.exempt_end,
+                self.end_body,
+                self.clear,
+                near,
+                self._shared_attachment(pa, pb),
+            ):
+                h.update(np.ascontiguousarray(v).tobytes())
+            self._signature = f"{self.n_nodes}:{len(self.obst_radii)}:{h.hexdigest()}"
+        return self._signature
+
     def with_obstacles(self, centers, radii, body) -> ChainSystem:
         """The same fibres over other obstacle spheres (M, 3), (M,), (M,) int, in the start order.
 
@@ -180,6 +210,7 @@ class ChainSystem:
         S.centers, S.obst_radii, S.body = centers, radii, body
         S.free, S.pos = self._free0.copy(), self._pos0.copy()
         S.index = None
+        S._signature = None
         return S
 
     def order_nodes(self, cs: ContactSet) -> None:
