@@ -323,9 +323,11 @@ def _moved(fibres, obstacles, d):
 
 def _refibre(f, **change):
     """A new Fibre like ``f`` (same rest length) with some arguments changed."""
-    args = dict(origin=f.origin, insertion=f.insertion, n_spheres=f.n_spheres,
-                radius=float(f.radii[0]), material=f.material, rest_length=f.rest_length,
-                name=f.name, origin_body=f.origin_body, insertion_body=f.insertion_body)  # fmt: skip
+    args = dict(
+        origin=f.origin, insertion=f.insertion, n_spheres=f.n_spheres, radius=float(f.radii[0]),
+        material=f.material, rest_length=f.rest_length, name=f.name,
+        origin_body=f.origin_body, insertion_body=f.insertion_body,
+    )  # fmt: skip
     args.update(change)
     return Fibre(**args)
 
