@@ -20,6 +20,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from .contact import Contacts
+from .contact.triangles import mesh_contact
 from .fibre import Fibre
 from .scene.bodies import Body
 from .scene.schema import Scene
@@ -319,8 +320,14 @@ def ride_bodies(x0, previous, contacts, old_poses, new_poses):
     return [out[offsets[f] : offsets[f + 1]] for f in range(len(sizes))]
 
 
-def _body_forces(res, fib_specs, origins, inserts, poses, obstacles, n_bodies) -> np.ndarray:
-    """(bodies, 6): force and moment (about each body frame origin) the fibres put on each body."""
+def _body_forces(res, fib_specs, origins, inserts, poses, obstacles, n_bodies,
+                 mesh=None) -> np.ndarray:  # fmt: skip
+    """(bodies, 6): force and moment (about each body frame origin) the fibres put on each body.
+
+    A contact's force acts at its touching point on the body: the obstacle sphere's surface
+    point along the normal, or with a mesh (``contact = "mesh"``) the closest point of the
+    mesh, the contact point on the fibre's axis less its gap and radius along the normal.
+    """
     forces = np.zeros((n_bodies, 6))
 
     def add(body, point, force):
@@ -336,8 +343,15 @@ def _body_forces(res, fib_specs, origins, inserts, poses, obstacles, n_bodies) -
     for k in np.flatnonzero(np.asarray(c.kind) == 1):
         normal = np.asarray(c.normal[k])
         obstacle = int(c.obstacle[k])
-        point = centers[obstacle] + radii[obstacle] * normal  # the touching point on the body
-        add(int(owner[obstacle]), point, -float(c.force[k]) * normal)
+        if mesh is None:
+            point = centers[obstacle] + radii[obstacle] * normal  # the touching point
+        else:
+            x = res.nodes[int(c.fibre_a[k])]
+            i, s = int(c.node_a[k]), float(c.segment_s[k])
+            axis = (1.0 - s) * x[i] + s * x[i + 1] if c.segment[k] else x[i]
+            r = float(fib_specs[int(c.fibre_a[k])].radius)
+            point = axis - (float(c.gap[k]) + r) * normal
+        add(int(c.body[k]), point, -float(c.force[k]) * normal)
     return forces
 
 
@@ -426,6 +440,13 @@ def iter_steps(
         "attachment_clearance": scene.solver.attachment_clearance,
     }
     options.update(solve_options or {})
+    # contact = "mesh": the bones' meshes, with what each leaf meets (in the body frames:
+    # the maps hold in the world too), moved to each step's poses below
+    mesh0 = local_v = None
+    if scene.solver.contact == "mesh":
+        mesh0 = mesh_contact([(b.mesh.vertices, b.mesh.faces, b.leaf_centers, b.leaf_radii)
+                              for b in bodies])  # fmt: skip
+        local_v = [np.asarray(b.mesh.vertices, float) for b in bodies]
 
     last = start_warm  # what the next step starts from: the last converged step's state
     index = None  # the last solve's obstacle index: a cache, the results do not depend on it
@@ -433,6 +454,8 @@ def iter_steps(
         poses = body_poses(scene, step)
         origins, inserts = attachments(scene, poses)
         centers = np.concatenate([to_world(p, c) for p, c in zip(poses, local_c, strict=True)])
+        mesh = None if mesh0 is None else mesh0.moved(
+            np.concatenate([to_world(p, v) for p, v in zip(poses, local_v, strict=True)]))
         fibres = [
             Fibre(
                 origin=origins[i],
@@ -460,7 +483,8 @@ def iter_steps(
             if last.candidates is not None:
                 # the last step's candidates, for its obstacle centres (the same arrays as
                 # its solve had, in the uninterrupted run and in a resumed one alike)
-                before = [to_world(p, c) for p, c in zip(last.poses, local_c, strict=True)]
+                points = local_c if mesh0 is None else local_v
+                before = [to_world(p, c) for p, c in zip(last.poses, points, strict=True)]
                 carried = CandidateState.from_arrays(last.candidates, np.concatenate(before))
         t0 = time.perf_counter()
         try:
@@ -473,6 +497,7 @@ def iter_steps(
                 via=via,
                 obstacle_index=index,
                 candidates=carried,
+                mesh=mesh,
                 **options,
             )
             index = res.obstacle_index
@@ -480,7 +505,8 @@ def iter_steps(
                 # a warm step that failed is solved again from a cold start of the same pose
                 # before it is reported (a failed step is never the next step's start)
                 cold = solve_equilibrium(fibres, obstacles=(centers, radii),
-                                         obstacle_body=owner, via=via, **options)  # fmt: skip
+                                         obstacle_body=owner, via=via, mesh=mesh,
+                                         **options)  # fmt: skip
                 if cold.converged:
                     res = cold
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
@@ -522,7 +548,8 @@ def iter_steps(
             node_contact_fibre=flags_f,
             node_contact_body=flags_b,
             body_forces=_body_forces(
-                res, scene.fibres, origins, inserts, poses, (centers, radii, owner), n_bodies
+                res, scene.fibres, origins, inserts, poses, (centers, radii, owner), n_bodies,
+                mesh,
             ),
             contacts_fibre_fibre=int(np.sum(kinds == 0)),
             contacts_fibre_body=int(np.sum(kinds == 1)),

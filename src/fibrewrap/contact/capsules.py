@@ -171,13 +171,15 @@ def segment_hessians(s, normal, d, u) -> np.ndarray:
     return H
 
 
-def segment_blocks(s, normal, d, u, lam, sigma, floor: float = 0.0):
+def segment_blocks(s, normal, d, u, lam, sigma, floor: float = 0.0, edges=None):
     """Newton blocks sigma g g^T - lam H of the segment rows that weigh above ``floor``.
 
     ``g`` is each row's gradient (w kron n) and ``H`` its Hessian (:func:`segment_hessians`);
     ``lam``, ``sigma`` (q,) the multipliers and barrier weights. Rows whose sigma and
-    |lam| / d are both at most ``floor`` (far candidates) are left out. Compiled (numba):
-    the same numbers as the composition of :func:`segment_hessians` and
+    |lam| / d are both at most ``floor`` (far candidates) are left out. ``edges``: the
+    segment rows' edge data of a mesh solve (:class:`fibrewrap.solve.system.RowGeometry`),
+    whose edge rows take the Hessian of :func:`fibrewrap.contact.triangles.edge_block`.
+    Compiled (numba): the same numbers as the composition of :func:`segment_hessians` and
     :func:`segment_weights`, without the temporaries of numpy's broadcasting (tested to
     round-off).
 
@@ -193,8 +195,14 @@ def segment_blocks(s, normal, d, u, lam, sigma, floor: float = 0.0):
     d = np.ascontiguousarray(d, dtype=float)
     near = np.flatnonzero((sigma > floor) | (np.abs(lam) > floor * d))
     out = np.empty((len(near), 9, 9))
-    _segment_blocks(near, np.ascontiguousarray(s, dtype=float), np.ascontiguousarray(normal),
-                    d, np.ascontiguousarray(u), lam, sigma, out)  # fmt: skip
+    s, normal, u = (np.ascontiguousarray(v, dtype=float) for v in (s, normal, u))
+    if edges is not None and np.any(edges[0]):
+        # contact = "mesh": edge rows have their own Hessian (fibrewrap.contact.triangles)
+        from .triangles import mesh_segment_blocks  # noqa: PLC0415
+
+        mesh_segment_blocks(near, s, normal, d, u, lam, sigma, edges, out, _segment_blocks)
+        return near, out
+    _segment_blocks(near, s, normal, d, u, lam, sigma, out)
     return near, out
 
 

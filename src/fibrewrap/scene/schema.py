@@ -44,6 +44,8 @@ MATERIAL_LAWS = ("funk", "polynomial", "blankevoort")
 MYO_SIM_PREFIX = "myo-sim:"
 REPAIRS = ("refuse", "close")
 """``body.repair``: refuse an open mesh (default), or close its holes."""
+CONTACTS = ("leaves", "mesh")
+"""``solver.contact``: the leaf spheres (default) or the meshes themselves."""
 
 
 @dataclass(frozen=True)
@@ -141,6 +143,9 @@ class SolverSpec:
     tolerance: float = 1e-8
     max_iterations: int = 200
     attachment_clearance: float | None = None
+    # "leaves": fibres rest on the leaf spheres of the bones' trees; "mesh": on the meshes
+    # themselves, the leaves only finding candidates (fibrewrap.contact.triangles)
+    contact: str = "leaves"
 
 
 @dataclass(frozen=True, eq=False)
@@ -475,7 +480,8 @@ def load_scene(path: str | Path) -> Scene:
         motion = Motion(poses=np.broadcast_to(np.eye(4), (1, len(bodies), 4, 4)).copy())
 
     solver_table = data.get("solver", {})
-    chk.keys(solver_table, "solver", {"tolerance", "max_iterations", "attachment_clearance"})
+    chk.keys(solver_table, "solver",
+             {"tolerance", "max_iterations", "attachment_clearance", "contact"})  # fmt: skip
     clearance = solver_table.get("attachment_clearance")
     solver = SolverSpec(
         tolerance=float(
@@ -493,6 +499,7 @@ def load_scene(path: str | Path) -> Scene:
         attachment_clearance=None
         if clearance is None
         else float(chk.length(clearance, "solver.attachment_clearance", nonneg=True)),
+        contact=chk.string(solver_table.get("contact", "leaves"), "solver.contact", CONTACTS),
     )
     scene = Scene(
         path=path.resolve(),

@@ -85,7 +85,8 @@ class _Formulation:
         gap, geo = rows.gaps(X)
         lam = -np.asarray(lagrange)
         m, zero = rows.m, np.zeros(len(gap))
-        B = S.newton_stack(sp, geo.normal[:m], geo.dist[:m], lam[:m], zero[:m], obj_factor)
+        B = S.newton_stack(sp, geo.normal[:m], geo.dist[:m], lam[:m], zero[:m], obj_factor,
+                           geo.curvature)  # fmt: skip
         seg = rows.segment_terms(geo, lam[m:], zero[m:]) if rows.q else None
         M = self.st.assemble(B, np.zeros(S.n_free), segments=seg)
         flat = M.ab.ravel(order="F") if M.banded else M.A.ravel()

@@ -85,7 +85,7 @@ def _check_warm(S: ChainSystem, warm) -> Contacts:
         sizes = np.array([f.n_spheres for f in S.fibres])
         fa, na = np.asarray(c.fibre_a), np.asarray(c.node_a)
         same = same and int(fa.max()) < len(sizes) and bool(np.all(na < sizes[fa]))
-        same = same and int(np.max(c.obstacle)) < len(S.centers)
+        same = same and int(np.max(c.obstacle)) < max(len(S.centers), S.n_key)
     if not same:
         raise InputError("warm: expected a solution of the same fibres and obstacles")
     return c
@@ -100,7 +100,7 @@ def _warm_multipliers(S: ChainSystem, c: Contacts):
     a = off[c.fibre_a] + c.node_a
     body = c.kind == 1
     b = np.where(body, 0, off[np.maximum(c.fibre_b, 0)] + c.node_b)
-    M, N = len(S.centers), S.n_nodes
+    M, N = S.n_key, S.n_nodes
     # b is the other fibre's node of a fibre row or a node-segment row
     key = np.where(body, body_keys(a, c.obstacle, M), pair_keys(a, b, N, M))
     key = np.where(c.segment, SEG_KEY_OFFSET + key, key)
@@ -168,6 +168,7 @@ def solve_equilibrium(
     via=None,
     obstacle_index=None,
     candidates=None,
+    mesh=None,
 ) -> EquilibriumResult:
     """Frictionless equilibrium of fibres with fixed ends over obstacle spheres.
 
@@ -224,6 +225,12 @@ def solve_equilibrium(
         The ``obstacle_index`` of an earlier result over the same obstacle spheres (same
         order; they may have moved), reused for the contact search while it covers them: a
         cache, the result does not depend on it.
+    mesh : MeshContact or None, optional
+        ``contact = "mesh"``: the bone meshes in the world frame
+        (:class:`fibrewrap.contact.triangles.MeshContact`, with what each obstacle sphere
+        meets). The constraints are then the exact distances to the triangles, convex edges
+        and vertices, and the obstacle spheres only find candidates; ``contacts.obstacle``
+        are triangle indices for node rows, and vertex (then edge) indices for segment rows.
     candidates : CandidateState or None, optional
         The ``candidates`` of a previous solution of fibres of the same topology over the
         same obstacle spheres (both may have moved; default: ``warm.candidates``): its
@@ -261,12 +268,12 @@ def solve_equilibrium(
             pre = solve_equilibrium(
                 soft, obstacles=(centers, radii), obstacle_body=body, tol=tol,
                 max_iterations=max_iterations, attachment_clearance=attachment_clearance,
-                presolve=False, via=via,
+                presolve=False, via=via, mesh=mesh,
             )  # fmt: skip
             # its last iterate is feasible and free of the huge forces even when it stopped early
             x0 = pre.nodes
     S = _system(fibres, (centers, radii, body), attachment_clearance, warm, pre,
-                      obstacle_index)  # fmt: skip
+                obstacle_index, mesh)  # fmt: skip
     warm_contacts = None
     if warm is not None:
         warm_contacts = _check_warm(S, warm)
@@ -291,7 +298,7 @@ def solve_equilibrium(
     )
 
 
-def _system(fibres, obstacles, attachment_clearance, warm, pre, obstacle_index):
+def _system(fibres, obstacles, attachment_clearance, warm, pre, obstacle_index, mesh=None):
     """The ChainSystem of this solve.
 
     A quasi-static step of the same fibres (``warm.system``) only takes the new obstacles;
@@ -301,10 +308,10 @@ def _system(fibres, obstacles, attachment_clearance, warm, pre, obstacle_index):
     centers, radii, body = obstacles
     prev = getattr(warm, "system", None)
     same = isinstance(prev, ChainSystem) and prev.same_fibres(fibres, attachment_clearance)
-    if same:
-        S = prev.with_obstacles(centers, radii, body)
+    if same and (prev.mesh is None) == (mesh is None):
+        S = prev.with_obstacles(centers, radii, body, mesh)
     else:
-        S = ChainSystem(fibres, centers, radii, body, attachment_clearance)
+        S = ChainSystem(fibres, centers, radii, body, attachment_clearance, mesh)
         if pre is not None:
             # the presolve searched the same obstacles: its index serves while it covers
             S.reuse_index(pre.obstacle_index)

@@ -101,7 +101,7 @@ class CandidateState:
     free, pos : (n_free,), (N,) int
         The node order of the solve (the band order of its Newton matrix).
     centers : (M, 3) float
-        All obstacle centres the clearance holds for.
+        All obstacle centres the clearance holds for (with a mesh: its vertices).
     ends : (fibres, 2, 3) float
         The attachment points (origin, insertion) it holds for.
     signature : str
@@ -170,10 +170,11 @@ def carry_candidates(S: ChainSystem, state: CandidateState | None,
     for the state's node order unless cached; ``S``'s own order is left as it is (the
     solve takes the carried one only if the lift does not search again).
     """
+    points = S.contact_points()
     if (state is None or state.margin > margin or state.signature != S.carry_signature()
-            or state.centers.shape != S.centers.shape):  # fmt: skip
+            or state.centers.shape != points.shape):  # fmt: skip
         return None
-    drift = max(_largest_move(S.centers, state.centers),
+    drift = max(_largest_move(points, state.centers),
                 _largest_move(S._ends.reshape(-1, 3), state.ends.reshape(-1, 3)))  # fmt: skip
     cs = copy.copy(state.cs)
     object.__setattr__(cs, "clearance", state.cs.clearance - drift)
@@ -184,7 +185,7 @@ def carry_candidates(S: ChainSystem, state: CandidateState | None,
         S.free, S.pos = own
     else:
         rows, scatter = state.rows.moved(S), state.scatter
-    return CandidateState(cs, state.X_ref, state.free, state.pos, S.centers, S._ends.copy(),
+    return CandidateState(cs, state.X_ref, state.free, state.pos, points, S._ends.copy(),
                           state.signature, state.margin, state.lam, rows, scatter)  # fmt: skip
 
 
@@ -338,7 +339,7 @@ def interior_point(
             status, message = 2, "line search failed (no acceptable step)"
             break
 
-    carry = CandidateState(it.cs, it.X_ref, S.free, S.pos, S.centers, S._ends.copy(),
+    carry = CandidateState(it.cs, it.X_ref, S.free, S.pos, S.contact_points(), S._ends.copy(),
                            S.carry_signature(), it.margin, it.lam, it.rows, it.st)  # fmt: skip
     return IPMState(
         it.X, it.cs, it.lam, k, it.cycles, converged, status, message, it.mu, it.sp,
@@ -470,7 +471,8 @@ def _newton_matrix(S: ChainSystem, it: _Iterate):
     rows, gap, lam, sp = it.rows, it.gap, it.lam, it.sp
     sigma = lam / gap
     m = rows.m
-    B = S.newton_stack(sp, it.geo.normal[:m], it.geo.dist[:m], lam[:m], sigma[:m])
+    B = S.newton_stack(sp, it.geo.normal[:m], it.geo.dist[:m], lam[:m], sigma[:m],
+                       curvature=it.geo.curvature)  # fmt: skip
     # segment rows far from contact (weights below FAR_WEIGHT of the nominal stiffness) are
     # left out of the matrix: an inexact Newton matrix, exact residuals
     seg = rows.segment_terms(it.geo, lam[m:], sigma[m:], FAR_WEIGHT * S.k_ref) if rows.q else None

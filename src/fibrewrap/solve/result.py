@@ -217,7 +217,7 @@ def _certificate(S: ChainSystem, X, cs, sp, gap, geo, Fc, complete: bool, kkt):
     if kkt is None:
         R = (S.energy_gradient(X, sp) - Fc)[S.free]
         kkt = float(np.abs(R).max()) if R.size else 0.0
-    if complete:
+    if complete and S.mesh is None:
         m = len(cs)
         seg = cs.seg
         snb = seg.n_body
@@ -250,7 +250,10 @@ def _active_contacts(S: ChainSystem, cs, lam, gap, geo, F) -> Contacts:
     # normals from the obstacle (or b) to the fibre of a (a segment row's point is b)
     normal = np.concatenate((geo.normal[:m][act_n], geo.normal[m:][act_s]))
     body = np.full(len(k), -1, dtype=np.intp)
-    body[k >= 0] = S.body[k[k >= 0]]
+    n_node = int(act_n.sum())
+    node_body = (k >= 0) & (np.arange(len(k)) < n_node)
+    body[node_body] = S.row_body(k[node_body])
+    body[(k >= 0) & ~node_body] = S.row_body(k[(k >= 0) & ~node_body], segment=True)
     return Contacts(
         kind=np.where(k >= 0, 1, 0),
         fibre_a=fib[a],
@@ -287,10 +290,38 @@ def pierced_segments(S: ChainSystem, X) -> int:
     with a negative capsule gap, kept where the axis itself is inside (distance below the
     obstacle's or the other node's radius). The attachment exemptions apply.
     """
-    seg = S.candidates(X, 0.0).seg
+    cs = S.candidates(X, 0.0)
+    seg = cs.seg
+    through = np.zeros(0, np.intp)
+    if S.mesh is not None:
+        # a segment through a triangle (with a mesh, the axis inside the bone)
+        through = _through_mesh(S, X)
     if len(seg) == 0:
-        return 0
+        return int(len(np.unique(through)))
     _, _, _, dist = S.segment_gaps(X, seg)
     snb = seg.n_body
-    rho = np.concatenate((S.obst_radii[seg.k[:snb]], S.radii[seg.p[snb:]]))
-    return int(len(np.unique(seg.a[dist < rho])))
+    rho = np.concatenate((S.obstacle_radii(seg.k[:snb]), S.radii[seg.p[snb:]]))
+    return int(len(np.unique(np.concatenate((seg.a[dist < rho], through)))))
+
+
+def _through_mesh(S: ChainSystem, X) -> np.ndarray:
+    """The first nodes of the segments (inner and end ones) that pass through a triangle of
+    ``S.mesh`` (the triangles the obstacle spheres near each segment meet), attachment
+    exemptions applied."""
+    from scipy.spatial import cKDTree  # noqa: PLC0415
+
+    from ..contact.triangles import expand_pairs, segments_cross  # noqa: PLC0415
+
+    mesh = S.mesh
+    sa = S.seg_a
+    mid = 0.5 * (X[sa] + X[sa + 1])
+    half = 0.5 * float(np.linalg.norm(X[sa + 1] - X[sa], axis=1).max())
+    if S.index is None or not S.index.covers(X):
+        S.build_index(X, pad=4.0 * float(S.radii.max()), reach=half)
+    j, k = S.index.near_tree(cKDTree(mid), half)
+    j, f = expand_pairs(j, k, mesh.leaf_faces, len(mesh.faces))
+    a = sa[j]
+    keep = ~(S.exempt_from(a, f) | S.exempt_from(a + 1, f))
+    a, f = a[keep], f[keep]
+    hit = segments_cross(X[a], X[a + 1], np.ascontiguousarray(mesh.vertices[mesh.faces[f]]))
+    return a[hit]

@@ -79,7 +79,8 @@ def second_order(S: ChainSystem, X, cs, lam, rows: ContactRows | None = None,
 
     def assemble(rho):
         sigma = rho * active
-        B = S.newton_stack(sp, geo.normal[:m], geo.dist[:m], lam[:m], sigma[:m])
+        B = S.newton_stack(sp, geo.normal[:m], geo.dist[:m], lam[:m], sigma[:m],
+                           curvature=geo.curvature)  # fmt: skip
         # far candidates (weights below FAR_WEIGHT of the nominal stiffness) change nothing
         seg = rows.segment_terms(geo, lam[m:], sigma[m:], FAR_WEIGHT * S.k_ref) if rows.q else None
         return st.assemble(B, zero, segments=seg)

@@ -77,7 +77,7 @@ def _segments_clear(S: ChainSystem, index: ObstacleIndex, f: int, P, target: flo
     A, B = P[:, segs].reshape(-1, 3), P[:, segs + 1].reshape(-1, 3)
     half = 0.5 * float(np.sqrt(np.einsum("ij,ij->i", B - A, B - A)).max())
     j, k = index.near_tree(cKDTree(0.5 * (A + B)), half + float(r.max()) + target)
-    keep = ~(S.exempt_from(node[j], k) | S.exempt_from(node[j] + 1, k))
+    keep = ~(S.exempt_from(node[j], k, spheres=True) | S.exempt_from(node[j] + 1, k, spheres=True))
     j, k = j[keep], k[keep]
     g = point_segment_distance(S.centers[k], A[j], B[j]) - S.obst_radii[k] - r_seg[j]
     hit = np.bincount(j[g < target] // n_seg, minlength=c)

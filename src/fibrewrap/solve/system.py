@@ -27,6 +27,13 @@ from ..contact.capsules import (
     segment_weights,
 )
 from ..contact.pairs import MOVE_FRACTION, ContactSet, ObstacleIndex, gaps_and_normals
+from ..contact.triangles import (
+    edge_rows,
+    expand_pairs,
+    node_mesh_gaps,
+    segment_mesh_gaps,
+    triangle_rows,
+)
 from ..errors import InputError
 from .linalg import SYM_DIAG, SYM_I, SYM_J, BlockScatter, NewtonStructure
 
@@ -82,8 +89,11 @@ class ChainSystem:
         the ends) are exempt from contact with the body of that attachment; None: 2 r of the node.
     """
 
-    def __init__(self, fibres, centers, radii, body, attachment_clearance=None):
+    def __init__(self, fibres, centers, radii, body, attachment_clearance=None, mesh=None):
         self.fibres = list(fibres)
+        # contact = "mesh": the bone meshes (fibrewrap.contact.triangles.MeshContact); the
+        # obstacle spheres then only find candidates
+        self.mesh = mesh
         nf = len(self.fibres)
         sizes = np.array([f.n_spheres for f in self.fibres])
         self.offsets = np.concatenate(([0], np.cumsum(sizes)))
@@ -195,19 +205,21 @@ class ChainSystem:
                 self.clear,
                 near,
                 self._shared_attachment(pa, pb),
+                *(() if self.mesh is None else (self.mesh.faces, self.mesh.edges,
+                                                self.mesh.face_body)),  # fmt: skip
             ):
                 h.update(np.ascontiguousarray(v).tobytes())
             self._signature = f"{self.n_nodes}:{len(self.obst_radii)}:{h.hexdigest()}"
         return self._signature
 
-    def with_obstacles(self, centers, radii, body) -> ChainSystem:
+    def with_obstacles(self, centers, radii, body, mesh=None) -> ChainSystem:
         """The same fibres over other obstacle spheres (M, 3), (M,), (M,) int, in the start order.
 
         Skips the fibre set-up of the constructor (a quasi-static sequence moves only the
         obstacles); the copy has no obstacle index and its own node order.
         """
         S = copy.copy(self)
-        S.centers, S.obst_radii, S.body = centers, radii, body
+        S.centers, S.obst_radii, S.body, S.mesh = centers, radii, body, mesh
         S.free, S.pos = self._free0.copy(), self._pos0.copy()
         S.index = None
         S._signature = None
@@ -326,24 +338,79 @@ class ChainSystem:
         return (f.take(s_in, axis=0) - f.take(s_out, axis=0)).ravel()
 
     # -- contacts --------------------------------------------------------------------------
+    @property
+    def n_key(self) -> int:
+        """The obstacle count of the candidate keys (:mod:`fibrewrap.contact.keys`): the
+        obstacle spheres, or with a mesh its triangles and its vertices and edges."""
+        if self.mesh is None:
+            return len(self.centers)
+        return max(len(self.mesh.faces), self.mesh.n_features)
+
+    def contact_points(self) -> np.ndarray:
+        """(M, 3) what the constraints' obstacles move with: the obstacle centres, or the
+        mesh's vertices (a carried candidate set's clearance drops by their largest move)."""
+        return self.centers if self.mesh is None else self.mesh.vertices
+
+    def obstacle_points(self, k) -> np.ndarray:
+        """(q, 3) the centres of obstacle spheres ``k`` (zeros with a mesh: body rows are
+        triangles, segment body rows vertices or edges, see :class:`ContactRows`)."""
+        if self.mesh is not None:
+            return np.zeros((len(k), 3))
+        return np.ascontiguousarray(self.centers.take(k, axis=0).reshape(-1, 3), dtype=float)
+
+    def obstacle_radii(self, k) -> np.ndarray:
+        """(q,) the radii of obstacle spheres ``k`` (0 for mesh features)."""
+        return np.zeros(len(k)) if self.mesh is not None else self.obst_radii[k]
+
+    def row_body(self, k, segment: bool = False) -> np.ndarray:
+        """(q,) the body of the obstacles ``k`` of node rows (spheres, or with a mesh its
+        triangles) or of segment rows (spheres, or mesh vertices then edges)."""
+        mesh = self.mesh
+        if mesh is None:
+            return self.body[k]
+        if not segment:
+            return mesh.face_body[k]
+        nv = len(mesh.vertices)
+        return np.where(k < nv, mesh.vertex_body[np.minimum(k, nv - 1)],
+                        mesh.edge_body[np.maximum(k - nv, 0)])  # fmt: skip
+
     def gaps(self, X, cs: ContactSet):
-        """Gaps (m,), unit normals (m, 3) and centre distances (m,) of the candidates."""
-        return gaps_and_normals(X, self.radii, cs, self.centers, self.obst_radii)
+        """Gaps (m,), unit normals (m, 3) and centre distances (m,) of the candidates (with
+        a mesh, the body rows' distances to their triangles)."""
+        if self.mesh is None:
+            return gaps_and_normals(X, self.radii, cs, self.centers, self.obst_radii)
+        nb = cs.n_body
+        fib = ContactSet(cs.a[nb:], cs.b[nb:], cs.k[nb:], cs.key[nb:], 0)
+        g, n, d = gaps_and_normals(X, self.radii, fib, self.centers, self.obst_radii)
+        gb, nb_, db = node_mesh_gaps(X, self.radii, cs.a[:nb], cs.k[:nb], self.mesh)
+        return np.concatenate((gb, g)), np.concatenate((nb_, n)), np.concatenate((db, d))
 
     def segment_gaps(self, X, seg: SegmentSet):
         """Gaps (q,), closest-point parameters s (q,), normals (q, 3) (from the point to the
         segment) and distances (q,) of the segment rows ``seg`` at X (N, 3)."""
         snb = seg.n_body
+        r_seg = np.minimum(self.radii[seg.a], self.radii[seg.a + 1])
+        if self.mesh is not None:
+            # vertex and edge rows, then the node-segment rows as below
+            gb, sb, nb_, db = segment_mesh_gaps(X, r_seg[:snb], seg.a[:snb], seg.k[:snb],
+                                                self.mesh)  # fmt: skip
+            s, n, d, _ = segment_geometry(X.take(seg.p[snb:], axis=0), X.take(seg.a[snb:], axis=0),
+                                          X.take(seg.a[snb:] + 1, axis=0))  # fmt: skip
+            gn = d - self.radii[seg.p[snb:]] - r_seg[snb:]
+            return (np.concatenate((gb, gn)), np.concatenate((sb, s)), np.concatenate((nb_, n)),
+                    np.concatenate((db, d)))  # fmt: skip
         Y = np.concatenate((self.centers.take(seg.k[:snb], axis=0),
                             X.take(seg.p[snb:], axis=0)))  # fmt: skip
         s, n, d, _ = segment_geometry(Y, X.take(seg.a, axis=0), X.take(seg.a + 1, axis=0))
         rho = np.concatenate((self.obst_radii[seg.k[:snb]], self.radii[seg.p[snb:]]))
-        r_seg = np.minimum(self.radii[seg.a], self.radii[seg.a + 1])
         return d - rho - r_seg, s, n, d
 
     def all_gaps(self, X, cs: ContactSet) -> np.ndarray:
         """(n_rows,) gaps of the node rows and then the segment rows of ``cs`` at X."""
-        g = gaps_and_normals(X, self.radii, cs, self.centers, self.obst_radii, normals=False)
+        if self.mesh is None:
+            g = gaps_and_normals(X, self.radii, cs, self.centers, self.obst_radii, normals=False)
+        else:
+            g = self.gaps(X, cs)[0]
         if len(cs.seg) == 0:
             return g
         return np.concatenate((g, self.segment_gaps(X, cs.seg)[0]))
@@ -384,16 +451,19 @@ class ChainSystem:
         # one KD-tree over all nodes serves both searches
         tree = cKDTree(X)
         # fibre-body: free nodes against obstacle spheres within reach of their surfaces
+        # (with a mesh: against the triangles those spheres meet)
         a, k = self.index.near_tree(tree, reach)
         keep = self.is_free[a]
-        # the attachment exemption, checked only on the few pairs of nodes near an end
-        near = np.flatnonzero(self.exempt_any[a])
-        an, kn = a[near], k[near]
-        for end in (0, 1):
-            keep[near] &= ~(self.exempt_end[an, end] & (self.body[kn] == self.end_body[an, end]))
         a, k = a[keep], k[keep]
-        d = X.take(a, axis=0) - self.centers.take(k, axis=0)
-        g_body = np.sqrt(np.einsum("ij,ij->i", d, d)) - self.radii[a] - self.obst_radii[k]
+        if self.mesh is not None:
+            a, k = expand_pairs(a, k, self.mesh.leaf_faces, len(self.mesh.faces))
+        keep = ~self.exempt_from(a, k)
+        a, k = a[keep], k[keep]
+        if self.mesh is not None:
+            g_body = node_mesh_gaps(X, self.radii, a, k, self.mesh)[0]
+        else:
+            d = X.take(a, axis=0) - self.centers.take(k, axis=0)
+            g_body = np.sqrt(np.einsum("ij,ij->i", d, d)) - self.radii[a] - self.obst_radii[k]
         # fibre-fibre: nodes of different fibres, at least one free
         pairs = tree.query_pairs(r_max + reach, output_type="ndarray")
         pa, pb = pairs[:, 0], pairs[:, 1]
@@ -414,7 +484,7 @@ class ChainSystem:
         np.minimum.at(clearance, pb[~lp], g_pair[~lp])
         seg = self._segment_candidates(X, tree, reach, margin, clearance)
         return ContactSet.build(
-            a[lb], k[lb], pa[lp], pb[lp], self.n_nodes, len(self.centers), clearance, seg
+            a[lb], k[lb], pa[lp], pb[lp], self.n_nodes, self.n_key, clearance, seg
         )
 
     def _segment_candidates(self, X, tree, reach: float, margin: float, clearance):
@@ -437,18 +507,27 @@ class ChainSystem:
         r_seg = np.minimum(self.radii[sa], self.radii[sa + 1])
         # segment-body: every segment against the obstacles near its midpoint
         j, k = self.index.near_tree(mtree, reach + half)
+        if self.mesh is not None:
+            # the vertices and convex edges those spheres meet (edges numbered after vertices)
+            mesh = self.mesh
+            jv, kv = expand_pairs(j, k, mesh.leaf_vertices, len(mesh.vertices))
+            je, ke = expand_pairs(j, k, mesh.leaf_edges, len(mesh.edges))
+            j, k = np.concatenate((jv, je)), np.concatenate((kv, len(mesh.vertices) + ke))
         if len(j):
             # exempt where either end node is exempt from that body (near an attachment)
-            keep = ~(self.exempt_from(sa[j], k) | self.exempt_from(sa[j] + 1, k))
+            keep = ~(self.exempt_from(sa[j], k, True) | self.exempt_from(sa[j] + 1, k, True))
             j, k = j[keep], k[keep]
         a = sa[j]
-        g_body = (
-            point_segment_distance(
-                self.centers.take(k, axis=0), X.take(a, axis=0), X.take(a + 1, axis=0)
+        if self.mesh is not None:
+            g_body = segment_mesh_gaps(X, r_seg[j], a, k, self.mesh)[0]
+        else:
+            g_body = (
+                point_segment_distance(
+                    self.centers.take(k, axis=0), X.take(a, axis=0), X.take(a + 1, axis=0)
+                )
+                - self.obst_radii[k]
+                - r_seg[j]
             )
-            - self.obst_radii[k]
-            - r_seg[j]
-        )
         # node-segment: nodes of other fibres near a segment's midpoint
         r_max = float(self.radii.max())
         pairs = tree.sparse_distance_matrix(mtree, r_max + reach + half, output_type="ndarray")
@@ -468,16 +547,19 @@ class ChainSystem:
             np.minimum.at(clearance, node, g_body[~lb])
         for node in (p[~ln], an[~ln], an[~ln] + 1):
             np.minimum.at(clearance, node, g_node[~ln])
-        return SegmentSet.build(a[lb], k[lb], an[ln], p[ln], self.n_nodes, len(self.centers))
+        return SegmentSet.build(a[lb], k[lb], an[ln], p[ln], self.n_nodes, self.n_key)
 
-    def exempt_from(self, nodes, k) -> np.ndarray:
-        """(q,) bool: node ``nodes[i]`` is exempt from the body of obstacle ``k[i]``."""
+    def exempt_from(self, nodes, k, segment: bool = False, spheres: bool = False) -> np.ndarray:
+        """(q,) bool: node ``nodes[i]`` is exempt from the body of obstacle ``k[i]`` (of a
+        node row, or of a segment row: see :meth:`row_body`; ``spheres``: k are obstacle
+        spheres whatever the contact model)."""
         out = np.zeros(len(nodes), bool)
         # only the few nodes near an attachment can be exempt
         near = np.flatnonzero(self.exempt_any[nodes])
-        n, kn = nodes[near], k[near]
+        n = nodes[near]
+        body = self.body[k[near]] if spheres else self.row_body(k[near], segment)
         for end in (0, 1):
-            out[near] |= self.exempt_end[n, end] & (self.body[kn] == self.end_body[n, end])
+            out[near] |= self.exempt_end[n, end] & (body == self.end_body[n, end])
         return out
 
     def _shared_attachment(self, pa, pb) -> np.ndarray:
@@ -531,11 +613,14 @@ class ChainSystem:
                           pos[seg.a + 1]), axis=1) if len(seg) else None  # fmt: skip
         return BlockScatter(self.n_free, diag, diag_src, off_i, off_j, off_src, ns + m, slots)
 
-    def newton_stack(self, sp, normal, dist, lam, sigma, spring_factor=1.0) -> np.ndarray:
+    def newton_stack(self, sp, normal, dist, lam, sigma, spring_factor=1.0,
+                     curvature=None) -> np.ndarray:  # fmt: skip
         """The spring blocks K (S, 6) and contact blocks W (m, 6) stacked, (S + m, 6).
 
         K = (F'/l0 - F/L) u u^T + (F/L) I and W = (sigma + lam / dist) n n^T - (lam / dist) I,
         both of the form c v v^T + b I, computed together (see :meth:`hessian_blocks`).
+        ``curvature`` (a mesh solve, :attr:`RowGeometry.curvature`): each row's factor kappa
+        (m,) and edge tangent t (m, 3): W = sigma n n^T - lam kappa (I - n n^T - t t^T) / dist.
         """
         d, L, _, F, dF = sp
         b = F / L
@@ -543,6 +628,9 @@ class ChainSystem:
         if spring_factor != 1.0:
             c, b = c * spring_factor, b * spring_factor
         curv = lam / dist
+        if curvature is not None:
+            kappa, tan = curvature
+            curv = kappa * curv
         # every block is c v v^T + b I, v the unit spring direction u or the contact normal n
         v = np.concatenate((d / L[:, None], normal))
         c = np.concatenate((c, sigma + curv))
@@ -552,6 +640,9 @@ class ChainSystem:
         out *= c[:, None]
         for k in SYM_DIAG:
             out[:, k] += b
+        if curvature is not None:
+            # + lam kappa t t^T / dist: an edge is not curved along itself
+            out[len(L) :] += curv[:, None] * tan[:, SYM_I] * tan[:, SYM_J]
         return out
 
     def newton_blocks(self, sp, normal, dist, lam, sigma, spring_factor=1.0):
@@ -785,10 +876,14 @@ class RowGeometry:
         weights of the slots (point, x_a, x_{a+1}).
     """
 
-    __slots__ = ("normal", "dist", "s", "u", "w")
+    __slots__ = ("normal", "dist", "s", "u", "w", "curvature", "edges")
 
-    def __init__(self, normal, dist, s, u, w):
+    def __init__(self, normal, dist, s, u, w, curvature=None, edges=None):
         self.normal, self.dist, self.s, self.u, self.w = normal, dist, s, u, w
+        # contact = "mesh" only: the node rows' (kappa (m,), tangent (m, 3)) and the segment
+        # rows' edge data (is_edge (q,), t (q,), v (q, 3), free (q, 2)), see
+        # fibrewrap.contact.triangles
+        self.curvature, self.edges = curvature, edges
 
 
 class ContactRows:
@@ -808,8 +903,8 @@ class ContactRows:
         self.q = len(seg)
         self.a, self.bf = cs.a, cs.b[nb:]
         self._k_body = cs.k[:nb]
-        self.p_body = S.centers.take(self._k_body, axis=0)
-        rho = np.concatenate((S.obst_radii[cs.k[:nb]], S.radii[self.bf]))
+        self.p_body = S.obstacle_points(self._k_body)
+        rho = np.concatenate((S.obstacle_radii(self._k_body), S.radii[self.bf]))
         self.rsum = S.radii[cs.a] + rho
         self.n_free = S.n_free
         self.a_pos = S.pos[cs.a]
@@ -817,7 +912,7 @@ class ContactRows:
         snb = seg.n_body
         self.s_a, self.s_p = seg.a, seg.p[snb:]
         self._k_seg = seg.k[:snb]
-        self.p_seg_body = S.centers.take(self._k_seg, axis=0)
+        self.p_seg_body = S.obstacle_points(self._k_seg)
         # one index type for the compiled geometry (row_geometry)
         self.a, self.bf, self.s_a, self.s_p = (
             np.ascontiguousarray(v, dtype=np.intp) for v in (self.a, self.bf, self.s_a, self.s_p)
@@ -825,7 +920,10 @@ class ContactRows:
         self.p_body = np.ascontiguousarray(self.p_body.reshape(-1, 3), dtype=float)
         self.p_seg_body = np.ascontiguousarray(self.p_seg_body.reshape(-1, 3), dtype=float)
         r_seg = np.minimum(S.radii[seg.a], S.radii[seg.a + 1])
-        self.s_rsum = r_seg + np.concatenate((S.obst_radii[self._k_seg], S.radii[self.s_p]))
+        self.s_rsum = r_seg + np.concatenate((S.obstacle_radii(self._k_seg), S.radii[self.s_p]))
+        self.mesh = S.mesh
+        if S.mesh is not None:
+            self._mesh_points(S)
         # free positions of the slots (point, x_a, x_{a+1}), -1 for a fixed node or obstacle
         self.slots = np.stack(
             (np.concatenate((np.full(snb, -1), S.pos[self.s_p])), S.pos[seg.a], S.pos[seg.a + 1]),
@@ -876,9 +974,30 @@ class ContactRows:
         whenever rows are used with a geometry other than the one it holds.
         """
         rows = copy.copy(self)
-        rows.p_body = S.centers.take(self._k_body, axis=0)
-        rows.p_seg_body = S.centers.take(self._k_seg, axis=0)
+        rows.p_body = S.obstacle_points(self._k_body)
+        rows.p_seg_body = S.obstacle_points(self._k_seg)
+        if S.mesh is not None:
+            rows.mesh = S.mesh
+            rows._mesh_points(S)
         return rows
+
+    def _mesh_points(self, S: ChainSystem) -> None:
+        """``contact = "mesh"``: the triangles of the body rows (nb, 3, 3), the vertices or
+        edges of the segment body rows (points and edge ends), from ``S.mesh`` now."""
+        mesh = S.mesh
+        V = mesh.vertices
+        self.tri = np.ascontiguousarray(V[mesh.faces[self._k_body]])
+        nv = len(V)
+        k = self._k_seg
+        self.is_edge = k >= nv
+        ends = mesh.edges[np.where(self.is_edge, k - nv, 0)]
+        e0 = np.where(self.is_edge[:, None], V[ends[:, 0]], V[np.minimum(k, nv - 1)])
+        self.e0 = np.ascontiguousarray(e0.reshape(-1, 3))
+        self.e1 = np.ascontiguousarray(V[ends[:, 1]].reshape(-1, 3))
+        self.edge_rows = np.flatnonzero(self.is_edge)
+        # the vertex rows' points (an edge row's entry is overwritten by edge_rows)
+        self.p_body = np.ascontiguousarray(self.tri[:, 0].reshape(-1, 3))
+        self.p_seg_body = self.e0
 
     def _set(self, geo: RowGeometry) -> None:
         """Put the normals (and segment weights) of ``geo`` into J and J^T (once per geometry)."""
@@ -899,9 +1018,39 @@ class ContactRows:
             X, self.a, self.p_body, self.bf, self.rsum, self.s_a, self.s_p, self.p_seg_body,
             self.s_rsum,
         )  # fmt: skip
+        curvature = edges = None
+        if self.mesh is not None:
+            curvature, edges = self._mesh_geometry(X, gap, dist, normal, s, u, w)
         if not normals:
             return gap
-        return gap, RowGeometry(normal, dist, s, u, w)
+        return gap, RowGeometry(normal, dist, s, u, w, curvature, edges)
+
+    def _mesh_geometry(self, X, gap, dist, normal, s, u, w):
+        """``contact = "mesh"``: the triangle rows and edge rows, in place of the point
+        geometry :func:`row_geometry` gave them; returns (kappa, tangent) of the node rows
+        (fibre rows: 1, 0) and (is_edge, t, v, free) of the segment rows."""
+        nb, m = self.nb, self.m
+        X = np.ascontiguousarray(X, dtype=float)
+        kappa, tan = np.ones(m), np.zeros((m, 3))
+        tri_rows = (gap[:nb], dist[:nb], normal[:nb], kappa[:nb], tan[:nb])
+        out = [np.empty(nb), np.empty(nb), np.empty((nb, 3)), np.empty(nb), np.empty((nb, 3))]
+        triangle_rows(X, self.a[:nb], self.tri, self.rsum[:nb], *out)
+        for dst, src in zip(tri_rows, out, strict=True):
+            dst[...] = src
+        q = self.q
+        t, v, free = np.zeros(q), np.zeros((q, 3)), np.zeros((q, 2), np.bool_)
+        e = self.edge_rows
+        if len(e):
+            ne = len(e)
+            res = [np.empty(ne), np.empty(ne), np.empty((ne, 3)), np.empty(ne),
+                   np.empty((ne, 3)), np.empty((ne, 3)), np.empty(ne), np.empty((ne, 3)),
+                   np.empty((ne, 2), np.bool_)]  # fmt: skip
+            edge_rows(X, self.s_a[e], self.e0[e], self.e1[e], self.s_rsum[e], *res)
+            gap[m + e], dist[m + e], normal[m + e] = res[0], res[1], res[2]
+            s[e], u[e], w[e], t[e], v[e], free[e] = res[3:]
+        is_edge = np.zeros(q, bool)
+        is_edge[: len(self.is_edge)] = self.is_edge
+        return (kappa, tan), (is_edge, t, v, free)
 
     def jacobian(self, geo: RowGeometry):
         """J (n_rows, 3 n_free), CSR, with the values of ``geo`` (shared storage: valid until
@@ -943,7 +1092,7 @@ class ContactRows:
         """The segment rows' part of the Newton matrix, for :meth:`BlockScatter.assemble`
         (``segments=``): the blocks of :meth:`slot_blocks`, computed as they are added."""
         m = self.m
-        return geo.s, geo.normal[m:], geo.dist[m:], geo.u, lam, sigma, floor
+        return geo.s, geo.normal[m:], geo.dist[m:], geo.u, lam, sigma, floor, geo.edges
 
     def slot_blocks(self, geo: RowGeometry, lam, sigma, floor: float = 0.0):
         """Newton blocks sigma J_r^T J_r - lam H_r of the segment rows that carry any weight.
@@ -956,7 +1105,8 @@ class ContactRows:
         :func:`fibrewrap.contact.capsules.segment_blocks`.
         """
         m = self.m
-        return segment_blocks(geo.s, geo.normal[m:], geo.dist[m:], geo.u, lam, sigma, floor)
+        return segment_blocks(geo.s, geo.normal[m:], geo.dist[m:], geo.u, lam, sigma, floor,
+                              geo.edges)  # fmt: skip
 
 
 @njit(cache=True)
