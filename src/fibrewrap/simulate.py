@@ -454,8 +454,13 @@ def iter_steps(
         poses = body_poses(scene, step)
         origins, inserts = attachments(scene, poses)
         centers = np.concatenate([to_world(p, c) for p, c in zip(poses, local_c, strict=True)])
-        mesh = None if mesh0 is None else mesh0.moved(
-            np.concatenate([to_world(p, v) for p, v in zip(poses, local_v, strict=True)]))
+        mesh = (
+            None
+            if mesh0 is None
+            else mesh0.moved(
+                np.concatenate([to_world(p, v) for p, v in zip(poses, local_v, strict=True)])
+            )
+        )
         fibres = [
             Fibre(
                 origin=origins[i],
@@ -548,7 +553,13 @@ def iter_steps(
             node_contact_fibre=flags_f,
             node_contact_body=flags_b,
             body_forces=_body_forces(
-                res, scene.fibres, origins, inserts, poses, (centers, radii, owner), n_bodies,
+                res,
+                scene.fibres,
+                origins,
+                inserts,
+                poses,
+                (centers, radii, owner),
+                n_bodies,
                 mesh,
             ),
             contacts_fibre_fibre=int(np.sum(kinds == 0)),

@@ -463,10 +463,25 @@ def segment_mesh_gaps(X, r_seg, a, k, mesh: MeshContact):
     if len(e):
         ends = mesh.edges[k[e] - nv]
         ne = len(e)
-        res = [np.empty(ne), np.empty(ne), np.empty((ne, 3)), np.empty(ne), np.empty((ne, 3)),
-               np.empty((ne, 3)), np.empty(ne), np.empty((ne, 3)), np.empty((ne, 2), np.bool_)]
-        edge_rows(X, np.asarray(a[e], np.intp), np.ascontiguousarray(V[ends[:, 0]]),
-                  np.ascontiguousarray(V[ends[:, 1]]), np.ascontiguousarray(r_seg[e]), *res)
+        res = [
+            np.empty(ne),
+            np.empty(ne),
+            np.empty((ne, 3)),
+            np.empty(ne),
+            np.empty((ne, 3)),
+            np.empty((ne, 3)),
+            np.empty(ne),
+            np.empty((ne, 3)),
+            np.empty((ne, 2), np.bool_),
+        ]
+        edge_rows(
+            X,
+            np.asarray(a[e], np.intp),
+            np.ascontiguousarray(V[ends[:, 0]]),
+            np.ascontiguousarray(V[ends[:, 1]]),
+            np.ascontiguousarray(r_seg[e]),
+            *res,
+        )
         gap[e], dist[e], normal[e], s[e] = res[0], res[1], res[2], res[3]
     return gap, s, normal, dist
 

@@ -205,8 +205,11 @@ class ChainSystem:
                 self.clear,
                 near,
                 self._shared_attachment(pa, pb),
-                *(() if self.mesh is None else (self.mesh.faces, self.mesh.edges,
-                                                self.mesh.face_body)),  # fmt: skip
+                *(
+                    ()
+                    if self.mesh is None
+                    else (self.mesh.faces, self.mesh.edges, self.mesh.face_body)
+                ),  # fmt: skip
             ):
                 h.update(np.ascontiguousarray(v).tobytes())
             self._signature = f"{self.n_nodes}:{len(self.obst_radii)}:{h.hexdigest()}"
