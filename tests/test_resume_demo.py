@@ -17,12 +17,6 @@ pytest.importorskip("myo_sim")
 
 
 @pytest.fixture(scope="session")
-def demo_trees(tmp_path_factory) -> Path:
-    """The demo's sphere trees, built once per test session."""
-    return tmp_path_factory.mktemp("demo_trees")
-
-
-@pytest.fixture(scope="session")
 def demo_full(tmp_path_factory, demo_trees):
     """One uninterrupted demo run, shared by every cut."""
     out = tmp_path_factory.mktemp("demo") / "full"

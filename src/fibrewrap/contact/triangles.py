@@ -586,3 +586,17 @@ def mesh_contact(parts) -> MeshContact:
     return MeshContact(np.ascontiguousarray(np.concatenate(verts)), np.concatenate(faces),
                        np.concatenate(edges).reshape(-1, 2), np.concatenate(fb),
                        np.concatenate(eb), np.concatenate(vb), lf, le, lv)  # fmt: skip
+
+
+def winding_numbers(P, T) -> np.ndarray:
+    """(q,) generalised winding numbers of the closed triangle set T (F, 3, 3) at the points
+    P (q, 3): about 1 inside, 0 outside (van Oosterom & Strackee 1983, solid angles)."""
+    out = np.zeros(len(P))
+    for i, p in enumerate(np.asarray(P, float)):
+        a, b, c = T[:, 0] - p, T[:, 1] - p, T[:, 2] - p
+        la, lb, lc = (np.linalg.norm(v, axis=1) for v in (a, b, c))
+        num = np.einsum("ij,ij->i", a, np.cross(b, c))
+        den = (la * lb * lc + np.einsum("ij,ij->i", a, b) * lc
+               + np.einsum("ij,ij->i", b, c) * la + np.einsum("ij,ij->i", c, a) * lb)  # fmt: skip
+        out[i] = np.sum(np.arctan2(num, den)) / (2.0 * np.pi)
+    return out

@@ -7,6 +7,7 @@ import numpy as np
 from .._validation import check_obstacles, check_solve_options
 from ..contact.keys import SEG_KEY_OFFSET, body_keys, pair_keys
 from ..contact.pairs import Contacts
+from ..contact.triangles import winding_numbers
 from ..errors import InputError
 from ..fibre.chain import Fibre
 from .ipm import candidate_margin, candidate_shell, carry_candidates, interior_point
@@ -20,6 +21,7 @@ __all__ = ["solve_equilibrium", "EquilibriumResult", "ChainSystem"]
 METHODS = ("ipm", "slsqp", "ipopt")
 TOL_MAX = 1e-2  # a looser stopping test would not certify an equilibrium
 MAX_ESCAPES = 8  # saddle escapes (steps along negative curvature) per solve
+LEAF_ROUNDS = 100  # contact = "mesh": lifting rounds out of the leaf spheres, then the mesh
 
 
 def _start(S: ChainSystem, x0):
@@ -143,8 +145,15 @@ def _check_ends(fibres, centers, radii, body, S: ChainSystem | None = None) -> N
     # inside an obstacle sphere of another body (or of any body for an unattached end);
     # the first offender, fibre by fibre, origin first
     bad = (own[hit_p] < 0) | (body[hit_k] != own[hit_p])
+    mesh = None if S is None else S.mesh
     for j, k in zip(hit_p[bad], hit_k[bad], strict=True):
-        if np.linalg.norm(centers[k] - points[j]) < radii[k]:
+        if mesh is not None:
+            # contact = "mesh": inside that body's mesh, not merely inside its leaf sphere
+            tri = mesh.vertices[mesh.faces[mesh.face_body == body[k]]]
+            inside = winding_numbers(points[j][None], tri)[0] > 0.5
+        else:
+            inside = np.linalg.norm(centers[k] - points[j]) < radii[k]
+        if inside:
             i, which = divmod(int(j), 2)
             which = ("origin", "insertion")[which]
             raise InputError(
@@ -341,6 +350,16 @@ def _feasible_start(S: ChainSystem, x0, warm, warm_contacts, via, candidates):
     shell = candidate_shell(S, warm=x0 is not None)
     if x0 is None:
         X = sweep_start(S, lift_to, via)
+        if S.mesh is not None:
+            # contact = "mesh": first out of the leaf spheres where that can be done (they
+            # cover the surface, so a chain outside them is outside the bone), then the lift
+            # against the mesh itself (its rows signed by the bones' winding numbers)
+            leaves = S.with_obstacles(S.centers, S.obst_radii, S.body)
+            try:
+                X = leaves.lift(X, trigger=0.0, target=lift_to, margin=margin, shell=shell,
+                                max_rounds=LEAF_ROUNDS)[0]  # fmt: skip
+            except InputError:
+                pass  # e.g. an attachment inside another body's leaf, outside its mesh
     X, cs, X_cs, gaps = S.lift(
         X, trigger=0.0, target=lift_to, margin=margin, shell=shell,
         found=None if carried is None else carried.cs,

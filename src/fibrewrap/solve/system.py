@@ -33,6 +33,7 @@ from ..contact.triangles import (
     node_mesh_gaps,
     segment_mesh_gaps,
     triangle_rows,
+    winding_numbers,
 )
 from ..errors import InputError
 from .linalg import SYM_DIAG, SYM_I, SYM_J, BlockScatter, NewtonStructure
@@ -714,6 +715,8 @@ class ChainSystem:
             ):
                 found, X_found, rows = self.candidates(X, reach, shell), X.copy(), None
             gap, normal, dist = self.gaps(X, found)
+            if self.mesh is not None:
+                gap, normal = self._signed(X, found, gap, normal, dist)
             bad = gap <= trigger
             if not np.any(bad):
                 # the node rows are clear: now the segments (the fibre between its nodes)
@@ -732,6 +735,30 @@ class ChainSystem:
             f"or other fibres after {max_rounds} lifting rounds (check that the attachment points "
             "lie outside the obstacles or set origin_body / insertion_body)"
         )
+
+    def _signed(self, X, cs, gap, normal, dist):
+        """``contact = "mesh"``: the body rows of nodes inside their triangle's bone (by its
+        winding number) get the signed gap -(dist + r) and the outward normal, so that the
+        lift pushes them out; the other rows are as they are."""
+        nb = cs.n_body
+        if nb == 0:
+            return gap, normal
+        a, body = cs.a[:nb], self.mesh.face_body[cs.k[:nb]]
+        key, inv = np.unique(a.astype(np.int64) * (int(body.max()) + 1) + body,
+                             return_inverse=True)  # fmt: skip
+        inside = np.zeros(len(key), bool)
+        nbody = int(body.max()) + 1
+        for b in np.unique(key % nbody):
+            sel = np.flatnonzero(key % nbody == b)
+            tri = self.mesh.vertices[self.mesh.faces[self.mesh.face_body == b]]
+            inside[sel] = winding_numbers(X[key[sel] // nbody], tri) > 0.5
+        flip = np.flatnonzero(inside[inv])
+        if len(flip) == 0:
+            return gap, normal
+        gap, normal = gap.copy(), normal.copy()
+        gap[flip] = -dist[flip] - self.radii[a[flip]]
+        normal[flip] = -normal[flip]
+        return gap, normal
 
     def _push_shallow(self, X, cs, gap, normal, target: float, prev, nxt) -> None:
         """One lifting round for shallow overlaps only (a warm start after the obstacles
