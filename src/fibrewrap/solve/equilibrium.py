@@ -365,6 +365,7 @@ def _feasible_start(S: ChainSystem, x0, warm, warm_contacts, via, candidates):
         found=None if carried is None else carried.cs,
         X_found=None if carried is None else carried.X_ref,
         rows=None if carried is None else carried.rows, return_gaps=True,
+        signed=warm is None,  # a start of the user's own, or a cold one, may be inside a bone
     )  # fmt: skip
     if carried is not None and cs is not carried.cs:
         carried = None  # the lift had to search again

@@ -217,12 +217,15 @@ def _certificate(S: ChainSystem, X, cs, sp, gap, geo, Fc, complete: bool, kkt):
     if kkt is None:
         R = (S.energy_gradient(X, sp) - Fc)[S.free]
         kkt = float(np.abs(R).max()) if R.size else 0.0
-    if complete and S.mesh is None:
+    if complete:
         m = len(cs)
         seg = cs.seg
         snb = seg.n_body
-        rho = np.concatenate((S.obst_radii[seg.k[:snb]], S.radii[seg.p[snb:]]))
-        n_pierced = int(len(np.unique(seg.a[geo.dist[m:] < rho])))
+        rho = np.concatenate((S.obstacle_radii(seg.k[:snb]), S.radii[seg.p[snb:]]))
+        # the axis inside a sphere; with a mesh, also a segment through one of its triangles
+        # (no distance row sees that: see fibrewrap.contact.triangles)
+        through = _through_mesh(S, X) if S.mesh is not None else np.zeros(0, np.intp)
+        n_pierced = int(len(np.unique(np.concatenate((seg.a[geo.dist[m:] < rho], through)))))
     else:
         n_pierced = pierced_segments(S, X)
     L = sp[1]

@@ -672,7 +672,7 @@ class ChainSystem:
     # -- a feasible start -------------------------------------------------------------------
     def lift(self, X, trigger: float, target: float, margin: float = 0.0, shell=None,
              max_rounds: int = LIFT_ROUNDS, found=None, X_found=None, rows=None,
-             return_gaps: bool = False):  # fmt: skip
+             return_gaps: bool = False, signed: bool = False):  # fmt: skip
         """Move penetrating free nodes out of the obstacles and other fibres.
 
         Each round pushes every node with a gap <= ``trigger`` along the part of its
@@ -693,7 +693,9 @@ class ChainSystem:
         returned as they are when no node had to search again. ``rows``: the
         :class:`ContactRows` of ``found``, to evaluate its gaps faster. ``return_gaps``: also
         return the gaps, normals and distances of the returned candidates at the lifted nodes
-        (a fourth value).
+        (a fourth value). ``signed`` (a mesh solve from a cold start): a node inside a bone
+        is found by the bone's winding number and pushed out (a warm start moves too little
+        for a node's centre to cross the surface, and skips that cost).
         """
         X = X.copy()
         if self._side is None:
@@ -715,7 +717,7 @@ class ChainSystem:
             ):
                 found, X_found, rows = self.candidates(X, reach, shell), X.copy(), None
             gap, normal, dist = self.gaps(X, found)
-            if self.mesh is not None:
+            if signed and self.mesh is not None:
                 gap, normal = self._signed(X, found, gap, normal, dist)
             bad = gap <= trigger
             if not np.any(bad):
