@@ -415,7 +415,7 @@ class MeshContact:
 
 def expand_pairs(a, k, leaf_map, n_features: int):
     """(a, j): the pairs (a[i], feature j) for every feature j that leaf k[i] meets, each
-    pair once (sorted by a, then j).
+    pair once (grouped by a, ascending).
 
     Parameters
     ----------
@@ -424,15 +424,30 @@ def expand_pairs(a, k, leaf_map, n_features: int):
     leaf_map : csr_matrix (M, n_features)
         What each leaf meets (:func:`leaf_features`).
     """
-    indptr, indices = leaf_map.indptr, leaf_map.indices
-    count = indptr[k + 1] - indptr[k]
-    total = int(count.sum())
-    if total == 0:
-        return np.zeros(0, np.intp), np.zeros(0, np.intp)
-    start = np.repeat(indptr[k] - np.concatenate(([0], np.cumsum(count)[:-1])), count)
-    j = indices[start + np.arange(total)].astype(np.intp)
-    key = np.unique(np.repeat(np.asarray(a, np.int64), count) * (n_features + 1) + j)
-    return (key // (n_features + 1)).astype(np.intp), (key % (n_features + 1)).astype(np.intp)
+    a = np.asarray(a, np.intp)
+    order = np.argsort(a, kind="stable")
+    return _expand(a[order], np.asarray(k, np.intp)[order], leaf_map.indptr.astype(np.intp),
+                   leaf_map.indices.astype(np.intp), n_features)  # fmt: skip
+
+
+@njit(cache=True)
+def _expand(a, k, indptr, indices, n_features):  # pragma: no cover - compiled
+    """The pairs of :func:`expand_pairs` for pairs (a, k) sorted by a: each feature is
+    stamped with the last node that listed it, so a repeat costs one comparison."""
+    total = 0
+    for i in range(k.shape[0]):
+        total += indptr[k[i] + 1] - indptr[k[i]]
+    out_a, out_j = np.empty(total, np.intp), np.empty(total, np.intp)
+    stamp = np.full(n_features, -1, np.intp)
+    n = 0
+    for i in range(k.shape[0]):
+        for e in range(indptr[k[i]], indptr[k[i] + 1]):
+            j = indices[e]
+            if stamp[j] != a[i]:
+                stamp[j] = a[i]
+                out_a[n], out_j[n] = a[i], j
+                n += 1
+    return out_a[:n], out_j[:n]
 
 
 def node_mesh_gaps(X, radii, a, k, mesh: MeshContact):
