@@ -716,17 +716,23 @@ class ChainSystem:
                 np.linalg.norm(X - X_found, axis=1) >= MOVE_FRACTION * found.clearance
             ):
                 found, X_found, rows = self.candidates(X, reach, shell), X.copy(), None
-            gap, normal, dist = self.gaps(X, found)
+            if rows is None:
+                rows = ContactRows(self, found)
+            # every row's gap in one compiled pass (node rows first, then segment rows)
+            g_all, geo = rows.gaps(X)
+            m = len(found)
+            gap, normal, dist = g_all[:m], geo.normal[:m], geo.dist[:m]
             if signed and self.mesh is not None:
                 gap, normal = self._signed(X, found, gap, normal, dist)
             bad = gap <= trigger
             if not np.any(bad):
                 # the node rows are clear: now the segments (the fibre between its nodes)
-                if self._lift_segments(X, found.seg, trigger, target):
+                if self._lift_segments(X, found.seg, trigger, target,
+                                       (g_all[m:], geo.s, geo.normal[m:])):  # fmt: skip
                     continue
                 if not return_gaps:
                     return X, found, X_found
-                return X, found, X_found, (None if rows is None else rows.gaps(X))
+                return X, found, X_found, rows.gaps(X)
             cs = self.subset(found, np.concatenate((bad, np.zeros(len(found.seg), bool))))
             if gap[bad].min() > -0.25 * r_min:
                 self._push_shallow(X, cs, gap[bad], normal[bad], target, prev, nxt)
@@ -841,15 +847,16 @@ class ChainSystem:
         pick = order[first]
         X[node[pick]] += step[pick]
 
-    def _lift_segments(self, X, seg: SegmentSet, trigger: float, target: float) -> bool:
+    def _lift_segments(self, X, seg: SegmentSet, trigger: float, target: float,
+                       geometry=None) -> bool:  # fmt: skip
         """One round of lifting for the segment rows with gap <= ``trigger``; False if none.
 
         Each violated row is opened to ``target`` by :meth:`push_segment_rows`; ``X``
-        (N, 3) is moved in place.
+        (N, 3) is moved in place. ``geometry``: the rows' (gaps, s, normals) at X if known.
         """
         if len(seg) == 0:
             return False
-        gap, sv, n, _ = self.segment_gaps(X, seg)
+        gap, sv, n = self.segment_gaps(X, seg)[:3] if geometry is None else geometry
         bad = np.flatnonzero(gap <= trigger)
         if len(bad) == 0:
             return False
