@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from fibrewrap import Fibre, Funk, solve_equilibrium
+from fibrewrap import Fibre, Funk, certify, solve_equilibrium
 from fibrewrap.contact.triangles import closest_point_triangle, mesh_contact
 from fibrewrap.mesh.winding import contains
 from fibrewrap.spheretree.build import build_tree
@@ -93,6 +93,13 @@ def test_wrap_over_an_icosphere_converges_to_the_geodesic(icosphere):
         if n == 40:
             assert abs(lengths[n] / exact - 1.0) <= 2e-4
             assert _segment_clearance(X, icosphere) >= R_FIBRE - 1e-6
+            # the certificate from the output alone: the wrap is clean, the straight start
+            # through the ball is not
+            c, r = _leaves(icosphere, octree=False)
+            mc = mesh_contact([(icosphere.vertices, icosphere.faces, c, r)])
+            f = _fibre(A, B, n, 0.9 * exact)
+            assert certify([f], res.nodes, (c, r), mesh=mc).feasible
+            assert certify([f], [f.straight_nodes()], (c, r), mesh=mc).pierced > 0
     # successive refinements shrink like n^-2 (ratio 4), the chord error aside
     r1 = (lengths[20] - lengths[10]) / (lengths[40] - lengths[20])
     assert 3.0 <= r1 <= 5.5

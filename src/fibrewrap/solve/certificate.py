@@ -45,16 +45,17 @@ class Certificate:
 
 
 def certify(fibres, nodes, obstacles=None, obstacle_body=None,
-            attachment_clearance=None) -> Certificate:  # fmt: skip
-    """Check the nodes of fibres against obstacle spheres and each other.
+            attachment_clearance=None, mesh=None) -> Certificate:  # fmt: skip
+    """Check the nodes of fibres against obstacle spheres (or bone meshes) and each other.
 
     Parameters
     ----------
     fibres : list of Fibre
     nodes : list of (n_i, 3) float
         The nodes of each fibre (its ends are taken as given), length unit.
-    obstacles, obstacle_body, attachment_clearance
-        As for :func:`fibrewrap.solve_equilibrium`.
+    obstacles, obstacle_body, attachment_clearance, mesh
+        As for :func:`fibrewrap.solve_equilibrium` (with ``mesh``, against the meshes: a
+        segment through a triangle is pierced, as a chain reaching inside a bone must be).
 
     Returns
     -------
@@ -81,7 +82,7 @@ def certify(fibres, nodes, obstacles=None, obstacle_body=None,
         if x.shape != (f.n_spheres, 3) or not np.all(np.isfinite(x)):
             raise InputError(f"nodes[{i}]: expected finite nodes of shape ({f.n_spheres}, 3)")
     centers, radii, body = check_obstacles(obstacles, obstacle_body)
-    S = ChainSystem(fibres, centers, radii, body, attachment_clearance)
+    S = ChainSystem(fibres, centers, radii, body, attachment_clearance, mesh)
     X = np.concatenate([np.asarray(x, dtype=float) for x in nodes])
     S.build_index(X, pad=4.0 * float(S.radii.max()), reach=float(S.radii.max()))
     g = S.all_gaps(X, S.candidates(X, 0.0))
