@@ -215,6 +215,11 @@ def test_the_demo_in_both_contact_models(demo_trees):
                 break
         assert all(s.converged and s.pierced == 0 for s in steps)
         lengths[contact] = np.array([[np.sum(v) for v in s.lengths] for s in steps])
+        for s in steps:
+            # the fibres are in equilibrium: the forces they put on the bones (ends and
+            # contacts, at the touching points) sum to zero
+            scale = max(float(np.max(v)) for v in s.tensions)
+            assert np.abs(s.body_forces[:, :3].sum(axis=0)).max() <= 1e-6 * scale
         if contact == "mesh":
             # every node at least its radius from every bone's mesh, in the world frame
             for s in steps:
