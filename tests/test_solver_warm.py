@@ -205,7 +205,7 @@ def test_one_scatter_assembly_equals_the_block_structure(reorder):
 
 def test_contact_rows_jacobian_is_the_gap_derivative_and_its_transpose():
     # J dx is the first-order change of the gaps (finite differences), J^T w its adjoint
-    from fibrewrap.solve.system import ContactRows
+    from fibrewrap.contact.rows import ContactRows
 
     kw = dict(n_spheres=25, radius=1.0, material=Funk(A=5.0, B=40.0), reference_strain=0.02)
     a = Fibre(origin=(-10, 0, -0.6), insertion=(10, 0, -0.6), **kw)
@@ -459,7 +459,7 @@ def test_newton_matrix_with_segment_rows_is_the_lagrangian_hessian(crossing):
     # the assembled matrix (springs, node rows, segment rows through their 9 x 9 blocks and
     # the compiled scatter, banded or dense) equals, from finite differences of the free
     # gradient and of J^T lam, hess E - sum lam_j hess g_j + J^T diag(sigma) J + diag(shift)
-    from fibrewrap.solve.system import ContactRows
+    from fibrewrap.contact.rows import ContactRows
 
     kw = dict(n_spheres=15 if crossing else 40, radius=1.0, material=Funk(A=5.0, B=40.0),
               reference_strain=0.02)  # fmt: skip

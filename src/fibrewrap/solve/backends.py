@@ -13,10 +13,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..contact.rows import ContactRows
 from ..errors import InputError
 from .result import EquilibriumResult, make_result
 from .second_order import second_order
-from .system import ChainSystem, ContactRows
+from .system import ChainSystem
 
 __all__ = ["solve_generic"]
 

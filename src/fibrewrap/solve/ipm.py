@@ -47,9 +47,10 @@ import numpy as np
 
 from ..contact.capsules import SegmentSet
 from ..contact.pairs import MOVE_FRACTION, ContactSet
+from ..contact.rows import ContactRows
 from .linalg import BlockScatter
 from .second_order import FAR_WEIGHT
-from .system import ChainSystem, ContactRows
+from .system import ChainSystem
 
 __all__ = [
     "interior_point",

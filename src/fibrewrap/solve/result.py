@@ -7,7 +7,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..contact.pairs import Contacts
-from .system import ChainSystem, ContactRows, _scatter
+from ..contact.rows import ContactRows
+from .system import ChainSystem, _scatter
 
 __all__ = ["EquilibriumResult", "make_result"]
 

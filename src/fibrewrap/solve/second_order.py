@@ -20,7 +20,8 @@ from scipy.linalg.blas import dsbmv
 from scipy.linalg.lapack import dpbtrf, dpbtrs
 from scipy.sparse.linalg import ArpackError, LinearOperator, eigsh
 
-from .system import ChainSystem, ContactRows
+from ..contact.rows import ContactRows
+from .system import ChainSystem
 
 __all__ = ["second_order", "PENALTY", "CURVATURE_TOL", "ACTIVE"]
 

@@ -1,0 +1,317 @@
+"""The rows of a candidate set in the free coordinates: gaps, normals and the Jacobian's products.
+
+:class:`ContactRows` holds a :class:`~fibrewrap.contact.pairs.ContactSet`'s index arrays in
+the band order of a system's free nodes and evaluates every row at once (node rows, segment
+rows, and with a mesh its triangle and edge rows): the gaps and their
+:class:`RowGeometry`, J^T w and J dx by compiled passes, and the segment rows' Newton blocks.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numba import njit
+from scipy.sparse import csr_matrix
+
+from .capsules import row_geometry, segment_blocks
+from .triangles import edge_rows, triangle_rows
+
+if TYPE_CHECKING:  # the system the rows are built for (fibrewrap.solve.system)
+    from ..solve.system import ChainSystem
+
+__all__ = ["ContactRows", "RowGeometry"]
+
+
+class RowGeometry:
+    """The geometry of all candidate rows at one set of nodes (see :meth:`ContactRows.gaps`).
+
+    Attributes
+    ----------
+    normal : (n_rows, 3) float
+        Unit normals: node rows from the obstacle (or node b) to node a; segment rows from the
+        point (obstacle centre or other fibre's node) to the segment.
+    dist : (n_rows,) float
+        Centre distances (node rows) and point-segment distances (segment rows).
+    s, u, w : (q,) float, (q, 3) float, (q, 3) float
+        Segment rows: the closest point's parameter, the segment vector and the gradient
+        weights of the slots (point, x_a, x_{a+1}).
+    """
+
+    __slots__ = ("normal", "dist", "s", "u", "w", "curvature", "edges")
+
+    def __init__(self, normal, dist, s, u, w, curvature=None, edges=None):
+        self.normal, self.dist, self.s, self.u, self.w = normal, dist, s, u, w
+        # contact = "mesh" only: the node rows' (kappa (m,), tangent (m, 3)) and the segment
+        # rows' edge data (is_edge (q,), t (q,), v (q, 3), free (q, 2)), see
+        # fibrewrap.contact.triangles
+        self.curvature, self.edges = curvature, edges
+
+
+class ContactRows:
+    """The candidate constraints in the free coordinates, with their index arrays precomputed.
+
+    Gradients and steps live in the band order of the free nodes, flattened (3 n_free,).
+    The Jacobian J (n_rows, 3 n_free) is a ``scipy.sparse`` CSR matrix whose pattern is fixed
+    for the candidate set; its values (+n_j at node a, -n_j at a free node b; w_i n_j at the
+    three slots of a segment row) are refreshed from the geometry when it changes. J^T is its
+    transpose view (CSC, the same values).
+    """
+
+    def __init__(self, S: ChainSystem, cs):
+        nb = self.nb = cs.n_body
+        m = self.m = len(cs)
+        seg = self.seg = cs.seg
+        self.q = len(seg)
+        self.a, self.bf = cs.a, cs.b[nb:]
+        self._k_body = cs.k[:nb]
+        self.p_body = S.obstacle_points(self._k_body)
+        rho = np.concatenate((S.obstacle_radii(self._k_body), S.radii[self.bf]))
+        self.rsum = S.radii[cs.a] + rho
+        self.n_free = S.n_free
+        self.a_pos = S.pos[cs.a]
+        # segment rows: the point (obstacle centre or node), the segment's nodes, radii
+        snb = seg.n_body
+        self.s_a, self.s_p = seg.a, seg.p[snb:]
+        self._k_seg = seg.k[:snb]
+        self.p_seg_body = S.obstacle_points(self._k_seg)
+        # one index type for the compiled geometry (row_geometry)
+        self.a, self.bf, self.s_a, self.s_p = (
+            np.ascontiguousarray(v, dtype=np.intp) for v in (self.a, self.bf, self.s_a, self.s_p)
+        )
+        self.p_body = np.ascontiguousarray(self.p_body.reshape(-1, 3), dtype=float)
+        self.p_seg_body = np.ascontiguousarray(self.p_seg_body.reshape(-1, 3), dtype=float)
+        r_seg = np.minimum(S.radii[seg.a], S.radii[seg.a + 1])
+        self.s_rsum = r_seg + np.concatenate((S.obstacle_radii(self._k_seg), S.radii[self.s_p]))
+        self.mesh = S.mesh
+        if S.mesh is not None:
+            self._mesh_points(S)
+        # free positions of the slots (point, x_a, x_{a+1}), -1 for a fixed node or obstacle
+        self.slots = np.stack(
+            (np.concatenate((np.full(snb, -1), S.pos[self.s_p])), S.pos[seg.a], S.pos[seg.a + 1]),
+            axis=1,
+        ) if self.q else np.zeros((0, 3), np.intp)  # fmt: skip
+        # the Jacobian pattern, row by row: three entries for node a, and for a fibre pair three
+        # for node b (a fixed b: three zeros in column 0, so that every fibre row has six);
+        # nine for a segment row (a fixed slot: three zeros in column 0)
+        b_pos = self.b_pos = np.ascontiguousarray(S.pos[self.bf], dtype=np.intp)
+        self.a_pos = np.ascontiguousarray(self.a_pos, dtype=np.intp)
+        self.slots = np.ascontiguousarray(self.slots, dtype=np.intp)
+        c3 = np.arange(3)
+        cols_body = (3 * self.a_pos[:nb])[:, None] + c3
+        cols_b = np.where((b_pos >= 0)[:, None], (3 * b_pos)[:, None] + c3, 0)
+        cols_fib = np.concatenate(((3 * self.a_pos[nb:])[:, None] + c3, cols_b), axis=1)
+        cols_seg = np.where(np.repeat(self.slots >= 0, 3, axis=1),
+                            3 * np.repeat(self.slots, 3, axis=1) + np.tile(c3, 3), 0)  # fmt: skip
+        indptr = np.concatenate((3 * np.arange(nb + 1), 3 * nb + 6 * np.arange(1, m - nb + 1),
+                                 3 * nb + 6 * (m - nb) + 9 * np.arange(1, self.q + 1)))  # fmt: skip
+        cols = np.concatenate((cols_body.ravel(), cols_fib.ravel(), cols_seg.ravel()))
+        # the sign of node b's entries: -1 for a free b, 0 for the dummy entries
+        self._neg_b = np.where(b_pos >= 0, -1.0, 0.0)[:, None]
+        self._slot_free = (self.slots >= 0).astype(float)
+        self.seg_cols = cols_seg  # (q, 9) the columns of each segment row's nine entries
+        # J and J^T share the values: J^T w and J dx are one product each
+        self.J = csr_matrix(
+            (np.zeros(len(cols)), cols.astype(np.int32), indptr.astype(np.int32)),
+            shape=(m + self.q, 3 * S.n_free),
+        )
+        self._views()
+
+    def _views(self) -> None:
+        """J^T and the views of J's values that :meth:`_set` writes the normals into."""
+        nb, m = self.nb, self.m
+        self.JT = self.J.T
+        self._body_vals = self.J.data[: 3 * nb].reshape(nb, 3)
+        end = 3 * nb + 6 * (m - nb)
+        fib = self.J.data[3 * nb : end].reshape(-1, 6)
+        self._a_vals, self._b_vals = fib[:, :3], fib[:, 3:]
+        self._seg_vals = self.J.data[end:].reshape(-1, 3, 3)
+        # the geometry J holds now, kept in a box that every copy of these rows shares
+        self._holds = [None]
+
+    def moved(self, S: ChainSystem) -> ContactRows:
+        """The same rows for the obstacle centres of ``S`` (same candidates, radii and order).
+
+        The Jacobian (pattern and values) is shared with ``self``; the values are rewritten
+        whenever rows are used with a geometry other than the one it holds.
+        """
+        rows = copy.copy(self)
+        rows.p_body = S.obstacle_points(self._k_body)
+        rows.p_seg_body = S.obstacle_points(self._k_seg)
+        if S.mesh is not None:
+            rows.mesh = S.mesh
+            rows._mesh_points(S)
+        return rows
+
+    def _mesh_points(self, S: ChainSystem) -> None:
+        """``contact = "mesh"``: the triangles of the body rows (nb, 3, 3), the vertices or
+        edges of the segment body rows (points and edge ends), from ``S.mesh`` now."""
+        mesh = S.mesh
+        V = mesh.vertices
+        self.tri = np.ascontiguousarray(V[mesh.faces[self._k_body]])
+        nv = len(V)
+        k = self._k_seg
+        self.is_edge = k >= nv
+        ends = mesh.edges[np.where(self.is_edge, k - nv, 0)]
+        e0 = np.where(self.is_edge[:, None], V[ends[:, 0]], V[np.minimum(k, nv - 1)])
+        self.e0 = np.ascontiguousarray(e0.reshape(-1, 3))
+        self.e1 = np.ascontiguousarray(V[ends[:, 1]].reshape(-1, 3))
+        self.edge_rows = np.flatnonzero(self.is_edge)
+        # the vertex rows' points (an edge row's entry is overwritten by edge_rows)
+        self.p_body = np.ascontiguousarray(self.tri[:, 0].reshape(-1, 3))
+        self.p_seg_body = self.e0
+
+    def _set(self, geo: RowGeometry) -> None:
+        """Put the normals (and segment weights) of ``geo`` into J and J^T (once per geometry)."""
+        if geo is not self._holds[0]:
+            nb, m = self.nb, self.m
+            normal = geo.normal
+            self._body_vals[...] = normal[:nb]
+            self._a_vals[...] = normal[nb:m]
+            np.multiply(normal[nb:m], self._neg_b, out=self._b_vals)
+            if self.q:
+                w = geo.w * self._slot_free
+                np.multiply(w[:, :, None], normal[m:, None, :], out=self._seg_vals)
+            self._holds[0] = geo
+
+    def gaps(self, X, normals: bool = True):
+        """Gaps (n_rows,) and, unless ``normals`` is False, their :class:`RowGeometry`."""
+        gap, dist, normal, s, u, w = row_geometry(
+            X, self.a, self.p_body, self.bf, self.rsum, self.s_a, self.s_p, self.p_seg_body,
+            self.s_rsum,
+        )  # fmt: skip
+        curvature = edges = None
+        if self.mesh is not None:
+            curvature, edges = self._mesh_geometry(X, gap, dist, normal, s, u, w)
+        if not normals:
+            return gap
+        return gap, RowGeometry(normal, dist, s, u, w, curvature, edges)
+
+    def _mesh_geometry(self, X, gap, dist, normal, s, u, w):
+        """``contact = "mesh"``: the triangle rows and edge rows, in place of the point
+        geometry :func:`row_geometry` gave them; returns (kappa, tangent) of the node rows
+        (fibre rows: 1, 0) and (is_edge, t, v, free) of the segment rows."""
+        nb, m = self.nb, self.m
+        X = np.ascontiguousarray(X, dtype=float)
+        kappa, tan = np.ones(m), np.zeros((m, 3))
+        tri_rows = (gap[:nb], dist[:nb], normal[:nb], kappa[:nb], tan[:nb])
+        out = [np.empty(nb), np.empty(nb), np.empty((nb, 3)), np.empty(nb), np.empty((nb, 3))]
+        triangle_rows(X, self.a[:nb], self.tri, self.rsum[:nb], *out)
+        for dst, src in zip(tri_rows, out, strict=True):
+            dst[...] = src
+        q = self.q
+        t, v, free = np.zeros(q), np.zeros((q, 3)), np.zeros((q, 2), np.bool_)
+        e = self.edge_rows
+        if len(e):
+            ne = len(e)
+            res = [np.empty(ne), np.empty(ne), np.empty((ne, 3)), np.empty(ne),
+                   np.empty((ne, 3)), np.empty((ne, 3)), np.empty(ne), np.empty((ne, 3)),
+                   np.empty((ne, 2), np.bool_)]  # fmt: skip
+            edge_rows(X, self.s_a[e], self.e0[e], self.e1[e], self.s_rsum[e], *res)
+            gap[m + e], dist[m + e], normal[m + e] = res[0], res[1], res[2]
+            s[e], u[e], w[e], t[e], v[e], free[e] = res[3:]
+        is_edge = np.zeros(q, bool)
+        is_edge[: len(self.is_edge)] = self.is_edge
+        return (kappa, tan), (is_edge, t, v, free)
+
+    def jacobian(self, geo: RowGeometry):
+        """J (n_rows, 3 n_free), CSR, with the values of ``geo`` (shared storage: valid until
+        the rows are next used with another geometry)."""
+        self._set(geo)
+        return self.J
+
+    def jt(self, geo: RowGeometry, w) -> np.ndarray:
+        """J^T w in the free coordinates (3 n_free,), by a compiled pass over the rows (the
+        products of :meth:`jacobian`, summed in the same order)."""
+        out = np.zeros(3 * self.n_free)
+        if len(w):
+            _jt(self.a_pos, self.b_pos, self.slots, geo.normal, self._w(geo),
+                np.ascontiguousarray(w, dtype=float), out)  # fmt: skip
+        return out
+
+    def jdx(self, geo: RowGeometry, dx) -> np.ndarray:
+        """J dx (n_rows,): the linearised change of each gap for the step ``dx`` (3 n_free,)."""
+        out = np.empty(self.m + self.q)
+        _jdx(self.a_pos, self.b_pos, self.slots, geo.normal, self._w(geo),
+             np.ascontiguousarray(dx, dtype=float), out)  # fmt: skip
+        return out
+
+    def _w(self, geo: RowGeometry) -> np.ndarray:
+        """The segment rows' gradient weights (q, 3) (an empty array without segment rows)."""
+        return geo.w if self.q else np.zeros((0, 3))
+
+    def segment_jacobian(self, geo: RowGeometry, rows) -> np.ndarray:
+        """Dense rows (r, 3 n_free) of J for the segment rows ``rows`` (r,) (0-based among
+        the segment rows), at the geometry ``geo``; for the few rows of a correction."""
+        w = geo.w[rows] * self._slot_free[rows]
+        vals = (w[:, :, None] * geo.normal[self.m + rows][:, None, :]).reshape(-1, 9)
+        D = np.zeros((len(rows), 3 * self.n_free))
+        np.add.at(D, (np.repeat(np.arange(len(rows)), 9), self.seg_cols[rows].ravel()),
+                  vals.ravel())  # fmt: skip
+        return D
+
+    def segment_terms(self, geo: RowGeometry, lam, sigma, floor: float = 0.0):
+        """The segment rows' part of the Newton matrix, for :meth:`BlockScatter.assemble`
+        (``segments=``): the blocks of :meth:`slot_blocks`, computed as they are added."""
+        m = self.m
+        return geo.s, geo.normal[m:], geo.dist[m:], geo.u, lam, sigma, floor, geo.edges
+
+    def slot_blocks(self, geo: RowGeometry, lam, sigma, floor: float = 0.0):
+        """Newton blocks sigma J_r^T J_r - lam H_r of the segment rows that carry any weight.
+
+        ``lam``, ``sigma`` (q,) are the segment rows' multipliers and barrier weights. Rows
+        whose weights sigma and |lam| / d are both at most ``floor`` (N / length unit) are left
+        out: far candidates, whose blocks would not change the matrix beyond round-off
+        (``floor`` a tiny fraction of the diagonal's smallest term, e.g. the proximal term).
+        Returns (rows (r,) int, blocks (r, 9, 9)) for :meth:`BlockScatter.assemble`; see
+        :func:`fibrewrap.contact.capsules.segment_blocks`.
+        """
+        m = self.m
+        return segment_blocks(geo.s, geo.normal[m:], geo.dist[m:], geo.u, lam, sigma, floor,
+                              geo.edges)  # fmt: skip
+
+
+@njit(cache=True)
+def _jt(a_pos, b_pos, slots, normal, w, lam, out):  # pragma: no cover - compiled
+    """out += J^T lam: node rows +n at node a and -n at a free node b (the fibre rows, the
+    last ``len(b_pos)`` node rows), segment rows w_i n at their free slots i."""
+    m, nb = a_pos.shape[0], a_pos.shape[0] - b_pos.shape[0]
+    for r in range(m):
+        p = 3 * a_pos[r]
+        for k in range(3):
+            out[p + k] += normal[r, k] * lam[r]
+        if r >= nb and b_pos[r - nb] >= 0:
+            q = 3 * b_pos[r - nb]
+            for k in range(3):
+                out[q + k] += -normal[r, k] * lam[r]
+    for r in range(slots.shape[0]):
+        for i in range(3):
+            if slots[r, i] >= 0:
+                p = 3 * slots[r, i]
+                for k in range(3):
+                    out[p + k] += w[r, i] * normal[m + r, k] * lam[m + r]
+
+
+@njit(cache=True)
+def _jdx(a_pos, b_pos, slots, normal, w, dx, out):  # pragma: no cover - compiled
+    """out = J dx (see :func:`_jt`)."""
+    m, nb = a_pos.shape[0], a_pos.shape[0] - b_pos.shape[0]
+    for r in range(m):
+        p = 3 * a_pos[r]
+        acc = 0.0
+        for k in range(3):
+            acc += normal[r, k] * dx[p + k]
+        if r >= nb and b_pos[r - nb] >= 0:
+            q = 3 * b_pos[r - nb]
+            for k in range(3):
+                acc += -normal[r, k] * dx[q + k]
+        out[r] = acc
+    for r in range(slots.shape[0]):
+        acc = 0.0
+        for i in range(3):
+            if slots[r, i] >= 0:
+                p = 3 * slots[r, i]
+                for k in range(3):
+                    acc += w[r, i] * normal[m + r, k] * dx[p + k]
+        out[m + r] = acc
