@@ -222,3 +222,30 @@ def test_group_leaves_fits_the_branching():
         assert inner.max() <= 4 and inner.min() >= 1 and parents_enclose(tree).all()
     with pytest.raises(ValueError, match="do not fit"):
         group_leaves(np.zeros((65, 3)), np.ones(65), 4, 4)
+
+
+def test_quality_samples_the_boundary_until_the_estimates_settle():
+    # a meshed cylinder covered by 16 spheres on its axis: from few boundary samples the
+    # surface-to-boundary side of the Hausdorff distance reads far too large; the estimate
+    # doubles its samples until it settles, and starting a hundred times higher agrees
+    import fibrewrap.spheretree.quality as quality
+
+    cyl = trimesh.creation.cylinder(radius=10.0, height=60.0, sections=64)
+    z = np.linspace(-30.0, 30.0, 17)
+    centers = np.c_[np.zeros(16), np.zeros(16), 0.5 * (z[1:] + z[:-1])]
+    radii = np.full(16, np.hypot(10.0, 0.5 * (z[1] - z[0])) * 1.001)
+    surface = cyl.sample(10000, seed=0)
+    few = quality.level_quality(cyl, centers, radii, surface, 300)
+    many = quality.level_quality(cyl, centers, radii, surface, 30000)
+    assert few.coverage == 1.0 and few.boundary_samples > 300
+    assert few.hausdorff == pytest.approx(many.hausdorff, rel=3 * quality.SETTLED)
+    assert few.protrusion_max == pytest.approx(many.protrusion_max, rel=3 * quality.SETTLED)
+    # the fixed count of before: the sparse estimate is far off
+    cap = quality.MAX_BOUNDARY_SAMPLES
+    try:
+        quality.MAX_BOUNDARY_SAMPLES = 300
+        fixed = quality.level_quality(cyl, centers, radii, surface, 300)
+    finally:
+        quality.MAX_BOUNDARY_SAMPLES = cap
+    assert fixed.boundary_samples == 300
+    assert abs(fixed.hausdorff - many.hausdorff) > 5 * quality.SETTLED * many.hausdorff

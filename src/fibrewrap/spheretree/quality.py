@@ -12,6 +12,9 @@ from ..mesh.proximity import signed_distance
 from .geometry import fibonacci_sphere, union_distance
 from .tree import SphereTree, parents_enclose
 
+SETTLED = 0.02  # protrusion and Hausdorff estimates that move less than this have settled
+MAX_BOUNDARY_SAMPLES = 2_560_000  # the boundary samples stop doubling here
+
 
 @dataclass(frozen=True)
 class LevelQuality:
@@ -31,6 +34,10 @@ class LevelQuality:
         The same over the mesh's bounding-box diagonal.
     hausdorff : float
         Symmetric Hausdorff distance between the union's boundary and the mesh surface.
+    boundary_samples : int
+        The boundary samples the protrusion and Hausdorff estimates settled at: they are
+        doubled until neither moves by more than ``SETTLED`` (relative) from one count to
+        the next (:func:`level_quality`).
     volume_ratio, volume_ratio_error : float
         Union volume over mesh volume, Monte Carlo, and its standard error.
     parents_enclose : float
@@ -49,6 +56,7 @@ class LevelQuality:
     volume_ratio: float
     volume_ratio_error: float
     parents_enclose: float
+    boundary_samples: int = 0
 
 
 @dataclass(frozen=True)
@@ -71,7 +79,8 @@ class TreeQuality:
         """A text table, one row per level."""
         head = (
             f"{'level':>5} {'spheres':>7} {'coverage':>8} {'gap':>7} {'prot max':>8} "
-            f"{'prot mean':>9} {'max/diag':>8} {'Hausdorff':>9} {'vol ratio':>15} {'enclose':>7}"
+            f"{'prot mean':>9} {'max/diag':>8} {'Hausdorff':>9} {'vol ratio':>15} {'enclose':>7} "
+            f"{'boundary samples':>16}"
         )
         rows = [head]
         for q in self.levels:
@@ -79,7 +88,7 @@ class TreeQuality:
                 f"{q.level:>5} {q.spheres:>7} {100 * q.coverage:>7.2f}% {q.max_gap:>7.3f} "
                 f"{q.protrusion_max:>8.3f} {q.protrusion_mean:>9.3f} {q.protrusion_max_rel:>8.4f} "
                 f"{q.hausdorff:>9.3f} {q.volume_ratio:>7.3f} +- {q.volume_ratio_error:<5.3f} "
-                f"{100 * q.parents_enclose:>6.1f}%"
+                f"{100 * q.parents_enclose:>6.1f}% {q.boundary_samples:>16,}"
             )
         return "\n".join(rows)
 
@@ -117,14 +126,24 @@ def level_quality(
     # coverage: surface samples inside the union
     d_surface = union_distance(centers, radii, surface)
     covered = d_surface <= tol
-    # protrusion: boundary samples of the union outside the mesh
-    boundary = union_boundary_samples(centers, radii, boundary_count)
-    sd = signed_distance(mesh, boundary)
+    # protrusion and Hausdorff from samples of the union's boundary, doubled until they
+    # settle: too few under-state the protrusion and over-state the distance from the
+    # surface to the boundary (a cylinder's leaves read 12.4 mm at 20,000 and 2.8 at 200,000)
+    count, prev = boundary_count, None
+    while True:
+        boundary = union_boundary_samples(centers, radii, count)
+        sd = signed_distance(mesh, boundary)
+        # symmetric Hausdorff: boundary -> surface, and surface -> boundary (exact outside)
+        to_boundary, _ = cKDTree(boundary).query(surface)
+        surface_side = np.where(covered, to_boundary, d_surface)
+        hausdorff = max(float(np.abs(sd).max()), float(surface_side.max()))
+        now = np.array([hausdorff, max(float(sd.max()), 0.0)])
+        if prev is not None and np.all(np.abs(now - prev) <= SETTLED * np.maximum(now, tol)):
+            break
+        if count >= MAX_BOUNDARY_SAMPLES:
+            break
+        prev, count = now, 2 * count
     protrusion = np.maximum(sd, 0.0)
-    # symmetric Hausdorff: boundary -> surface, and surface -> boundary (exact outside)
-    to_boundary, _ = cKDTree(boundary).query(surface)
-    surface_side = np.where(covered, to_boundary, d_surface)
-    hausdorff = max(float(np.abs(sd).max()), float(surface_side.max()))
     # volume: Monte Carlo in a box holding the union and the mesh
     lo = np.minimum(mesh.bounds[0], (centers - radii[:, None]).min(axis=0))
     hi = np.maximum(mesh.bounds[1], (centers + radii[:, None]).max(axis=0))
@@ -145,6 +164,7 @@ def level_quality(
         volume_ratio=f * box / volume,
         volume_ratio_error=box * np.sqrt(f * (1 - f) / volume_samples) / volume,
         parents_enclose=enclose,
+        boundary_samples=int(count),
     )
 
 
@@ -167,7 +187,8 @@ def tree_quality(
         Uniform surface samples for coverage and the surface-to-union Hausdorff side.
     seed : int
     boundary_samples : int
-        Samples on the union's boundary, for protrusion and Hausdorff.
+        Samples on the union's boundary to start from, for protrusion and Hausdorff; doubled
+        until the estimates settle (see :class:`LevelQuality`).
     volume_samples : int
         Monte Carlo points for the volume ratio (its standard error is reported).
     levels : list of int, optional
