@@ -1,5 +1,7 @@
 """Mesh loading, units, repair, components, winding number, transforms and Kabsch."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import trimesh
@@ -13,8 +15,11 @@ from fibrewrap.mesh import (
     kabsch,
     load_mesh,
     rigid_transform,
+    signed_distance,
+    surface_distance,
     winding_number,
 )
+from reference_winding import brute_distance, brute_winding_number
 
 
 def _save(mesh, tmp_path, name="m.stl"):
@@ -92,26 +97,78 @@ def test_winding_number_inside_outside_and_across_a_hole():
     sphere = trimesh.creation.icosphere(subdivisions=3)
     inside = np.array([[0, 0, 0], [0.5, 0.2, -0.3]])
     outside = np.array([[2, 0, 0], [0, -1.5, 0.5]])
-    assert np.allclose(winding_number(sphere, inside), 1.0)
-    assert np.allclose(winding_number(sphere, outside), 0.0, atol=1e-12)
+    assert np.allclose(winding_number(sphere, inside), 1.0, atol=1e-2)
+    assert np.allclose(winding_number(sphere, outside), 0.0, atol=1e-2)
     # a missing triangle barely changes the value away from the hole
     holed = trimesh.Trimesh(sphere.vertices, sphere.faces[1:], process=False)
     assert contains(holed, inside).all() and not contains(holed, outside).any()
 
 
+def _tibia(subdivisions: int) -> trimesh.Trimesh:
+    """The myo-sim tibia (mm), midpoint-subdivided ``subdivisions`` times."""
+    myo_sim = pytest.importorskip("myo_sim")
+    mesh, _ = load_mesh(Path(myo_sim.__file__).parent / "models" / "meshes" / "l_tibia.stl")
+    for _ in range(subdivisions):
+        mesh = trimesh.Trimesh(*trimesh.remesh.subdivide(mesh.vertices, mesh.faces), process=False)
+    return mesh
+
+
+def _holed(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """``mesh`` with a patch of faces around face 0 (about 1 % of them) taken out."""
+    c = mesh.triangles_center
+    patch = np.argsort(np.linalg.norm(c - c[0], axis=1))[: max(2, len(c) // 100)]
+    keep = np.ones(len(c), dtype=bool)
+    keep[patch] = False
+    return trimesh.Trimesh(mesh.vertices, mesh.faces[keep], process=False)
+
+
+@pytest.mark.parametrize("which", ["capsule", "tibia", "tibia x2", "holed tibia x1"])
+def test_fast_winding_number_and_distance_agree_with_brute_force(which):
+    """The hierarchical inside test and distances (libigl) against the O(n f) reference."""
+    mesh = {
+        "capsule": lambda: trimesh.creation.capsule(height=2.0, radius=0.5, count=(8, 8)),
+        "tibia": lambda: _tibia(0),
+        "tibia x2": lambda: _tibia(2),
+        "holed tibia x1": lambda: _holed(_tibia(1)),
+    }[which]()
+    rng = np.random.default_rng(3)
+    lo, hi = mesh.bounds
+    diag = float(np.linalg.norm(hi - lo))
+    # points all over the box and points just off the surface, on both sides
+    near, face = trimesh.sample.sample_surface(mesh, 1500, seed=rng)
+    step = rng.choice([-1.0, 1.0], len(near)) * rng.uniform(1e-3, 2e-2, len(near)) * diag
+    off = near + step[:, None] * mesh.face_normals[face]
+    points = np.vstack([rng.uniform(lo - 0.1 * diag, hi + 0.1 * diag, (1500, 3)), off])
+    w, ref = winding_number(mesh, points), brute_winding_number(mesh, points)
+    assert np.abs(w - ref).max() < 0.02
+    # the inside test agrees wherever the exact value is clear of the threshold
+    clear = np.abs(ref - 0.5) > 0.05
+    assert clear.mean() > 0.9
+    assert np.array_equal(contains(mesh, points)[clear], ref[clear] >= 0.5)
+    sd = signed_distance(mesh, points)
+    exact = brute_distance(mesh, points[::10])
+    assert np.allclose(np.abs(sd[::10]), exact, rtol=1e-9, atol=1e-9 * diag)
+    assert np.array_equal((sd < 0)[clear], ref[clear] >= 0.5)
+
+
 def test_closest_point_matches_brute_force():
     mesh = trimesh.creation.capsule(height=2.0, radius=0.5, count=(8, 8))
     points = np.random.default_rng(1).uniform(-2, 2, (50, 3))
-    _, distance, _ = closest_point(mesh, points)
-    brute = [
-        np.linalg.norm(
-            trimesh.triangles.closest_point(mesh.triangles, np.repeat(p[None], len(mesh.faces), 0))
-            - p,
-            axis=1,
-        ).min()
-        for p in points
-    ]
-    assert np.allclose(distance, brute)
+    closest, distance, face = closest_point(mesh, points)
+    assert np.allclose(distance, brute_distance(mesh, points))
+    assert np.allclose(np.linalg.norm(closest - points, axis=1), distance)
+    # the closest point lies on the face reported
+    on_face = trimesh.triangles.closest_point(mesh.triangles[face], points)
+    assert np.allclose(on_face, closest)
+
+
+def test_mesh_index_follows_a_moved_mesh():
+    """The cached hierarchy is rebuilt once the mesh's vertices change."""
+    mesh = trimesh.creation.icosphere(subdivisions=2)
+    assert contains(mesh, [[0.0, 0.0, 0.0]])[0]
+    mesh.apply_translation([5.0, 0.0, 0.0])
+    assert not contains(mesh, [[0.0, 0.0, 0.0]])[0]
+    assert np.isclose(surface_distance(mesh, [[5.0, 0.0, 0.0]])[0], 1.0, atol=0.05)
 
 
 def test_kabsch_recovers_known_transform():

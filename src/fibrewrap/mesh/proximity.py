@@ -1,10 +1,12 @@
-"""Closest points on a triangle mesh and unsigned distances to it, without a spatial-index extra."""
+"""Closest points on a triangle mesh, unsigned and signed distances, by libigl's AABB tree."""
 
 from __future__ import annotations
 
 import numpy as np
 import trimesh
-from scipy.spatial import cKDTree
+
+from .index import nearest
+from .winding import contains
 
 
 def closest_point(
@@ -12,10 +14,10 @@ def closest_point(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Closest point on the surface of ``mesh`` to each of ``points``.
 
-    Candidate triangles are those whose bounding sphere (centroid, farthest corner) comes
-    closer to the point than the point's nearest vertex; each candidate pair is solved
-    exactly by ``trimesh.triangles.closest_point`` (Ericson, Real-Time Collision Detection,
-    2005, sec. 5.1.5) and the nearest kept.
+    An axis-aligned bounding-box tree over the faces (libigl, built once per mesh and
+    reused) is descended for each point, nearest boxes first, and each candidate triangle
+    solved exactly (Ericson, Real-Time Collision Detection, 2005, sec. 5.1.5); O(log f) per
+    point, in chunks of :data:`fibrewrap.mesh.index.QUERY_CHUNK` points.
 
     Parameters
     ----------
@@ -28,37 +30,7 @@ def closest_point(
     distance : (n,) float
     triangle : (n,) int
     """
-    points = np.asarray(points, dtype=float)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"points must be (n, 3), got {points.shape}")
-    tri = np.asarray(mesh.triangles, dtype=float)
-    n = len(points)
-    if n == 0:
-        return np.zeros((0, 3)), np.zeros(0), np.zeros(0, dtype=np.int64)
-    centre = tri.mean(axis=1)
-    radius = np.linalg.norm(tri - centre[:, None, :], axis=2).max(axis=1)
-    # an upper bound on the distance: the nearest vertex
-    upper, _ = cKDTree(mesh.vertices).query(points)
-    # candidate triangles: bounding sphere within the upper bound
-    ball = cKDTree(centre).query_ball_point(points, upper + radius.max() + 1e-12)
-    counts = np.fromiter((len(b) for b in ball), dtype=np.int64, count=n)
-    cand = np.fromiter((i for b in ball for i in b), dtype=np.int64, count=int(counts.sum()))
-    owner = np.repeat(np.arange(n), counts)
-    near = np.linalg.norm(points[owner] - centre[cand], axis=1) - radius[cand] <= upper[owner]
-    cand, owner = cand[near], owner[near]
-    # exact closest point of each candidate pair
-    q = trimesh.triangles.closest_point(tri[cand], points[owner])
-    d = np.linalg.norm(q - points[owner], axis=1)
-    # the nearest candidate per point: sort by (owner, d), first of each owner
-    order = np.lexsort((d, owner))
-    first = order[np.r_[True, owner[order][1:] != owner[order][:-1]]]
-    closest = np.empty((n, 3))
-    distance = np.empty(n)
-    triangle = np.empty(n, dtype=np.int64)
-    closest[owner[first]] = q[first]
-    distance[owner[first]] = d[first]
-    triangle[owner[first]] = cand[first]
-    return closest, distance, triangle
+    return nearest(mesh, points)
 
 
 def surface_distance(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
@@ -69,25 +41,15 @@ def surface_distance(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
 def signed_distance(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
     """Distance from ``points : (n, 3)`` to the surface, positive outside, negative inside.
 
-    The sign comes from the face normal where the closest point lies inside a triangle,
-    and from the generalised winding number where it lies on an edge or a corner (where a
-    single face normal can give the wrong sign). Note trimesh's own convention is the
-    opposite (positive inside).
+    The magnitude is the exact distance to the triangles (:func:`closest_point`); the sign
+    comes from the generalised winding number (:func:`fibrewrap.mesh.contains`), which is
+    right at edges and corners, where a single face normal can give the wrong sign, and
+    tolerates small holes. Note trimesh's own convention is the opposite (positive inside).
 
     Returns
     -------
     distance : (n,) float
     """
-    from .winding import winding_number
-
-    points = np.asarray(points, dtype=float)
-    closest, distance, triangle = closest_point(mesh, points)
-    tri = np.asarray(mesh.triangles)[triangle]
-    bary = trimesh.triangles.points_to_barycentric(tri, closest)
-    interior = (bary > 1e-6).all(axis=1)
-    outside = np.einsum("ij,ij->i", points - closest, mesh.face_normals[triangle]) > 0
-    # closest point on an edge or a corner: ask the winding number
-    edge = ~interior
-    if edge.any():
-        outside[edge] = winding_number(mesh, points[edge]) < 0.5
-    return np.where(outside, distance, -distance)
+    _, distance, _ = closest_point(mesh, points)
+    inside = contains(mesh, points)
+    return np.where(inside, -distance, distance)

@@ -1,0 +1,136 @@
+"""Hierarchical mesh queries (libigl): an AABB tree for closest points, a BVH for winding."""
+
+from __future__ import annotations
+
+import weakref
+from dataclasses import dataclass
+
+import igl
+import numpy as np
+import trimesh
+
+QUERY_CHUNK = 200_000
+"""Query points handed to libigl at once: bounds the memory of a query to tens of MB."""
+
+WINDING_ORDER = 2
+"""Taylor expansion order of the fast winding number's far field (Barill et al. 2018)."""
+
+WINDING_ACCURACY = 2.0
+"""Barnes-Hut accuracy ``beta`` of the fast winding number: a cluster of triangles is
+expanded only when the query is farther than ``beta`` times its radius, else its
+triangles are summed exactly (2 is the authors' recommendation)."""
+
+
+@dataclass(eq=False)
+class MeshIndex:
+    """The hierarchies of one triangle mesh, built once and reused by every query.
+
+    Attributes
+    ----------
+    vertices : (v, 3) float
+    faces : (f, 3) int64
+    aabb : igl.AABB
+        Axis-aligned bounding-box tree over the faces (closest point, distance).
+    bvh : igl.FastWindingNumberBVH
+        Bounding-volume hierarchy with the dipole expansions of the fast winding number.
+    key : int
+        Content hash of the mesh the index was built for.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    aabb: object
+    bvh: object
+    key: int
+
+
+_INDEXES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def mesh_index(mesh: trimesh.Trimesh) -> MeshIndex:
+    """The :class:`MeshIndex` of ``mesh``, built on first use and kept while the mesh lives.
+
+    A mesh whose vertices or faces changed since (trimesh's content hash differs) gets a
+    new index.
+    """
+    key = hash(mesh)
+    found = _INDEXES.get(mesh)
+    if found is not None and found.key == key:
+        return found
+    vertices = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
+    faces = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+    aabb = igl.AABB()
+    aabb.init(vertices, faces)
+    bvh = igl.FastWindingNumberBVH()
+    bvh.init(vertices, faces, WINDING_ORDER)
+    index = MeshIndex(vertices, faces, aabb, bvh, key)
+    _INDEXES[mesh] = index
+    return index
+
+
+def _points(points: np.ndarray) -> np.ndarray:
+    """``points`` as a C-contiguous (n, 3) float array (ValueError otherwise)."""
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"points must be (n, 3), got {points.shape}")
+    return points
+
+
+def nearest(mesh: trimesh.Trimesh, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Closest point of ``mesh`` to each point by the AABB tree, in chunks.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+    points : (n, 3) float
+
+    Returns
+    -------
+    closest : (n, 3) float
+    distance : (n,) float
+        Unsigned, in the mesh's units.
+    triangle : (n,) int64
+        The face the closest point lies on.
+    """
+    points = _points(points)
+    n = len(points)
+    closest, distance = np.empty((n, 3)), np.empty(n)
+    triangle = np.empty(n, dtype=np.int64)
+    if n == 0 or len(mesh.faces) == 0:
+        if n:
+            raise ValueError("the mesh has no faces")
+        return closest, distance, triangle
+    index = mesh_index(mesh)
+    for a in range(0, n, QUERY_CHUNK):
+        b = min(n, a + QUERY_CHUNK)
+        d2, face, c = index.aabb.squared_distance(index.vertices, index.faces, points[a:b])
+        closest[a:b], distance[a:b], triangle[a:b] = c, np.sqrt(np.maximum(d2, 0.0)), face
+    return closest, distance, triangle
+
+
+def fast_winding_number(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
+    """Generalised winding number of ``mesh`` at ``points`` by the fast hierarchical sum.
+
+    Barill, Dickson, Schmidt, Levin, Jacobson, "Fast winding numbers for soups and
+    clouds", ACM TOG 37(4) (2018): the triangles near a query are summed exactly
+    (solid angles), far clusters by a truncated expansion; O(log f) per query.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+    points : (n, 3) float
+
+    Returns
+    -------
+    w : (n,) float
+        About 1 inside a closed outward surface, 0 outside, smooth across holes.
+    """
+    points = _points(points)
+    out = np.empty(len(points))
+    if len(points) == 0:
+        return out
+    index = mesh_index(mesh)
+    for a in range(0, len(points), QUERY_CHUNK):
+        b = min(len(points), a + QUERY_CHUNK)
+        out[a:b] = index.bvh.winding_number(points[a:b], WINDING_ACCURACY)
+    return out
