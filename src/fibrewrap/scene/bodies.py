@@ -86,13 +86,21 @@ def load_bodies(scene: Scene) -> list[tuple[BodySpec, trimesh.Trimesh | None, st
 
 
 def tree_cache_key(spec: BodySpec, units: str) -> str:
-    """A key for a body's sphere tree: mesh bytes, units, component, tree parameters, version."""
+    """A key for a body's sphere tree: mesh bytes, units, component, tree parameters, versions.
+
+    The package version and the builder's own
+    (:data:`fibrewrap.spheretree.build.BUILDER_VERSION`, raised whenever the trees built
+    for the same input change) are part of it, so that a cached tree of an older builder
+    is never read back as this one's.
+    """
+    from ..spheretree.build import BUILDER_VERSION  # noqa: PLC0415
+
     h = hashlib.sha256()
     h.update(Path(spec.mesh).read_bytes())
     t = spec.tree
     h.update(
         f"{units}|{spec.mesh_units}|{spec.component}|{t.method}|{t.levels}|{t.branching}"
-        f"|{t.samples}|{t.seed}|{__version__}".encode()
+        f"|{t.samples}|{t.seed}|{__version__}|builder {BUILDER_VERSION}".encode()
     )
     return h.hexdigest()[:16]
 

@@ -2,7 +2,7 @@
 
 from .build import METHODS, build_tree
 from .geometry import union_distance
-from .quality import LevelQuality, TreeQuality, tree_quality
+from .quality import LevelQuality, TreeQuality, exact_coverage, tree_quality
 from .query import query_overlaps
 from .sph import read_sph, write_sph
 from .tree import SphereTree, parents_enclose, refit
@@ -13,6 +13,7 @@ __all__ = [
     "SphereTree",
     "TreeQuality",
     "build_tree",
+    "exact_coverage",
     "parents_enclose",
     "query_overlaps",
     "read_sph",

@@ -7,13 +7,26 @@ import trimesh
 from scipy.spatial import cKDTree
 from tqdm.auto import tqdm
 
-from ..errors import InputError
+from .._validation import check_tree_arguments
+from .._validation.tree import TREE_METHODS
+from ..mesh.decimate import decimate
 from ..mesh.proximity import signed_distance
 from .cover import cover_surface, fine_triangles
-from .medial import build_medial_tree, build_top_down, medial_spheres
+from .medial import build_top_down, medial_spheres
 from .tree import SphereTree, group_leaves, refit
 
-METHODS = ("octree", "hubbard", "burst")
+METHODS = TREE_METHODS
+
+BUILD_FACES_PER_LEAF = 8
+"""Triangles of the working mesh per leaf of the budget (1,296 leaves: 10,368 triangles)."""
+
+BUILD_FACES_MIN = 2000
+"""Fewest triangles of the working mesh, whatever the budget."""
+
+BUILDER_VERSION = 2
+"""Changes whenever the trees built for the same mesh and parameters change: part of the
+tree cache key (:func:`fibrewrap.scene.bodies.tree_cache_key`). 2: libigl's queries,
+the decimated working mesh, the coverage pass over the full mesh."""
 
 _PR_SET_PDEATHSIG = 1
 
@@ -63,8 +76,15 @@ def build_tree(
     seed: int = 0,
     progress: bool = False,
     cover_triangles: int = 30000,
+    build_faces: int | None = None,
 ) -> SphereTree:
     """Build a sphere tree of ``mesh``: builder, then the coverage pass, then refit.
+
+    A mesh finer than the leaves can resolve (more than ``build_faces`` triangles) is
+    built from a decimated copy (:func:`fibrewrap.mesh.decimate.decimate`), and the
+    coverage pass then grows the leaves over the small triangles of the full mesh, so
+    that the tree stays conservative for the mesh given: every point of its surface lies
+    in a leaf.
 
     Parameters
     ----------
@@ -89,11 +109,15 @@ def build_tree(
     seed : int
         Seed of every random choice: the same seed gives the same tree.
     progress : bool
-        Show a tqdm progress bar (one step per level).
+        Show a tqdm progress bar, one step per stage of the build, naming the stage.
     cover_triangles : int
         Size of the small-triangle tiling: its corners are the surface points the hubbard
         and burst builders cover level by level, and the coverage pass makes every small
-        triangle lie inside one leaf.
+        triangle (of the full mesh) lie inside one leaf.
+    build_faces : int, optional
+        Most triangles the medial builders work on (default
+        :func:`default_build_faces`: ``BUILD_FACES_PER_LEAF`` per leaf of the budget, at
+        least ``BUILD_FACES_MIN``); a finer mesh is decimated to this many.
 
     Returns
     -------
@@ -101,48 +125,119 @@ def build_tree(
         Every point of the surface lies in at least one leaf, and every parent encloses
         its children (refit, the seed's eqs. 15-16).
     """
-    if method not in METHODS:
-        raise InputError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
-    if int(levels) < 1 or int(branching) < 1 or int(samples) < 8:
-        raise InputError(
-            f"expected levels >= 1, branching >= 1, samples >= 8, got {levels}, {branching}, "
-            f"{samples}"
-        )
-    levels, branching, samples = int(levels), int(branching), int(samples)
-    tiles = fine_triangles(mesh, cover_triangles)
-    # surface points the medial builders cover: the corners of the small triangles
-    # (a random subset of at most 2 * cover_triangles of them) and the mesh vertices
-    points = np.unique(tiles.reshape(-1, 3), axis=0)
-    if len(points) > 2 * cover_triangles:
-        pick = np.random.default_rng(seed).choice(len(points), 2 * cover_triangles, replace=False)
-        points = np.unique(np.vstack([points[pick], mesh.vertices]), axis=0)
-    bar = tqdm(total=levels + 1, desc=f"{method} tree", disable=not progress, leave=False)
+    method, levels, branching, samples, cover_triangles, build_faces = check_tree_arguments(
+        method, levels, branching, samples, cover_triangles, build_faces
+    )
+    if build_faces is None:
+        build_faces = default_build_faces(levels, branching)
+    coarse = method != "octree" and len(mesh.faces) > build_faces
+    stages = _stages(method, coarse, levels)
+    bar = tqdm(total=len(stages), desc=f"{method} tree", disable=not progress, leave=False)
+    step = _Stage(bar, stages)
     try:
+        work = mesh
+        if coarse:
+            with step("decimate"):
+                work = decimate(mesh, build_faces)
         if method == "octree":
             from .octree import build_octree
 
-            layers = build_octree(mesh, levels, progress=bar)
+            with step("octree"):
+                layers = build_octree(mesh, levels)
             branching = 8
-        elif method == "hubbard":
-            from .hubbard import merge_reduce
-
-            layers = build_medial_tree(
-                mesh, levels, branching, samples, seed, points, merge_reduce, False, bar
-            )
         else:
-            layers = _burst_layers(mesh, levels, branching, samples, seed, points, tiles, bar)
-        # coverage pass on the leaves: every small triangle inside one leaf sphere
-        c, r, p = layers[-1]
-        depth = -signed_distance(mesh, c)
-        r, _ = cover_surface(c, r, depth, tiles)
-        layers[-1] = (c, r, p)
-        bar.update(1)
-        return refit(SphereTree.from_levels(layers, branching))
+            with step("tiles"):
+                tiles = fine_triangles(work, cover_triangles)
+                points = _surface_points(work, tiles, cover_triangles, seed)
+            if method == "hubbard":
+                layers = _hubbard_layers(work, levels, branching, samples, seed, points, step)
+            else:
+                layers = _burst_layers(work, levels, branching, samples, seed, points, tiles, step)
+        # coverage pass on the leaves: every small triangle of the full mesh inside one leaf
+        with step("coverage"):
+            c, r, p = layers[-1]
+            full = tiles if method != "octree" and not coarse else None
+            full = fine_triangles(mesh, cover_triangles) if full is None else full
+            r, _ = cover_surface(c, r, -signed_distance(mesh, c), full)
+            layers[-1] = (c, r, p)
+        with step("refit"):
+            return refit(SphereTree.from_levels(layers, branching))
     finally:
         bar.close()
 
 
-def _burst_layers(mesh, levels, branching, samples, seed, points, tiles, bar):
+def default_build_faces(levels: int, branching: int) -> int:
+    """Most triangles the medial builders work on for a leaf budget of ``branching**(levels-1)``.
+
+    ``BUILD_FACES_PER_LEAF`` triangles per leaf, at least ``BUILD_FACES_MIN``: the Voronoi
+    generators are the working mesh's vertices plus the samples, so their number follows
+    the leaves asked for, not the mesh.
+    """
+    return max(BUILD_FACES_MIN, BUILD_FACES_PER_LEAF * branching ** (levels - 1))
+
+
+def _stages(method: str, coarse: bool, levels: int) -> list[str]:
+    """Names of the stages of a build, in order (the steps of its progress bar)."""
+    names = ["decimate"] if coarse else []
+    if method == "octree":
+        names.append("octree")
+    else:
+        names += ["tiles", "medial axis"]
+        names += ["leaves", "levels"] if method == "burst" else []
+        names += [] if method == "burst" else ["levels"] * levels
+    return names + ["coverage", "refit"]
+
+
+class _Stage:
+    """``with step(name):`` shows the stage's name on the bar, and steps the bar at its end.
+
+    ``step(name)`` alone names a stage whose steps someone else makes through
+    :meth:`update` (:func:`build_top_down` steps once per level).
+    """
+
+    def __init__(self, bar, names: list[str]) -> None:
+        self.bar, self.names = bar, names
+
+    def __call__(self, name: str):
+        self.bar.set_postfix_str(name, refresh=True)
+        return self
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if exc[0] is None:
+            self.bar.update(1)
+
+    def update(self, n: int = 1) -> None:
+        """One more step (the per-level steps of :func:`build_top_down`)."""
+        self.bar.update(n)
+
+
+def _surface_points(work, tiles, cover_triangles: int, seed: int) -> np.ndarray:
+    """Surface points the medial builders cover: the small triangles' corners and the vertices.
+
+    A random subset of at most ``2 * cover_triangles`` corners, then the working mesh's
+    vertices; (n, 3).
+    """
+    points = np.unique(tiles.reshape(-1, 3), axis=0)
+    if len(points) > 2 * cover_triangles:
+        pick = np.random.default_rng(seed).choice(len(points), 2 * cover_triangles, replace=False)
+        points = np.unique(np.vstack([points[pick], work.vertices]), axis=0)
+    return points
+
+
+def _hubbard_layers(work, levels, branching, samples, seed, points, step):
+    """Hubbard levels: medial spheres of the working mesh, merged top down, a step a level."""
+    from .hubbard import merge_reduce
+
+    with step("medial axis"):
+        medial = medial_spheres(work, points, samples=samples, seed=seed, rounds=0)
+    step("levels")  # names the stage; build_top_down steps the bar once per level
+    return build_top_down(medial, levels, branching, merge_reduce, step, seed=seed)
+
+
+def _burst_layers(mesh, levels, branching, samples, seed, points, tiles, step):
     """Burst levels: adaptive medial spheres, the leaves chosen over the whole surface.
 
     The leaves come from :func:`~fibrewrap.spheretree.burst.select_leaves` (the
@@ -153,23 +248,24 @@ def _burst_layers(mesh, levels, branching, samples, seed, points, tiles, bar):
     """
     from .burst import burst_optimised, select_leaves
 
-    medial = medial_spheres(mesh, points, samples=samples, seed=seed, rounds=1)
-    bar.update(1)
-    # candidates: the medial spheres that are the best for some point
-    cand, owner = np.unique(medial.best, return_inverse=True)
-    c, d = medial.centers[cand], medial.depth[cand]
-    owner = owner.ravel()
-    # an upper bound on each small triangle's least error: the best spheres of its corners
-    corner = cKDTree(points).query(tiles.reshape(-1, 3))[1].reshape(-1, 3)
-    bound = np.full(len(tiles), np.inf)
-    for k in range(3):
-        s = owner[corner[:, k]]
-        far = np.linalg.norm(tiles - c[s][:, None, :], axis=2).max(axis=1)
-        bound = np.minimum(bound, far - d[s])
-    slack = 5e-4 * float(np.linalg.norm(mesh.extents))
-    leaves = select_leaves(tiles, c, d, branching ** (levels - 1), slack, bound.max() + slack)
-    if leaves is None:
-        return build_top_down(medial, levels, branching, burst_optimised, bar, seed=seed)
-    layers = group_leaves(*leaves[:2], levels, branching)
-    bar.update(levels - 1)
-    return layers
+    with step("medial axis"):
+        medial = medial_spheres(mesh, points, samples=samples, seed=seed, rounds=1)
+        # candidates: the medial spheres that are the best for some point
+        cand, owner = np.unique(medial.best, return_inverse=True)
+        c, d = medial.centers[cand], medial.depth[cand]
+        owner = owner.ravel()
+        # an upper bound on each small triangle's least error: the best spheres of its corners
+        corner = cKDTree(points).query(tiles.reshape(-1, 3))[1].reshape(-1, 3)
+        bound = np.full(len(tiles), np.inf)
+        for k in range(3):
+            s = owner[corner[:, k]]
+            far = np.linalg.norm(tiles - c[s][:, None, :], axis=2).max(axis=1)
+            bound = np.minimum(bound, far - d[s])
+    with step("leaves"):
+        slack = 5e-4 * float(np.linalg.norm(mesh.extents))
+        budget = branching ** (levels - 1)
+        leaves = select_leaves(tiles, c, d, budget, slack, bound.max() + slack)
+    with step("levels"):
+        if leaves is None:
+            return build_top_down(medial, levels, branching, burst_optimised, None, seed=seed)
+        return group_leaves(*leaves[:2], levels, branching)

@@ -33,6 +33,75 @@ def fine_triangles(mesh: trimesh.Trimesh, count: int = 30000) -> np.ndarray:
     return tri
 
 
+COVER_PAIRS = 1_000_000
+"""(sphere, small triangle) pairs the coverage pass holds at once (about 100 MB)."""
+
+
+def _sphere_chunks(counts: np.ndarray, limit: int) -> list[np.ndarray]:
+    """Consecutive runs of sphere indices holding at most ``limit`` pairs each (one at least)."""
+    bounds, total, start = [], 0, 0
+    for j, c in enumerate(counts.tolist()):
+        if total + c > limit and j > start:
+            bounds.append(np.arange(start, j))
+            start, total = j, 0
+        total += c
+    if start < len(counts):
+        bounds.append(np.arange(start, len(counts)))
+    return bounds
+
+
+def _pairs(tiles: cKDTree, triangles, centers, reach, spheres):
+    """(sphere, triangle, farthest-corner distance) for the spheres ``spheres`` and the
+    triangles whose centre lies within ``reach`` of the sphere's centre, sorted by sphere."""
+    balls = tiles.query_ball_point(centers[spheres], reach[spheres])
+    counts = np.fromiter((len(b) for b in balls), dtype=np.int64, count=len(balls))
+    tri = np.fromiter((i for b in balls for i in b), dtype=np.int64, count=int(counts.sum()))
+    sph = np.repeat(spheres, counts)
+    return sph, tri, _farthest(triangles, tri, centers[sph])
+
+
+def _farthest(triangles: np.ndarray, tri: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """Distance from each point ``at[i]`` to the farthest corner of ``triangles[tri[i]]``
+    (one formula everywhere, so that a radius grown to it passes the containment test)."""
+    far = np.zeros(len(tri))
+    for k in range(3):
+        gap = triangles[tri, k] - at
+        far = np.maximum(far, np.einsum("ij,ij->i", gap, gap))
+    return np.sqrt(far)
+
+
+def inside_one_sphere(centers: np.ndarray, radii: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Whether each triangle lies inside at least one sphere (its three corners in the same one).
+
+    Exact (a sphere is convex), in runs of spheres of at most :data:`COVER_PAIRS`
+    candidate pairs: the triangles whose centre lies within ``radius + largest triangle
+    radius`` of a sphere's centre (a KD-tree of the triangle centres).
+
+    Parameters
+    ----------
+    centers : (n, 3) float
+    radii : (n,) float
+    triangles : (m, 3, 3) float
+
+    Returns
+    -------
+    inside : (m,) bool
+    """
+    centers = np.asarray(centers, dtype=float)
+    radii = np.asarray(radii, dtype=float)
+    tri_centre = triangles.mean(axis=1)
+    tri_radius = np.linalg.norm(triangles - tri_centre[:, None], axis=2).max(axis=1)
+    # (sphere, triangle) pairs where the sphere reaches the triangle's bounding ball
+    reach = radii + tri_radius.max()
+    tiles = cKDTree(tri_centre)
+    counts = tiles.query_ball_point(centers, reach, return_length=True)
+    inside = np.zeros(len(triangles), dtype=bool)
+    for run in _sphere_chunks(np.asarray(counts), COVER_PAIRS):
+        sph, tri, far = _pairs(tiles, triangles, centers, reach, run)
+        inside[tri[far <= radii[sph]]] = True
+    return inside
+
+
 def cover_surface(
     centers: np.ndarray,
     radii: np.ndarray,
@@ -44,8 +113,11 @@ def cover_surface(
     A sphere is convex, so a triangle whose three corners are inside it is inside it; since
     the small triangles tile the surface, the grown spheres cover every point of the
     surface, not just samples. Each uncovered triangle goes to the sphere whose resulting
-    error, new radius minus the depth of its centre below the surface, is least; that
-    sphere's radius grows to reach the triangle's farthest corner.
+    error, new radius minus the depth of its centre below the surface, is least (ties to
+    the lower index); that sphere's radius grows to reach the triangle's farthest corner.
+    Candidate pairs come from a KD-tree of the triangle centres, a run of spheres at a
+    time (:data:`COVER_PAIRS` pairs at most), so that the memory does not grow with the
+    mesh.
 
     Parameters
     ----------
@@ -63,34 +135,33 @@ def cover_surface(
         Number of spheres that grew.
     """
     radii = np.asarray(radii, dtype=float).copy()
-    tri_centre = triangles.mean(axis=1)
-    tri_radius = np.linalg.norm(triangles - tri_centre[:, None], axis=2).max(axis=1)
-    # (sphere, triangle) pairs where the sphere reaches the triangle's bounding ball
-    tiles = cKDTree(tri_centre)
-    balls = tiles.query_ball_point(centers, radii + tri_radius.max())
-    counts = np.fromiter((len(b) for b in balls), dtype=np.int64, count=len(balls))
-    tri = np.fromiter((i for b in balls for i in b), dtype=np.int64, count=int(counts.sum()))
-    sph = np.repeat(np.arange(len(centers)), counts)
-    reach = np.linalg.norm(triangles[tri] - centers[sph][:, None, :], axis=2).max(axis=1)
-    covered = np.zeros(len(triangles), dtype=bool)
-    covered[tri[reach <= radii[sph]]] = True
-    bare = np.flatnonzero(~covered)
+    centers = np.asarray(centers, dtype=float)
+    bare = np.flatnonzero(~inside_one_sphere(centers, radii, triangles))
     if len(bare) == 0:
         return radii, 0
+    tri_centre = triangles.mean(axis=1)
+    tri_radius = np.linalg.norm(triangles - tri_centre[:, None], axis=2).max(axis=1)
+    reach = radii + tri_radius.max()
     # for each bare triangle, the pair of least error (new radius minus depth)
-    pos = np.full(len(triangles), -1)
-    pos[bare] = np.arange(len(bare))
-    on_bare = pos[tri] >= 0
-    owner, cand, reach = pos[tri[on_bare]], sph[on_bare], reach[on_bare]
-    error = reach - depth[cand]
-    order = np.lexsort((error, owner))
-    first = order[np.r_[True, owner[order][1:] != owner[order][:-1]]]
-    chosen, new_r = cand[first], reach[first]
-    if len(first) < len(bare):  # no sphere near: the nearest centre grows
-        lost = bare[np.setdiff1d(np.arange(len(bare)), owner[first])]
-        _, nearest = cKDTree(centers).query(tri_centre[lost])
-        far = np.linalg.norm(triangles[lost] - centers[nearest][:, None, :], axis=2)
-        chosen = np.concatenate([chosen, nearest])
-        new_r = np.concatenate([new_r, far.max(axis=1)])
+    best_error = np.full(len(bare), np.inf)
+    chosen = np.full(len(bare), -1)
+    new_r = np.zeros(len(bare))
+    near = cKDTree(tri_centre[bare])
+    counts = near.query_ball_point(centers, reach, return_length=True)
+    for run in _sphere_chunks(np.asarray(counts), COVER_PAIRS):
+        sph, owner, far = _pairs(near, triangles[bare], centers, reach, run)
+        error = far - depth[sph]
+        order = np.lexsort((error, owner))
+        first = order[np.r_[True, owner[order][1:] != owner[order][:-1]]] if len(order) else order
+        o = owner[first]
+        better = error[first] < best_error[o]
+        o, first = o[better], first[better]
+        best_error[o], chosen[o], new_r[o] = error[first], sph[first], far[first]
+    lost = chosen < 0
+    if lost.any():  # no sphere near: the nearest centre grows
+        t = bare[lost]
+        _, nearest = cKDTree(centers).query(tri_centre[t])
+        chosen[lost] = nearest
+        new_r[lost] = _farthest(triangles, t, centers[nearest])
     np.maximum.at(radii, chosen, new_r)
     return radii, int(len(np.unique(chosen)))

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import trimesh
-from scipy.spatial import Voronoi, cKDTree
+from scipy.spatial import QhullError, Voronoi, cKDTree
 
 from ..mesh.proximity import closest_point, signed_distance, surface_distance
 from ..mesh.winding import contains
@@ -47,6 +47,22 @@ class MedialSet:
     samples: int
 
 
+QHULL_OPTIONS = ("Qbb Qz", "Qbb Qz Q12", "Qbb Qz QJ")
+"""Qhull options tried in turn for the Voronoi diagram: the usual, then with wide merges
+allowed (Q12), then with the input joggled (QJ), for nearly degenerate generators such as
+the many coplanar vertices of a decimated flat-faced mesh."""
+
+
+def _voronoi(samples: np.ndarray) -> Voronoi:
+    """The Voronoi diagram of ``samples : (n, 3)`` by Qhull, retried with :data:`QHULL_OPTIONS`."""
+    for options in QHULL_OPTIONS[:-1]:
+        try:
+            return Voronoi(samples, qhull_options=options)
+        except QhullError:
+            continue
+    return Voronoi(samples, qhull_options=QHULL_OPTIONS[-1])
+
+
 def _voronoi_inside(mesh: trimesh.Trimesh, samples: np.ndarray):
     """Voronoi vertices of ``samples`` inside ``mesh`` and each sample's cell vertices.
 
@@ -56,7 +72,7 @@ def _voronoi_inside(mesh: trimesh.Trimesh, samples: np.ndarray):
     cells : (len(samples), w) int
         Indices into ``vertices`` of the vertices of each sample's cell, padded with -1.
     """
-    vor = Voronoi(samples, qhull_options="Qbb Qz")
+    vor = _voronoi(samples)
     vertices = vor.vertices
     lo, hi = mesh.bounds
     index = np.flatnonzero(np.all((vertices >= lo) & (vertices <= hi), axis=1))
@@ -302,43 +318,3 @@ def build_top_down(
         if progress is not None:
             progress.update(1)
     return out
-
-
-def build_medial_tree(
-    mesh: trimesh.Trimesh,
-    levels: int,
-    branching: int,
-    samples: int,
-    seed: int,
-    points: np.ndarray,
-    reduce: Reducer,
-    adaptive: bool,
-    progress=None,
-) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Levels of a medial-axis sphere tree: medial spheres, then :func:`build_top_down`.
-
-    Hubbard: ``adaptive=False`` (no resampling round: the Voronoi diagram of ``samples``
-    points and the mesh vertices) with the pairwise merge; per-node Burst:
-    ``adaptive=True`` (one round of resampling where poor, :func:`medial_spheres`) with
-    bursting and the set-cover optimiser (the ``burst`` builder falls back to this
-    top-down bursting when its leaf budget is too small for the global cover). Both get
-    the surface-hugging spheres where the vertices miss.
-
-    Parameters
-    ----------
-    mesh : trimesh.Trimesh
-    levels, branching, samples, seed : int
-        See :func:`fibrewrap.spheretree.build_tree`.
-    points : (n, 3) float
-        Surface points to cover.
-    reduce : callable
-        See :func:`build_top_down`.
-    adaptive : bool
-    progress : tqdm, optional
-
-    Returns
-    -------
-    levels : list of (centers, radii, parent)
-    """
-    medial = medial_spheres(mesh, points, samples=samples, seed=seed, rounds=int(adaptive))
-    return build_top_down(medial, levels, branching, reduce, progress, seed=seed)

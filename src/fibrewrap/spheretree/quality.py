@@ -9,6 +9,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from ..mesh.proximity import signed_distance
+from .cover import fine_triangles, inside_one_sphere
 from .geometry import fibonacci_sphere, union_distance
 from .tree import SphereTree, parents_enclose
 
@@ -189,3 +190,29 @@ def tree_quality(
             level_quality(mesh, c, r, surface, boundary_samples, volume_samples, rng, k, frac)
         )
     return TreeQuality(out, float(np.linalg.norm(mesh.extents)), abs(float(mesh.volume)))
+
+
+def exact_coverage(tree: SphereTree, mesh: trimesh.Trimesh, cover_triangles: int = 30000) -> float:
+    """Share of the surface of ``mesh`` certified inside the leaves, by area; 1.0 is all of it.
+
+    The surface is tiled by small triangles (:func:`~fibrewrap.spheretree.cover.fine_triangles`,
+    the tiling of the coverage pass); a small triangle whose three corners lie in one leaf
+    lies in that leaf (a sphere is convex). The share of the area in such triangles is a
+    lower bound on the covered share: no sampling, every point of the surface counted.
+
+    Parameters
+    ----------
+    tree : SphereTree
+    mesh : trimesh.Trimesh
+        In the tree's units.
+    cover_triangles : int
+        Size of the tiling (that of :func:`~fibrewrap.spheretree.build_tree`).
+
+    Returns
+    -------
+    float
+    """
+    tiles = fine_triangles(mesh, cover_triangles)
+    inside = inside_one_sphere(*tree.leaves, tiles)
+    area = np.linalg.norm(np.cross(tiles[:, 1] - tiles[:, 0], tiles[:, 2] - tiles[:, 0]), axis=1)
+    return float(area[inside].sum() / area.sum())
