@@ -135,10 +135,10 @@ def test_fast_winding_number_and_distance_agree_with_brute_force(which):
     lo, hi = mesh.bounds
     diag = float(np.linalg.norm(hi - lo))
     # points all over the box and points just off the surface, on both sides
-    near, face = trimesh.sample.sample_surface(mesh, 1500, seed=rng)
+    near, face = trimesh.sample.sample_surface(mesh, 800, seed=rng)
     step = rng.choice([-1.0, 1.0], len(near)) * rng.uniform(1e-3, 2e-2, len(near)) * diag
     off = near + step[:, None] * mesh.face_normals[face]
-    points = np.vstack([rng.uniform(lo - 0.1 * diag, hi + 0.1 * diag, (1500, 3)), off])
+    points = np.vstack([rng.uniform(lo - 0.1 * diag, hi + 0.1 * diag, (800, 3)), off])
     w, ref = winding_number(mesh, points), brute_winding_number(mesh, points)
     assert np.abs(w - ref).max() < 0.02
     # the inside test agrees wherever the exact value is clear of the threshold

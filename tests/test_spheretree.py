@@ -190,7 +190,8 @@ def test_select_leaves_holds_every_triangle_within_the_budget():
     c, d = medial.centers[best], medial.depth[best]
     errors = []
     for count in (40, 80):
-        centers, radii, held = select_leaves(tiles, c, d, count, slack=0.05, bound=1.0)
+        leaves = select_leaves(tiles, c, d, count, slack=0.05, bound=1.0)
+        centers, radii, held = leaves.centers, leaves.radii, leaves.held
         assert len(radii) <= count and held.all()
         # every small triangle inside one sphere: all three corners within its radius
         corner = np.linalg.norm(tiles[:, :, None, :] - centers[None, None], axis=3)

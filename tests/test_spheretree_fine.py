@@ -162,3 +162,94 @@ def test_voronoi_retries_with_other_qhull_options(monkeypatch):
     points = np.random.default_rng(0).normal(size=(50, 3))
     vor = medial._voronoi(points)
     assert tried == list(medial.QHULL_OPTIONS[:2]) and len(vor.vertices) > 0
+
+
+def _python_lazy_greedy(sphere, point, m, n, count):
+    """The lazy greedy set cover as it was in Python (heapq), the compiled one's reference."""
+    import heapq
+
+    start = np.r_[0, np.cumsum(np.bincount(sphere, minlength=m))]
+    if np.bincount(point, minlength=n).min() == 0:
+        return None
+    bare = np.ones(n, dtype=bool)
+    heap = [(-int(start[j + 1] - start[j]), j) for j in range(m) if start[j + 1] > start[j]]
+    heapq.heapify(heap)
+    chosen, left = [], n
+    while left:
+        _, j = heapq.heappop(heap)
+        mine = point[start[j] : start[j + 1]]
+        gain = int(np.count_nonzero(bare[mine]))
+        if gain == 0:
+            continue
+        if heap and gain < -heap[0][0]:
+            heapq.heappush(heap, (-gain, j))
+            continue
+        if len(chosen) == count:
+            return None
+        chosen.append(j)
+        bare[mine] = False
+        left -= gain
+    return np.array(chosen, dtype=np.int64)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_compiled_greedy_cover_chooses_as_the_python_one(seed):
+    from fibrewrap.spheretree.burst import _lazy_greedy_cover
+
+    rng = np.random.default_rng(seed)
+    m, n = int(rng.integers(5, 300)), int(rng.integers(5, 2000))
+    sizes = rng.integers(0, 40, m)
+    sphere = np.repeat(np.arange(m), sizes)
+    point = rng.integers(0, n, len(sphere))
+    point[rng.permutation(len(point))[: min(n, len(point))]] = np.arange(min(n, len(point)))
+    # each (set, element) pair once, sorted by set, as select_leaves makes them
+    pairs = np.unique(np.column_stack([sphere, point]), axis=0)
+    sphere, point = pairs[:, 0], pairs[:, 1]
+    for count in (m, 3 * m // 4, m // 4, 1):
+        want = _python_lazy_greedy(sphere, point, m, n, count)
+        got = _lazy_greedy_cover(sphere, point, m, n, count)
+        assert (want is None and got is None) or np.array_equal(want, got)
+    if (got := _lazy_greedy_cover(sphere, point, m, n, m)) is not None:
+        covered = np.zeros(n, dtype=bool)
+        for j in got:
+            covered[point[sphere == j]] = True
+        assert covered.all()
+
+
+def _area(t: np.ndarray) -> float:
+    return float(np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1).sum())
+
+
+def test_refining_the_hard_triangles_lowers_the_worst_error():
+    """Where the candidates, not the budget, decide, finer tiles and spheres for them help."""
+    from fibrewrap.spheretree.burst import refine_hard, select_leaves
+    from fibrewrap.spheretree.medial import medial_spheres
+
+    mesh = trimesh.creation.box(extents=(20.0, 20.0, 20.0))
+    tiles = cover.fine_triangles(mesh, 300)  # large tiles: the budget does not bind
+    points = np.unique(tiles.reshape(-1, 3), axis=0)
+    medial = medial_spheres(mesh, points, samples=150, seed=0)
+    best = np.unique(medial.best)
+    c, d = medial.centers[best], medial.depth[best]
+    slack = 5e-4 * float(np.linalg.norm(mesh.extents))
+    first = select_leaves(tiles, c, d, 400, slack, 5.0)
+    finer, again, hard = refine_hard(mesh, tiles, c, d, first, slack, 400, first.bound)
+
+    def worst(leaves):
+        return max(leaves.error, leaves.least[np.isfinite(leaves.least)].max() + slack)
+
+    assert len(hard.radii) > 0 and len(finer) > len(tiles)
+    assert worst(again) < 0.9 * worst(first)
+    # the finer tiles tile the same surface, and every one held lies in one chosen leaf
+    area = [_area(t) for t in (tiles, finer)]
+    assert np.isclose(area[0], area[1])
+    assert cover.inside_one_sphere(again.centers, again.radii + 1e-9, finer[again.held]).all()
+    # the coverage pass's tiling, refined at the same balls, is as fine there
+    redone = cover.refine_near(tiles, *hard)
+    assert np.isclose(_area(redone), area[0])
+    mid = redone.mean(axis=1)
+    size = np.linalg.norm(redone - mid[:, None], axis=2).max(axis=1)
+    gap = np.linalg.norm(mid[:, None] - hard.centres[None], axis=2)
+    meets = gap <= size[:, None] + hard.radii[None]
+    allowed = np.where(meets, hard.edges[None], np.inf).min(axis=1)
+    assert (cover._longest(redone)[0] <= allowed + 1e-12).all()

@@ -11,7 +11,7 @@ from .._validation import check_tree_arguments
 from .._validation.tree import TREE_METHODS
 from ..mesh.decimate import decimate
 from ..mesh.proximity import signed_distance
-from .cover import cover_surface, fine_triangles
+from .cover import cover_surface, fine_triangles, refine_near
 from .medial import build_top_down, medial_spheres
 from .tree import SphereTree, group_leaves, refit
 
@@ -135,7 +135,7 @@ def build_tree(
     bar = tqdm(total=len(stages), desc=f"{method} tree", disable=not progress, leave=False)
     step = _Stage(bar, stages)
     try:
-        work = mesh
+        work, hard = mesh, None
         if coarse:
             with step("decimate"):
                 work = decimate(mesh, build_faces)
@@ -152,13 +152,16 @@ def build_tree(
             if method == "hubbard":
                 layers = _hubbard_layers(work, levels, branching, samples, seed, points, step)
             else:
-                layers = _burst_layers(work, levels, branching, samples, seed, points, tiles, step)
+                args = (work, levels, branching, samples, seed, points, tiles, step)
+                layers, tiles, hard = _burst_layers(*args)
         # coverage pass on the leaves: every small triangle of the full mesh inside one leaf
         with step("coverage"):
             c, r, p = layers[-1]
-            full = tiles if method != "octree" and not coarse else None
-            full = fine_triangles(mesh, cover_triangles) if full is None else full
-            r, _ = cover_surface(c, r, -signed_distance(mesh, c), full)
+            if method == "octree" or coarse:
+                # the full mesh tiled, finer where the burst leaves were chosen on finer tiles
+                tiles = fine_triangles(mesh, cover_triangles)
+                tiles = tiles if hard is None else refine_near(tiles, *hard)
+            r, _ = cover_surface(c, r, -signed_distance(mesh, c), tiles)
             layers[-1] = (c, r, p)
         with step("refit"):
             return refit(SphereTree.from_levels(layers, branching))
@@ -242,11 +245,21 @@ def _burst_layers(mesh, levels, branching, samples, seed, points, tiles, step):
 
     The leaves come from :func:`~fibrewrap.spheretree.burst.select_leaves` (the
     ``branching ** (levels - 1)`` leaves of the budget put where the error is, not the
-    same number under every node) and the levels above from
-    :func:`~fibrewrap.spheretree.tree.group_leaves`; should the budget be too small for
-    the set cover, the per-node bursting of :func:`build_top_down` is used.
+    same number under every node), on a tiling refined where the candidates rather than
+    the budget decided the error (:func:`~fibrewrap.spheretree.burst.refine_hard`), and
+    the levels above from :func:`~fibrewrap.spheretree.tree.group_leaves`; should the
+    budget be too small for the set cover, the per-node bursting of
+    :func:`build_top_down` is used.
+
+    Returns
+    -------
+    layers : list of (centers, radii, parent)
+    tiles : (t, 3, 3) float
+        The tiling the leaves were chosen on (refined where hard).
+    hard : Hard
+        The balls where it was refined, for the full mesh's tiling.
     """
-    from .burst import burst_optimised, select_leaves
+    from .burst import Hard, burst_optimised, refine_hard, select_leaves
 
     with step("medial axis"):
         medial = medial_spheres(mesh, points, samples=samples, seed=seed, rounds=1)
@@ -261,11 +274,16 @@ def _burst_layers(mesh, levels, branching, samples, seed, points, tiles, step):
             s = owner[corner[:, k]]
             far = np.linalg.norm(tiles - c[s][:, None, :], axis=2).max(axis=1)
             bound = np.minimum(bound, far - d[s])
+    no_hard = Hard(np.zeros((0, 3)), np.zeros(0), np.zeros(0))
     with step("leaves"):
         slack = 5e-4 * float(np.linalg.norm(mesh.extents))
-        budget = branching ** (levels - 1)
-        leaves = select_leaves(tiles, c, d, budget, slack, bound.max() + slack)
+        budget, top = branching ** (levels - 1), bound.max() + slack
+        leaves = select_leaves(tiles, c, d, budget, slack, top)
+        hard = no_hard
+        if leaves is not None:
+            tiles, leaves, hard = refine_hard(mesh, tiles, c, d, leaves, slack, budget, top)
     with step("levels"):
         if leaves is None:
-            return build_top_down(medial, levels, branching, burst_optimised, None, seed=seed)
-        return group_leaves(*leaves[:2], levels, branching)
+            layers = build_top_down(medial, levels, branching, burst_optimised, None, seed=seed)
+            return layers, tiles, no_hard
+        return group_leaves(*leaves[:2], levels, branching), tiles, hard

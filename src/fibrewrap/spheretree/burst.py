@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import heapq
+from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
 
 
@@ -195,23 +197,35 @@ def _reach_pairs(triangles, centers, depth, bound: float, limit: int):
     counts = tiles.query_ball_point(centers, reach, return_length=True).astype(np.int64)
     if counts.sum() > limit:
         return None
-    balls = tiles.query_ball_point(centers, reach)
+    balls = tiles.query_ball_point(centers, reach, return_sorted=False)
     tri = np.concatenate(
         [np.zeros(0, dtype=np.int64)] + [np.asarray(b, dtype=np.int64) for b in balls]
     )
     sphere = np.repeat(np.arange(len(centers)), counts)
     # the farthest corner decides (a sphere is convex)
-    corners = np.ascontiguousarray(triangles.transpose(1, 0, 2))
-    at = centers[sphere]
-    far = np.zeros(len(tri))
-    for k in range(3):
-        gap = corners[k][tri]
-        gap -= at
-        far = np.maximum(far, np.einsum("ij,ij->i", gap, gap))
-    far = np.sqrt(far)
-    need = far - depth[sphere]
+    need = np.empty(len(tri))
+    _pair_needs(tri, counts, np.ascontiguousarray(triangles), centers, depth, need)
     keep = need <= bound
     return sphere[keep], tri[keep], need[keep]
+
+
+@njit(cache=True)
+def _pair_needs(tri, counts, triangles, centers, depth, need):  # pragma: no cover - compiled
+    """``need[p] = max_k |triangles[tri[p], k] - c_j| - depth[j]`` for the pairs of sphere j,
+    ``counts[j]`` of them in a row (compiled: no (pairs, 3) temporaries)."""
+    p = 0
+    for j in range(len(counts)):
+        cx, cy, cz = centers[j, 0], centers[j, 1], centers[j, 2]
+        for _ in range(counts[j]):
+            t = tri[p]
+            far = 0.0
+            for k in range(3):
+                dx = triangles[t, k, 0] - cx
+                dy = triangles[t, k, 1] - cy
+                dz = triangles[t, k, 2] - cz
+                far = max(far, dx * dx + dy * dy + dz * dz)
+            need[p] = np.sqrt(far) - depth[j]
+            p += 1
 
 
 def _lazy_greedy_cover(sphere, point, m: int, n: int, count: int) -> np.ndarray | None:
@@ -220,30 +234,118 @@ def _lazy_greedy_cover(sphere, point, m: int, n: int, count: int) -> np.ndarray 
     Set j holds ``point[sphere == j]`` (pairs sorted by sphere). The set covering most of
     the elements still bare is taken first; a set's gain only falls as elements get covered,
     so a popped set whose recomputed gain still tops the heap is the best (lazy greedy).
-    Returns the chosen sets, or None if ``count`` do not cover every element.
+    Returns the chosen sets, or None if ``count`` do not cover every element. The loop is
+    compiled (numba, :func:`_greedy_kernel`).
     """
-    start = np.r_[0, np.cumsum(np.bincount(sphere, minlength=m))]
+    start = np.r_[0, np.cumsum(np.bincount(sphere, minlength=m))].astype(np.int64)
     if np.bincount(point, minlength=n).min() == 0:
         return None
-    bare = np.ones(n, dtype=bool)
-    heap = [(-int(start[j + 1] - start[j]), j) for j in range(m) if start[j + 1] > start[j]]
-    heapq.heapify(heap)
-    chosen, left = [], n
-    while left:
-        _, j = heapq.heappop(heap)
-        mine = point[start[j] : start[j + 1]]
-        gain = int(np.count_nonzero(bare[mine]))
+    chosen = np.empty(max(0, min(count, m)), dtype=np.int64)
+    k = _greedy_kernel(start, np.ascontiguousarray(point, dtype=np.int64), n, chosen)
+    return None if k < 0 else chosen[:k]
+
+
+@njit(cache=True)
+def _sift_down(key, idx, size, pos):  # pragma: no cover - compiled
+    """Restore the min-heap order (key, idx) below ``pos``."""
+    while True:
+        a, b = 2 * pos + 1, 2 * pos + 2
+        least = pos
+        if a < size and (key[a] < key[least] or (key[a] == key[least] and idx[a] < idx[least])):
+            least = a
+        if b < size and (key[b] < key[least] or (key[b] == key[least] and idx[b] < idx[least])):
+            least = b
+        if least == pos:
+            return
+        key[pos], key[least] = key[least], key[pos]
+        idx[pos], idx[least] = idx[least], idx[pos]
+        pos = least
+
+
+@njit(cache=True)
+def _greedy_kernel(start, point, n, chosen):  # pragma: no cover - compiled
+    """The lazy greedy loop of :func:`_lazy_greedy_cover` on a binary heap of (-gain, set).
+
+    Every set is in the heap at most once, so the order the sets come out in does not
+    depend on the heap's layout. Returns the number of sets written into ``chosen``, or -1
+    when more than ``len(chosen)`` are needed.
+    """
+    m = len(start) - 1
+    key = np.empty(m, dtype=np.int64)
+    idx = np.empty(m, dtype=np.int64)
+    size = 0
+    for j in range(m):
+        if start[j + 1] > start[j]:
+            key[size], idx[size] = start[j] - start[j + 1], j
+            size += 1
+    for pos in range(size // 2 - 1, -1, -1):
+        _sift_down(key, idx, size, pos)
+    bare = np.ones(n, dtype=np.bool_)
+    left, taken = n, 0
+    while left > 0:
+        j = idx[0]
+        size -= 1
+        key[0], idx[0] = key[size], idx[size]
+        _sift_down(key, idx, size, 0)
+        gain = 0
+        for q in range(start[j], start[j + 1]):
+            gain += bare[point[q]]
         if gain == 0:
             continue
-        if heap and gain < -heap[0][0]:
-            heapq.heappush(heap, (-gain, j))
+        if size > 0 and gain < -key[0]:
+            # back in with its true gain: sift up from the end
+            pos = size
+            key[pos], idx[pos] = -gain, j
+            size += 1
+            while pos > 0:
+                up = (pos - 1) // 2
+                if key[pos] < key[up] or (key[pos] == key[up] and idx[pos] < idx[up]):
+                    key[pos], key[up] = key[up], key[pos]
+                    idx[pos], idx[up] = idx[up], idx[pos]
+                    pos = up
+                else:
+                    break
             continue
-        if len(chosen) == count:
-            return None
-        chosen.append(j)
-        bare[mine] = False
+        if taken == len(chosen):
+            return -1
+        chosen[taken] = j
+        taken += 1
+        for q in range(start[j], start[j + 1]):
+            bare[point[q]] = False
         left -= gain
-    return np.array(chosen, dtype=np.int64)
+    return taken
+
+
+class Leaves(NamedTuple):
+    """The leaves :func:`select_leaves` chose, and what decided their error.
+
+    Attributes
+    ----------
+    centers : (k, 3) float
+    radii : (k,) float
+        k <= count spheres; every triangle some candidate holds within the bound is inside
+        one of them.
+    held : (t,) bool
+        Those triangles (the rest are left to :func:`~fibrewrap.spheretree.cover.cover_surface`).
+    error : float
+        The least error bound e the budget allows (bisection), in length units.
+    least : (t,) float
+        The least error any candidate makes holding each triangle (inf where none does
+        within the bound): where ``least + slack > error`` the candidates, not the budget,
+        decided the error.
+    pairs : tuple of (k,) arrays
+        The (sphere, triangle, error) pairs the choice was made from, sorted by sphere.
+    bound : float
+        The bound they were found for.
+    """
+
+    centers: np.ndarray
+    radii: np.ndarray
+    held: np.ndarray
+    error: float
+    least: np.ndarray
+    pairs: tuple
+    bound: float
 
 
 def select_leaves(
@@ -254,7 +356,8 @@ def select_leaves(
     slack: float,
     bound: float,
     steps: int = 7,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    pairs: tuple | None = None,
+) -> Leaves | None:
     """At most ``count`` medial spheres holding the small triangles with the least error.
 
     The leaf budget goes where the error is: rather than giving every node of the tree the
@@ -286,16 +389,15 @@ def select_leaves(
         look at stay below 100 per triangle or 4 million).
     steps : int
         Bisection steps.
+    pairs : tuple, optional
+        The (sphere, triangle, error) pairs of error at most ``bound``, sorted by sphere,
+        if already known (:attr:`Leaves.pairs` of an earlier call, extended).
 
     Returns
     -------
-    centers : (k, 3) float
-    radii : (k,) float
-        k <= count spheres; every triangle some candidate holds within the bound is inside
-        one of them.
-    held : (t,) bool
-        Those triangles (the rest are left to :func:`~fibrewrap.spheretree.cover.cover_surface`).
-    None when even the largest bound needs more than ``count`` spheres (or too many pairs).
+    Leaves
+        ``(centers, radii, held, error, least)``, or None when even the largest bound
+        needs more than ``count`` spheres (or too many pairs).
     """
     triangles = np.asarray(triangles, dtype=float)
     if triangles.ndim != 3 or triangles.shape[1:] != (3, 3) or centers.shape != (len(depth), 3):
@@ -303,10 +405,13 @@ def select_leaves(
     m, n = len(depth), len(triangles)
     found = None
     for _ in range(3):
-        pairs = _reach_pairs(triangles, centers, depth, bound, max(100 * n, 4_000_000))
         if pairs is None:
-            return None
+            pairs = _reach_pairs(triangles, centers, depth, bound, max(100 * n, 4_000_000))
+            if pairs is None:
+                return None
+        used_pairs, used_bound = pairs, bound
         sphere, tri, need = pairs
+        pairs = None  # a larger bound needs its own
         # the least error any candidate makes holding each triangle
         best = np.full(n, np.inf)
         np.minimum.at(best, tri, need)
@@ -330,10 +435,12 @@ def select_leaves(
     if found is None:
         return None
     sphere, tri, need = sphere[keep], tri[keep], need[keep]
+    # a pair is allowed when within the bound or within its triangle's floor
+    floor_of = floor[tri]
     lo = 0.0
     for _ in range(steps):
         mid = (lo + hi) / 2
-        ok = need <= np.maximum(mid, floor[tri])
+        ok = (need <= mid) | (need <= floor_of)
         chosen = _lazy_greedy_cover(sphere[ok], tri[ok], m, k, count)
         if chosen is None:
             lo = mid
@@ -342,7 +449,7 @@ def select_leaves(
     # each triangle to the chosen sphere that holds it with the least error
     taken = np.zeros(m, dtype=bool)
     taken[found] = True
-    ok = (need <= np.maximum(hi, floor[tri])) & taken[sphere]
+    ok = ((need <= hi) | (need <= floor_of)) & taken[sphere]
     s, t, e = sphere[ok], tri[ok], need[ok]
     order = np.lexsort((e, t))
     first = order[np.r_[True, t[order][1:] != t[order][:-1]]]
@@ -350,7 +457,7 @@ def select_leaves(
     np.maximum.at(error, s[first], e[first])
     error = _shrink(s, t, e, error, k)
     used = np.flatnonzero(np.isfinite(error))
-    return centers[used], error[used] + depth[used], held
+    return Leaves(centers[used], error[used] + depth[used], held, hi, best, used_pairs, used_bound)
 
 
 def _shrink(sphere, tri, need, error, n: int) -> np.ndarray:
@@ -377,3 +484,147 @@ def _shrink(sphere, tri, need, error, n: int) -> np.ndarray:
         holders[mine[inside & (e > new)]] -= 1
         error[j] = new
     return error
+
+
+REFINE_ROUNDS = 1
+"""Rounds of :func:`refine_hard` after the first choice of leaves."""
+
+HUG_DEPTHS = (0.5, 1.0, 2.0)
+"""Depths, in circumradii of a refined small triangle, below its centroid along its inward
+normal, of the candidate spheres made for it."""
+
+
+HARD_SHARE = 0.75
+"""Small triangles whose least error bound is at least this share of the worst are refined."""
+
+HARD_MOST = 0.02
+"""Most small triangles refined in a round, as a share of them all (the worst first)."""
+
+
+class Hard(NamedTuple):
+    """Balls around the small triangles whose error the candidates decided, and the edge
+    wanted there: the tiling of the coverage pass is refined the same way."""
+
+    centres: np.ndarray
+    radii: np.ndarray
+    edges: np.ndarray
+
+
+def _extend_pairs(pairs, hard, tiles, small, old: int, centers, depth, bound: float):
+    """The pairs of :func:`select_leaves` once the ``hard`` triangles of ``tiles`` are
+    replaced by the ``small`` ones (put last) and candidates appended after the first
+    ``old`` of ``centers`` (with their ``depth``).
+
+    The pairs of the kept triangles with the old candidates stay (renumbered); those of
+    the small triangles with every candidate and of the new candidates with the kept
+    triangles are found as in :func:`_reach_pairs`; all sorted by sphere.
+    """
+    sphere, tri, need = pairs
+    keep = ~hard[tri]
+    number = np.cumsum(~hard) - 1
+    kept = tiles[~hard]
+    s2, t2, n2 = _reach_pairs(small, centers, depth, bound, np.inf)
+    s3, t3, n3 = _reach_pairs(kept, centers[old:], depth[old:], bound, np.inf)
+    sphere = np.concatenate([sphere[keep], s2, s3 + old])
+    tri = np.concatenate([number[tri[keep]], t2 + len(kept), t3])
+    need = np.concatenate([need[keep], n2, n3])
+    order = np.argsort(sphere, kind="stable")
+    return sphere[order], tri[order], need[order]
+
+
+def _hard(leaves: Leaves, slack: float, worst: float) -> np.ndarray:
+    """The small triangles worth refining; (t,) bool.
+
+    Those whose least error, not the budget, decided (``least + slack > error``), that
+    some candidate holds at all, whose least error is more than the slack (a triangle held
+    within the slack is held as well as asked) and within :data:`HARD_SHARE` of the worst
+    bound; at most :data:`HARD_MOST` of the triangles, the worst first.
+    """
+    least = leaves.least
+    floor = np.where(np.isfinite(least), least + slack, -np.inf)
+    hard = (floor > leaves.error) & (least > slack) & (floor >= HARD_SHARE * worst)
+    most = int(HARD_MOST * len(least))
+    if hard.sum() > most:
+        hard[:] = False
+        hard[np.argsort(-floor, kind="stable")[:most]] = True
+    return hard
+
+
+def _balls(t: np.ndarray) -> Hard:
+    """Bounding balls (centroid, farthest corner) of triangles ``t : (h, 3, 3)``, and half
+    their longest edge."""
+    mid = t.mean(axis=1)
+    radius = np.linalg.norm(t - mid[:, None], axis=2).max(axis=1)
+    longest = np.linalg.norm(np.roll(t, -1, axis=1) - t, axis=2).max(axis=1)
+    return Hard(mid, radius, 0.5 * longest)
+
+
+def refine_hard(mesh, tiles, centers, depth, leaves: Leaves, slack: float, count: int, bound):
+    """Refine the tiling where the candidates, not the leaf budget, decided the error.
+
+    Where no candidate holds a small triangle within the bound the budget allows
+    (``least + slack > error``), a sphere must hold the whole triangle, and the smallest
+    error it can have grows with the triangle: such triangles (the worst of them,
+    :func:`_hard`) are bisected twice at the
+    midpoint of their longest edge (four smaller ones each), each new one gets
+    candidates below its centroid (:data:`HUG_DEPTHS` circumradii along the inward normal,
+    those inside ``mesh``, at their exact depth), and the leaves are chosen again. Done
+    :data:`REFINE_ROUNDS` times, keeping a round only if it lowers the largest error bound
+    ``max(error, least + slack)``.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+        The working mesh the tiles tile.
+    tiles : (t, 3, 3) float
+    centers : (m, 3) float
+    depth : (m,) float
+    leaves : Leaves
+        :func:`select_leaves` on these.
+    slack, bound : float
+    count : int
+        See :func:`select_leaves`.
+
+    Returns
+    -------
+    tiles : (t', 3, 3) float
+    leaves : Leaves
+    hard : Hard
+        Bounding balls of the triangles refined, and half their longest edge (empty when no
+        round was kept): the coverage pass refines the full mesh's tiling there
+        (:func:`~fibrewrap.spheretree.cover.refine_near`).
+    """
+    from ..mesh.proximity import signed_distance  # noqa: PLC0415
+    from .cover import _bisect  # noqa: PLC0415
+
+    def worst(ls: Leaves) -> float:
+        return max(ls.error, float(ls.least[np.isfinite(ls.least)].max()) + slack)
+
+    kept = Hard(np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+    for _ in range(REFINE_ROUNDS):
+        hard = _hard(leaves, slack, worst(leaves))
+        if not hard.any():
+            break
+        ball = _balls(tiles[hard])
+        # the hard triangles bisected twice (four smaller ones each, as they go last)
+        s = _bisect(tiles[hard], np.ones(int(hard.sum()), dtype=bool))
+        s = _bisect(s, np.ones(len(s), dtype=bool))
+        finer = np.concatenate([tiles[~hard], s])
+        # candidates for the smaller triangles, below their centroids
+        mid = s.mean(axis=1)
+        normal = np.cross(s[:, 1] - s[:, 0], s[:, 2] - s[:, 0])
+        normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
+        size = np.linalg.norm(s - mid[:, None], axis=2).max(axis=1)
+        steps = np.asarray(HUG_DEPTHS)[None, :, None] * size[:, None, None]
+        c = (mid[:, None, :] - steps * normal[:, None, :]).reshape(-1, 3)
+        sd = signed_distance(mesh, c)
+        c, d = np.vstack([centers, c[sd < 0]]), np.concatenate([depth, -sd[sd < 0]])
+        pairs = _extend_pairs(leaves.pairs, hard, tiles, s, len(centers), c, d, leaves.bound)
+        if len(pairs[0]) > max(100 * len(finer), 4_000_000):
+            break
+        again = select_leaves(finer, c, d, count, slack, leaves.bound, pairs=pairs)
+        if again is None or worst(again) >= worst(leaves):
+            break
+        tiles, centers, depth, leaves = finer, c, d, again
+        kept = Hard(*(np.concatenate([a, b]) for a, b in zip(kept, ball, strict=True)))
+    return tiles, leaves, kept

@@ -18,18 +18,78 @@ def fine_triangles(mesh: trimesh.Trimesh, count: int = 30000) -> np.ndarray:
     """
     edge = float(np.sqrt(4.0 * mesh.area / (np.sqrt(3.0) * count)))
     tri = np.asarray(mesh.triangles, dtype=float)
-    for _ in range(64):
-        # edge k runs from corner k to corner k + 1
-        length = np.linalg.norm(np.roll(tri, -1, axis=1) - tri, axis=2)
-        split = length.max(axis=1) > edge
+    for _ in range(MAX_BISECTIONS):
+        split = _longest(tri)[0] > edge
         if not split.any():
             break
-        t, k = tri[split], np.argmax(length[split], axis=1)
-        rows = np.arange(len(t))
-        a, b, c = t[rows, k], t[rows, (k + 1) % 3], t[rows, (k + 2) % 3]
-        mid = (a + b) / 2
-        # the two halves keep the winding of the parent
-        tri = np.concatenate([tri[~split], np.stack([a, mid, c], 1), np.stack([mid, b, c], 1)])
+        tri = _bisect(tri, split)
+    return tri
+
+
+MAX_BISECTIONS = 64
+"""Rounds of longest-edge bisection at most (each halves the longest edges)."""
+
+
+def _longest(tri: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Length (m,) and index (m,) of each triangle's longest edge (edge k: corner k to k+1)."""
+    length = np.linalg.norm(np.roll(tri, -1, axis=1) - tri, axis=2)
+    k = np.argmax(length, axis=1)
+    return length[np.arange(len(tri)), k], k
+
+
+def _bisect(tri: np.ndarray, split: np.ndarray) -> np.ndarray:
+    """``tri`` with the triangles of ``split`` cut in two at the midpoint of their longest
+    edge; the halves keep the winding of the parent (they go last)."""
+    t = tri[split]
+    k = _longest(t)[1]
+    rows = np.arange(len(t))
+    a, b, c = t[rows, k], t[rows, (k + 1) % 3], t[rows, (k + 2) % 3]
+    mid = (a + b) / 2
+    return np.concatenate([tri[~split], np.stack([a, mid, c], 1), np.stack([mid, b, c], 1)])
+
+
+def refine_near(
+    triangles: np.ndarray, centres: np.ndarray, radii: np.ndarray, edges: np.ndarray
+) -> np.ndarray:
+    """Bisect the triangles that reach into given balls until their edges are short enough.
+
+    A triangle whose bounding ball (centroid, farthest corner) meets ball i and whose
+    longest edge exceeds ``edges[i]`` is bisected at the midpoint of its longest edge
+    (as in :func:`fine_triangles`), again and again; the others are kept as they are. The
+    result still tiles the surface the input tiled.
+
+    Parameters
+    ----------
+    triangles : (m, 3, 3) float
+    centres : (b, 3) float
+    radii : (b,) float
+        The balls, in length units.
+    edges : (b,) float
+        Longest edge allowed to a triangle meeting each ball.
+
+    Returns
+    -------
+    (m', 3, 3) float
+    """
+    tri = np.asarray(triangles, dtype=float)
+    if len(centres) == 0:
+        return tri
+    balls = cKDTree(centres)
+    for _ in range(MAX_BISECTIONS):
+        mid = tri.mean(axis=1)
+        size = np.linalg.norm(tri - mid[:, None], axis=2).max(axis=1)
+        # the least edge allowed by any ball the triangle's bounding ball meets
+        near = balls.query_ball_point(mid, size + radii.max())
+        allowed = np.full(len(tri), np.inf)
+        counts = np.fromiter((len(x) for x in near), dtype=np.int64, count=len(tri))
+        which = np.fromiter((j for x in near for j in x), dtype=np.int64, count=int(counts.sum()))
+        owner = np.repeat(np.arange(len(tri)), counts)
+        meets = np.linalg.norm(mid[owner] - centres[which], axis=1) <= size[owner] + radii[which]
+        np.minimum.at(allowed, owner[meets], edges[which[meets]])
+        split = _longest(tri)[0] > allowed
+        if not split.any():
+            break
+        tri = _bisect(tri, split)
     return tri
 
 
@@ -53,7 +113,7 @@ def _sphere_chunks(counts: np.ndarray, limit: int) -> list[np.ndarray]:
 def _pairs(tiles: cKDTree, triangles, centers, reach, spheres):
     """(sphere, triangle, farthest-corner distance) for the spheres ``spheres`` and the
     triangles whose centre lies within ``reach`` of the sphere's centre, sorted by sphere."""
-    balls = tiles.query_ball_point(centers[spheres], reach[spheres])
+    balls = tiles.query_ball_point(centers[spheres], reach[spheres], return_sorted=False)
     counts = np.fromiter((len(b) for b in balls), dtype=np.int64, count=len(balls))
     tri = np.fromiter((i for b in balls for i in b), dtype=np.int64, count=int(counts.sum()))
     sph = np.repeat(spheres, counts)

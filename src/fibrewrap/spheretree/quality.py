@@ -9,7 +9,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from ..mesh.proximity import signed_distance
-from .cover import fine_triangles, inside_one_sphere
+from .cover import _bisect, fine_triangles, inside_one_sphere
 from .geometry import fibonacci_sphere, union_distance
 from .tree import SphereTree, parents_enclose
 
@@ -192,13 +192,18 @@ def tree_quality(
     return TreeQuality(out, float(np.linalg.norm(mesh.extents)), abs(float(mesh.volume)))
 
 
-def exact_coverage(tree: SphereTree, mesh: trimesh.Trimesh, cover_triangles: int = 30000) -> float:
+def exact_coverage(
+    tree: SphereTree, mesh: trimesh.Trimesh, cover_triangles: int = 30000, rounds: int = 8
+) -> float:
     """Share of the surface of ``mesh`` certified inside the leaves, by area; 1.0 is all of it.
 
     The surface is tiled by small triangles (:func:`~fibrewrap.spheretree.cover.fine_triangles`,
     the tiling of the coverage pass); a small triangle whose three corners lie in one leaf
-    lies in that leaf (a sphere is convex). The share of the area in such triangles is a
-    lower bound on the covered share: no sampling, every point of the surface counted.
+    lies in that leaf (a sphere is convex). A triangle in no single leaf is bisected at the
+    midpoint of its longest edge and its halves tried again, up to ``rounds`` times (the
+    builder refines its tiling the same way where it had to). The share of the area in
+    triangles found inside a leaf is a lower bound on the covered share: no sampling,
+    every point of the surface counted.
 
     Parameters
     ----------
@@ -207,12 +212,26 @@ def exact_coverage(tree: SphereTree, mesh: trimesh.Trimesh, cover_triangles: int
         In the tree's units.
     cover_triangles : int
         Size of the tiling (that of :func:`~fibrewrap.spheretree.build_tree`).
+    rounds : int
+        Bisections of a triangle at most.
 
     Returns
     -------
     float
     """
     tiles = fine_triangles(mesh, cover_triangles)
-    inside = inside_one_sphere(*tree.leaves, tiles)
-    area = np.linalg.norm(np.cross(tiles[:, 1] - tiles[:, 0], tiles[:, 2] - tiles[:, 0]), axis=1)
-    return float(area[inside].sum() / area.sum())
+    total = float(_area(tiles).sum())
+    certified = 0.0
+    for k in range(rounds + 1):
+        inside = inside_one_sphere(*tree.leaves, tiles)
+        certified += float(_area(tiles[inside]).sum())
+        tiles = tiles[~inside]
+        if len(tiles) == 0 or k == rounds:
+            break
+        tiles = _bisect(tiles, np.ones(len(tiles), dtype=bool))
+    return min(1.0, certified / total)
+
+
+def _area(t: np.ndarray) -> np.ndarray:
+    """Areas of triangles ``t : (m, 3, 3)``; (m,)."""
+    return 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
