@@ -162,6 +162,19 @@ def test_closest_point_matches_brute_force():
     assert np.allclose(on_face, closest)
 
 
+def test_orient_faces_undoes_random_flips_and_counts_them():
+    from fibrewrap.mesh.repair import orient_faces
+
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    faces = np.array(sphere.faces)
+    flip = np.random.default_rng(4).random(len(faces)) < 0.3
+    flip[0] = False  # the patch keeps the winding of its first face
+    faces[flip] = faces[flip, ::-1]
+    fixed, flipped = orient_faces(faces)
+    assert flipped == int(flip.sum())
+    assert np.array_equal(fixed, sphere.faces)
+
+
 def test_mesh_index_follows_a_moved_mesh():
     """The cached hierarchy is rebuilt once the mesh's vertices change."""
     mesh = trimesh.creation.icosphere(subdivisions=2)

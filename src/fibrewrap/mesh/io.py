@@ -138,7 +138,7 @@ def repair_mesh(
         faces = faces[~degenerate]
         done.append(f"removed {int(degenerate.sum())} degenerate faces")
     # the same triangle twice, whatever its winding
-    _, first = np.unique(np.sort(faces, axis=1), axis=0, return_index=True)
+    (first,) = _repair.unique_rows(np.sort(faces, axis=1), return_index=True)
     if len(first) < len(faces):
         done.append(f"removed {len(faces) - len(first)} duplicate faces")
         faces = faces[np.sort(first)]

@@ -2,16 +2,33 @@
 
 from __future__ import annotations
 
-from collections import deque
-
 import numpy as np
 import trimesh
+from numba import njit
+
+
+def unique_rows(rows: np.ndarray, **options):
+    """``np.unique(rows, axis=0, **options)`` for a non-negative int array ``rows : (k, w)``,
+    with the first result dropped (the rest: index, inverse, counts as asked).
+
+    Each row becomes one int64, ordered as the rows are lexicographically, so that the
+    1-D ``np.unique`` (a plain sort, tens of times faster on a million rows) groups them
+    the same; rows whose values are too large for that go to the row-wise ``np.unique``.
+    """
+    rows = np.asarray(rows, dtype=np.int64)
+    base = int(rows.max()) + 1 if rows.size else 1
+    if base ** rows.shape[1] >= 2**63:
+        return np.unique(rows, axis=0, **options)[1:]
+    key = np.zeros(len(rows), dtype=np.int64)
+    for k in range(rows.shape[1]):
+        key = key * base + rows[:, k]
+    return np.unique(key, **options)[1:]
 
 
 def _edge_counts(faces: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Undirected edges of ``faces`` (3m, 2), their face index (3m,) and use count (3m,)."""
     edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    _, inverse, counts = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
+    inverse, counts = unique_rows(edges, return_inverse=True, return_counts=True)
     face_of_edge = np.repeat(np.arange(len(faces)), 3)
     return edges, face_of_edge, counts[inverse.ravel()]
 
@@ -119,6 +136,10 @@ def orient_faces(faces: np.ndarray) -> tuple[np.ndarray, int]:
     """Make the winding of each edge-connected patch consistent (breadth-first flips).
 
     Two faces sharing an edge are consistent when they traverse it in opposite directions.
+    Each patch keeps the winding of its lowest-numbered face; the breadth-first walk is
+    compiled (numba, :func:`_orient_walk`). (Before, the walk read a reversed face's
+    edges in their old places and left faces flipped among flipped neighbours as they
+    were.)
 
     Returns
     -------
@@ -126,38 +147,56 @@ def orient_faces(faces: np.ndarray) -> tuple[np.ndarray, int]:
     flipped : int
         Number of faces whose winding was reversed.
     """
-    faces = np.array(faces, dtype=np.int64)
-    m = len(faces)
+    faces = np.array(faces, dtype=np.int64).reshape(-1, 3)
+    if len(faces) == 0:
+        return faces, 0
     edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    _, inverse = np.unique(edges, axis=0, return_inverse=True)
-    inverse = inverse.ravel()
+    (inverse,) = unique_rows(edges, return_inverse=True)
+    inverse = inverse.ravel().astype(np.int64)
     # faces around each undirected edge
-    order = np.argsort(inverse, kind="stable")
-    starts = np.searchsorted(inverse[order], np.arange(inverse.max() + 2))
-    seen = np.zeros(m, dtype=bool)
-    flipped = np.zeros(m, dtype=bool)
+    order = np.argsort(inverse, kind="stable").astype(np.int64)
+    starts = np.searchsorted(inverse[order], np.arange(inverse.max() + 2)).astype(np.int64)
+    flipped = np.zeros(len(faces), dtype=np.bool_)
+    _orient_walk(faces, inverse, order, starts, flipped)
+    faces[flipped] = faces[flipped, ::-1]
+    return faces, int(flipped.sum())
+
+
+@njit(cache=True)
+def _orient_walk(faces, inverse, order, starts, flipped):  # pragma: no cover - compiled
+    """Breadth-first over the faces from each unseen one, in index order: a neighbour that
+    traverses the shared edge the same way as the face it is reached from (as that face
+    now runs) is marked in ``flipped``. Edge k of a face joins its corners k and k + 1 of
+    ``faces`` as given; a flipped face runs each of its edges backwards."""
+    m = len(faces)
+    seen = np.zeros(m, dtype=np.bool_)
+    queue = np.empty(m, dtype=np.int64)
     for seed in range(m):
         if seen[seed]:
             continue
         seen[seed] = True
-        queue = deque([seed])
-        while queue:
-            f = queue.popleft()
+        head, tail = 0, 1
+        queue[0] = seed
+        while head < tail:
+            f = queue[head]
+            head += 1
             for k in range(3):
                 e = inverse[3 * f + k]
                 a, b = faces[f, k], faces[f, (k + 1) % 3]
-                for slot in order[starts[e] : starts[e + 1]]:
+                if flipped[f]:
+                    a, b = b, a
+                for q in range(starts[e], starts[e + 1]):
+                    slot = order[q]
                     g = slot // 3
                     if seen[g]:
                         continue
-                    # g traverses the same edge; same direction means inconsistent
+                    # g (not flipped yet) runs the same edge; the same way is inconsistent
                     j = slot % 3
                     if faces[g, j] == a and faces[g, (j + 1) % 3] == b:
-                        faces[g] = faces[g, ::-1]
                         flipped[g] = True
                     seen[g] = True
-                    queue.append(g)
-    return faces, int(flipped.sum())
+                    queue[tail] = g
+                    tail += 1
 
 
 def face_components(faces: np.ndarray) -> list[np.ndarray]:
