@@ -10,7 +10,8 @@ Run: ``.venv/bin/python benchmarks/spheretrees.py [--bones l_talus ...] [--metho
    the same shape as the coarse tibia) and closed CT-like tibiae made by code (Loop
    subdivision, quadric decimation to an irregular triangulation, smooth normal noise) of
    50,000 and 500,000 triangles: build time, peak memory, leaves, coverage (sampled, and
-   exact: every small triangle of the full mesh inside one leaf), enclosure, protrusion.
+   exact: every small triangle of the full mesh inside one leaf), enclosure, protrusion,
+   and the time of the leaf-to-triangle map (``leaf_triangles``) and of ``tree_quality``.
 3. The overlap query timed both ways (hierarchical descent, KD-tree over the leaves).
 
 Each build runs in a process of its own, so that its peak memory (``ru_maxrss``, the
@@ -38,7 +39,7 @@ from fibrewrap.mesh import load_mesh
 from fibrewrap.mesh.decimate import decimate
 from fibrewrap.spheretree import (
     build_tree,
-    exact_coverage,
+    leaf_triangles,
     parents_enclose,
     query_overlaps,
     tree_quality,
@@ -159,14 +160,22 @@ def run_one(path: str, method: str, samples: int) -> dict:
     tree = build_tree(mesh, method=method, levels=5, branching=6, samples=500, seed=0)
     build = time.perf_counter() - t0
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    leaf = tree_quality(tree, mesh, samples=samples, seed=1, levels=[tree.levels - 1]).levels[0]
+    t0 = time.perf_counter()
+    start, _ = leaf_triangles(tree, mesh)
+    leaf_map = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    quality = tree_quality(tree, mesh, samples=samples, seed=1, levels=[tree.levels - 1])
+    leaf = quality.levels[0]
     return {
         "faces": len(mesh.faces),
         "build": build,
         "peak_mb": peak,
+        "leaf_map": leaf_map,
+        "map_pairs": int(start[-1]),
+        "quality_s": time.perf_counter() - t0,
         "leaves": leaf.spheres,
         "coverage": leaf.coverage,
-        "exact": exact_coverage(tree, mesh),
+        "exact": quality.exact_coverage,
         "enclose": float(parents_enclose(tree).mean()),
         "max": leaf.protrusion_max,
         "mean": leaf.protrusion_mean,
@@ -220,7 +229,7 @@ def fine_table(args, folder: str) -> None:
     head = (
         f"{'mesh':<13} {'triangles':>9} {'build s':>7} {'peak MB':>7} {'leaves':>6} "
         f"{'coverage':>8} {'exact':>7} {'enclose':>7} {'max mm':>7} {'mean mm':>7} "
-        f"{'before: s, MB, max mm':>22}"
+        f"{'map s':>5} {'quality s':>9} {'before: s, MB, max mm':>22}"
     )
     print(head)
     print("-" * len(head))
@@ -233,7 +242,8 @@ def fine_table(args, folder: str) -> None:
         print(
             f"{name:<13} {q['faces']:>9} {q['build']:>7.1f} {q['peak_mb']:>7.0f} "
             f"{q['leaves']:>6} {100 * q['coverage']:>7.2f}% {100 * q['exact']:>6.2f}% "
-            f"{100 * q['enclose']:>6.1f}% {q['max']:>7.2f} {q['mean']:>7.2f} {was:>22}",
+            f"{100 * q['enclose']:>6.1f}% {q['max']:>7.2f} {q['mean']:>7.2f} "
+            f"{q['leaf_map']:>5.1f} {q['quality_s']:>9.1f} {was:>22}",
             flush=True,
         )
 

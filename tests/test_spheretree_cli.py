@@ -22,6 +22,7 @@ def test_tree_then_quality(tmp_path, capsys):
     report = json.loads(capsys.readouterr().out)
     leaves = report["levels"][-1]
     assert leaves["coverage"] == 1.0 and leaves["parents_enclose"] == 1.0
+    assert report["exact_coverage"] == 1.0
     # mesh in metres, tree in mm: the box is 20 mm long
     assert abs(report["bbox_diagonal"] - (400 + 100 + 100) ** 0.5) < 1e-6
 

@@ -225,7 +225,7 @@ def test_refining_the_hard_triangles_lowers_the_worst_error():
     from fibrewrap.spheretree.burst import refine_hard, select_leaves
     from fibrewrap.spheretree.medial import medial_spheres
 
-    mesh = trimesh.creation.box(extents=(20.0, 20.0, 20.0))
+    mesh = trimesh.creation.cone(radius=5.0, height=20.0, sections=32)  # a sharp apex and rim
     tiles = cover.fine_triangles(mesh, 300)  # large tiles: the budget does not bind
     points = np.unique(tiles.reshape(-1, 3), axis=0)
     medial = medial_spheres(mesh, points, samples=150, seed=0)
@@ -253,3 +253,56 @@ def test_refining_the_hard_triangles_lowers_the_worst_error():
     meets = gap <= size[:, None] + hard.radii[None]
     allowed = np.where(meets, hard.edges[None], np.inf).min(axis=1)
     assert (cover._longest(redone)[0] <= allowed + 1e-12).all()
+
+
+def test_leaf_triangles_are_the_triangles_each_leaf_reaches():
+    from fibrewrap.spheretree import leaf_triangles
+
+    mesh = trimesh.creation.capsule(height=30.0, radius=6.0, count=(8, 8))
+    tree = build_tree(mesh, "burst", **SMALL)
+    start, faces = leaf_triangles(tree, mesh, margin=0.5)
+    centers, radii = tree.leaves
+    assert len(start) == len(radii) + 1 and start[-1] == len(faces)
+    for i in range(len(radii)):  # against every triangle tried
+        near = trimesh.triangles.closest_point(mesh.triangles, np.repeat(centers[i : i + 1],
+                                               len(mesh.faces), 0))  # fmt: skip
+        want = np.flatnonzero(np.linalg.norm(near - centers[i], axis=1) <= radii[i] + 0.5)
+        assert np.array_equal(faces[start[i] : start[i + 1]], want)
+    # the leaves cover the surface, so every triangle is reached by some leaf
+    assert np.array_equal(np.unique(faces), np.arange(len(mesh.faces)))
+    with pytest.raises(ValueError):
+        leaf_triangles(tree, mesh, margin=-1.0)
+
+
+def test_tighten_shrinks_overlapping_spheres_and_keeps_every_triangle_held():
+    rng = np.random.default_rng(1)
+    mesh = trimesh.creation.icosphere(subdivisions=3, radius=10.0)
+    tiles = cover.fine_triangles(mesh, 2000)
+    centers = rng.normal(size=(80, 3)) * 4.0
+    depth = 10.0 - np.linalg.norm(centers, axis=1)
+    radii, _ = cover.cover_surface(centers, rng.uniform(1.0, 6.0, 80), depth, tiles)
+    assert cover.inside_one_sphere(centers, radii, tiles).all()
+    tight = cover.tighten(centers, radii, depth, tiles)
+    assert (tight <= radii).all() and (tight < radii - 0.1).sum() > 10 and (tight > 0).all()
+    assert cover.inside_one_sphere(centers, tight, tiles).all()
+    # the union sticks out of the sphere less than before
+    q = [tree_quality_of(centers, r, mesh) for r in (radii, tight)]
+    assert q[1] < q[0]
+
+
+def tree_quality_of(centers, radii, mesh):
+    from fibrewrap.spheretree.quality import level_quality
+
+    surface, _ = trimesh.sample.sample_surface(mesh, 2000, seed=np.random.default_rng(0))
+    return level_quality(mesh, centers, radii, surface, 4000, 2000).protrusion_max
+
+
+def test_pseudo_normals_on_a_face_an_edge_and_a_corner():
+    from fibrewrap.spheretree.medial import _pseudo_normals
+
+    box = trimesh.creation.box(extents=(2.0, 2.0, 2.0))
+    points = np.array([[1.0, 0.3, -0.2], [1.0, 1.0, 0.25], [1.0, 1.0, 1.0]])
+    n = _pseudo_normals(box, points)
+    assert np.allclose(n[0], [1, 0, 0])
+    assert np.allclose(n[1], [2**-0.5, 2**-0.5, 0])  # the two faces' mean, whichever is closest
+    assert (n[2] > 0.3).all() and np.isclose(np.linalg.norm(n[2]), 1.0)

@@ -46,6 +46,8 @@ _LAZY = {
     "SphereTree": ".spheretree",
     "TreeQuality": ".spheretree",
     "build_tree": ".spheretree",
+    "exact_coverage": ".spheretree",
+    "leaf_triangles": ".spheretree",
     "query_overlaps": ".spheretree",
     "read_sph": ".spheretree",
     "refit": ".spheretree",

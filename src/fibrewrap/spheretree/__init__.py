@@ -6,6 +6,7 @@ from .quality import LevelQuality, TreeQuality, exact_coverage, tree_quality
 from .query import query_overlaps
 from .sph import read_sph, write_sph
 from .tree import SphereTree, parents_enclose, refit
+from .triangles import leaf_triangles
 
 __all__ = [
     "METHODS",
@@ -14,6 +15,7 @@ __all__ = [
     "TreeQuality",
     "build_tree",
     "exact_coverage",
+    "leaf_triangles",
     "parents_enclose",
     "query_overlaps",
     "read_sph",

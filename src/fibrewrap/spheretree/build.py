@@ -11,7 +11,7 @@ from .._validation import check_tree_arguments
 from .._validation.tree import TREE_METHODS
 from ..mesh.decimate import decimate
 from ..mesh.proximity import signed_distance
-from .cover import cover_surface, fine_triangles, refine_near
+from .cover import cover_surface, fine_triangles, refine_near, tighten
 from .medial import build_top_down, medial_spheres
 from .tree import SphereTree, group_leaves, refit
 
@@ -161,7 +161,10 @@ def build_tree(
                 # the full mesh tiled, finer where the burst leaves were chosen on finer tiles
                 tiles = fine_triangles(mesh, cover_triangles)
                 tiles = tiles if hard is None else refine_near(tiles, *hard)
-            r, _ = cover_surface(c, r, -signed_distance(mesh, c), tiles)
+            depth = -signed_distance(mesh, c)
+            r, _ = cover_surface(c, r, depth, tiles)
+            if method != "octree":  # the octree's spheres are its cells', by definition
+                r = tighten(c, r, depth, tiles)
             layers[-1] = (c, r, p)
         with step("refit"):
             return refit(SphereTree.from_levels(layers, branching))

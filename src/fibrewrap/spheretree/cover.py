@@ -225,3 +225,63 @@ def cover_surface(
         new_r[lost] = _farthest(triangles, t, centers[nearest])
     np.maximum.at(radii, chosen, new_r)
     return radii, int(len(np.unique(chosen)))
+
+
+TIGHT_FLOOR = 1e-9
+"""Radius, over the largest |coordinate| + 1, left to a sphere that holds no triangle
+as the best holder and whose centre is not inside (a radius must stay positive)."""
+
+
+def tighten(
+    centers: np.ndarray, radii: np.ndarray, depth: np.ndarray, triangles: np.ndarray
+) -> np.ndarray:
+    """Shrink each sphere to the triangles it holds with less error than any other sphere.
+
+    Every small triangle held by some sphere (its three corners inside) goes to the holder
+    of least error (farthest corner minus the depth of the centre; ties to the lower
+    index), and each sphere shrinks to the farthest corner of the triangles it was given
+    (one given none shrinks to its depth: it then lies inside the surface). No radius
+    grows, and every triangle held before is held after, by its holder: the coverage the
+    pass made stays, the union sticks out less where spheres overlapped. In runs of at
+    most :data:`COVER_PAIRS` pairs.
+
+    Parameters
+    ----------
+    centers : (n, 3) float
+    radii : (n,) float
+    depth : (n,) float
+        Distance of each centre inside the surface (negative outside).
+    triangles : (m, 3, 3) float
+
+    Returns
+    -------
+    radii : (n,) float
+    """
+    centers = np.asarray(centers, dtype=float)
+    radii = np.asarray(radii, dtype=float)
+    tri_centre = triangles.mean(axis=1)
+    tri_radius = np.linalg.norm(triangles - tri_centre[:, None], axis=2).max(axis=1)
+    reach = radii + tri_radius.max()
+    tiles = cKDTree(tri_centre)
+    counts = np.asarray(tiles.query_ball_point(centers, reach, return_length=True))
+    best = np.full(len(triangles), np.inf)
+    owner = np.full(len(triangles), -1)
+    need = np.zeros(len(triangles))
+    for run in _sphere_chunks(counts, COVER_PAIRS):
+        sph, tri, far = _pairs(tiles, triangles, centers, reach, run)
+        held = far <= radii[sph]
+        sph, tri, far = sph[held], tri[held], far[held]
+        error = far - depth[sph]
+        order = np.lexsort((sph, error, tri))
+        first = order[np.r_[True, tri[order][1:] != tri[order][:-1]]] if len(order) else order
+        t = tri[first]
+        better = error[first] < best[t]
+        t, first = t[better], first[better]
+        best[t], owner[t], need[t] = error[first], sph[first], far[first]
+    floor = TIGHT_FLOOR * (1.0 + float(np.abs(centers).max()))
+    new = np.maximum(depth, floor)
+    given = owner >= 0
+    fit = np.full(len(radii), -np.inf)
+    np.maximum.at(fit, owner[given], need[given])
+    new = np.where(np.isfinite(fit), fit, new)
+    return np.minimum(radii, new)

@@ -197,11 +197,39 @@ def medial_spheres(
     return MedialSet(centers, depth, np.asarray(points, dtype=float), best, len(gen))
 
 
+ON_EDGE = 1e-9
+"""Barycentric coordinate below which a closest point is on the opposite edge."""
+
+
+def _pseudo_normals(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
+    """Outward unit normal of ``mesh`` at the closest point to each point; (n, 3).
+
+    The face's normal inside a face; on an edge the mean of its two faces' normals, at a
+    vertex the vertex normal (the pseudo-normals of Baerentzen and Aanaes 2005), so that
+    a point on an edge or a corner, where the closest face is a tie, gets one direction
+    whichever face the query returned.
+    """
+    closest, _, triangle = closest_point(mesh, points)
+    normal = mesh.face_normals[triangle].copy()
+    bary = trimesh.triangles.points_to_barycentric(mesh.triangles[triangle], closest)
+    # edge e of a face runs from its corner e to corner e + 1, opposite corner e + 2
+    edge_normal = np.zeros((len(mesh.edges_unique), 3))
+    np.add.at(edge_normal, mesh.faces_unique_edges.ravel(), np.repeat(mesh.face_normals, 3, 0))
+    for k in range(3):
+        on_edge = (bary[:, k] < ON_EDGE) & (bary.min(axis=1) == bary[:, k])
+        edge = mesh.faces_unique_edges[triangle[on_edge], (k + 1) % 3]
+        normal[on_edge] = edge_normal[edge]
+    corner = bary.max(axis=1) > 1 - ON_EDGE
+    vertex = mesh.faces[triangle[corner], np.argmax(bary[corner], axis=1)]
+    normal[corner] = mesh.vertex_normals[vertex]
+    return normal / np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
+
+
 def _hugging_spheres(mesh: trimesh.Trimesh, points: np.ndarray, spacing: float):
-    """Spheres centred at ``t`` below each point along the inward face normal, t in a few
-    fractions of ``spacing``; those with their centre inside, with depth = exact distance."""
-    _, _, triangle = closest_point(mesh, points)
-    inward = -mesh.face_normals[triangle]
+    """Spheres centred at ``t`` below each point along the inward normal (the pseudo-normal
+    on an edge or a corner), t in a few fractions of ``spacing``; those with their centre
+    inside, with depth = exact distance."""
+    inward = -_pseudo_normals(mesh, points)
     steps = spacing * np.array([0.125, 0.25, 0.5, 1.0])
     c = (points[:, None, :] + steps[None, :, None] * inward[:, None, :]).reshape(-1, 3)
     sd = signed_distance(mesh, c)

@@ -54,17 +54,23 @@ class LevelQuality:
 
 @dataclass(frozen=True)
 class TreeQuality:
-    """Per-level quality of a tree; ``levels[k]`` is a :class:`LevelQuality`."""
+    """Per-level quality of a tree; ``levels[k]`` is a :class:`LevelQuality`.
+
+    ``exact_coverage`` is the share of the surface certified inside the leaves, by area,
+    with no sampling (:func:`exact_coverage`).
+    """
 
     levels: list[LevelQuality]
     bbox_diagonal: float
     mesh_volume: float
+    exact_coverage: float
 
     def as_dict(self) -> dict:
         """Plain dictionary (for JSON)."""
         return {
             "bbox_diagonal": self.bbox_diagonal,
             "mesh_volume": self.mesh_volume,
+            "exact_coverage": self.exact_coverage,
             "levels": [asdict(q) for q in self.levels],
         }
 
@@ -82,6 +88,10 @@ class TreeQuality:
                 f"{q.hausdorff:>9.3f} {q.volume_ratio:>7.3f} +- {q.volume_ratio_error:<5.3f} "
                 f"{100 * q.parents_enclose:>6.1f}%"
             )
+        rows.append(
+            f"leaves: {100 * self.exact_coverage:.4f} % of the surface certified inside a leaf "
+            "(every small triangle's corners in one sphere, no sampling)"
+        )
         return "\n".join(rows)
 
 
@@ -189,7 +199,8 @@ def tree_quality(
         out.append(
             level_quality(mesh, c, r, surface, boundary_samples, volume_samples, rng, k, frac)
         )
-    return TreeQuality(out, float(np.linalg.norm(mesh.extents)), abs(float(mesh.volume)))
+    diag, volume = float(np.linalg.norm(mesh.extents)), abs(float(mesh.volume))
+    return TreeQuality(out, diag, volume, exact_coverage(tree, mesh))
 
 
 def exact_coverage(
