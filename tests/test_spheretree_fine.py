@@ -306,3 +306,16 @@ def test_pseudo_normals_on_a_face_an_edge_and_a_corner():
     assert np.allclose(n[0], [1, 0, 0])
     assert np.allclose(n[1], [2**-0.5, 2**-0.5, 0])  # the two faces' mean, whichever is closest
     assert (n[2] > 0.3).all() and np.isclose(np.linalg.norm(n[2]), 1.0)
+
+
+def test_split_bare_halves_only_the_triangles_no_single_sphere_holds():
+    # two overlapping spheres whose union holds a square, neither alone
+    square = np.array([[[0, 0, 0], [2, 0, 0], [2, 2, 0]], [[0, 0, 0], [2, 2, 0], [0, 2, 0]]], float)
+    centers = np.array([[0.5, 1.0, 0.0], [1.5, 1.0, 0.0]])
+    radii = np.array([1.2, 1.2])
+    assert not cover.inside_one_sphere(centers, radii, square).any()
+    split = cover.split_bare(centers, radii, square, rounds=6)
+    assert np.isclose(_area(split), _area(square))
+    assert cover.inside_one_sphere(centers, radii, split).all()
+    held = cover.split_bare(centers, radii * 10, square)
+    assert np.array_equal(held, square)  # held already: kept as it was

@@ -11,7 +11,7 @@ from .._validation import check_tree_arguments
 from .._validation.tree import TREE_METHODS
 from ..mesh.decimate import decimate
 from ..mesh.proximity import signed_distance
-from .cover import cover_surface, fine_triangles, refine_near, tighten
+from .cover import cover_surface, fine_triangles, refine_near, split_bare, tighten
 from .medial import build_top_down, medial_spheres
 from .tree import SphereTree, group_leaves, refit
 
@@ -162,6 +162,7 @@ def build_tree(
                 tiles = fine_triangles(mesh, cover_triangles)
                 tiles = tiles if hard is None else refine_near(tiles, *hard)
             depth = -signed_distance(mesh, c)
+            tiles = split_bare(c, r, tiles)
             r, _ = cover_surface(c, r, depth, tiles)
             if method != "octree":  # the octree's spheres are its cells', by definition
                 r = tighten(c, r, depth, tiles)

@@ -227,6 +227,34 @@ def cover_surface(
     return radii, int(len(np.unique(chosen)))
 
 
+COVER_BISECTIONS = 4
+"""Rounds in which a small triangle lying in no single sphere is bisected before the
+coverage pass grows a sphere for it (each round halves the longest edges)."""
+
+
+def split_bare(
+    centers: np.ndarray, radii: np.ndarray, triangles: np.ndarray, rounds: int = COVER_BISECTIONS
+) -> np.ndarray:
+    """The tiling with each triangle that lies in no single sphere bisected, up to ``rounds``
+    times (longest edge first, as in :func:`fine_triangles`); the rest kept as they are.
+
+    A triangle across the border of two overlapping spheres lies in their union but in
+    neither; its halves often lie in one each, and then no sphere has to grow for it.
+
+    Returns
+    -------
+    (m', 3, 3) float
+        Still a tiling of the same surface.
+    """
+    tri = np.asarray(triangles, dtype=float)
+    for _ in range(rounds):
+        inside = inside_one_sphere(centers, radii, tri)
+        if inside.all():
+            break
+        tri = _bisect(tri, ~inside)
+    return tri
+
+
 TIGHT_FLOOR = 1e-9
 """Radius, over the largest |coordinate| + 1, left to a sphere that holds no triangle
 as the best holder and whose centre is not inside (a radius must stay positive)."""

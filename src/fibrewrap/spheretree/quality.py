@@ -204,7 +204,7 @@ def tree_quality(
 
 
 def exact_coverage(
-    tree: SphereTree, mesh: trimesh.Trimesh, cover_triangles: int = 30000, rounds: int = 8
+    tree: SphereTree, mesh: trimesh.Trimesh, cover_triangles: int = 30000, rounds: int = 12
 ) -> float:
     """Share of the surface of ``mesh`` certified inside the leaves, by area; 1.0 is all of it.
 
