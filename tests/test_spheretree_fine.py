@@ -314,8 +314,9 @@ def test_split_bare_halves_only_the_triangles_no_single_sphere_holds():
     centers = np.array([[0.5, 1.0, 0.0], [1.5, 1.0, 0.0]])
     radii = np.array([1.2, 1.2])
     assert not cover.inside_one_sphere(centers, radii, square).any()
-    split = cover.split_bare(centers, radii, square, rounds=6)
+    split, inside = cover.split_bare(centers, radii, square, rounds=6)
+    assert inside.all()
     assert np.isclose(_area(split), _area(square))
     assert cover.inside_one_sphere(centers, radii, split).all()
-    held = cover.split_bare(centers, radii * 10, square)
+    held, _ = cover.split_bare(centers, radii * 10, square)
     assert np.array_equal(held, square)  # held already: kept as it was

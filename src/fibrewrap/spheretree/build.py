@@ -162,9 +162,11 @@ def build_tree(
                 tiles = fine_triangles(mesh, cover_triangles)
                 tiles = tiles if hard is None else refine_near(tiles, *hard)
             depth = -signed_distance(mesh, c)
-            tiles = split_bare(c, r, tiles)
-            r, _ = cover_surface(c, r, depth, tiles)
-            if method != "octree":  # the octree's spheres are its cells', by definition
+            if method == "octree":  # the octree's spheres are its cells', fast and loose
+                r, _ = cover_surface(c, r, depth, tiles)
+            else:
+                tiles, inside = split_bare(c, r, tiles)
+                r, _ = cover_surface(c, r, depth, tiles, inside)
                 r = tighten(c, r, depth, tiles)
             layers[-1] = (c, r, p)
         with step("refit"):

@@ -167,6 +167,7 @@ def cover_surface(
     radii: np.ndarray,
     depth: np.ndarray,
     triangles: np.ndarray,
+    inside: np.ndarray | None = None,
 ) -> tuple[np.ndarray, int]:
     """Grow spheres so that every small triangle lies inside at least one of them.
 
@@ -186,6 +187,8 @@ def cover_surface(
     depth : (n,) float
         Distance of each centre inside the surface (negative outside).
     triangles : (m, 3, 3) float
+    inside : (m,) bool, optional
+        Which triangles already lie in one sphere, if known (:func:`split_bare`).
 
     Returns
     -------
@@ -196,7 +199,9 @@ def cover_surface(
     """
     radii = np.asarray(radii, dtype=float).copy()
     centers = np.asarray(centers, dtype=float)
-    bare = np.flatnonzero(~inside_one_sphere(centers, radii, triangles))
+    if inside is None:
+        inside = inside_one_sphere(centers, radii, triangles)
+    bare = np.flatnonzero(~inside)
     if len(bare) == 0:
         return radii, 0
     tri_centre = triangles.mean(axis=1)
@@ -243,16 +248,21 @@ def split_bare(
 
     Returns
     -------
-    (m', 3, 3) float
+    triangles : (m', 3, 3) float
         Still a tiling of the same surface.
+    inside : (m',) bool
+        Which of them lie in one sphere (for :func:`cover_surface`).
     """
     tri = np.asarray(triangles, dtype=float)
+    inside = inside_one_sphere(centers, radii, tri)
     for _ in range(rounds):
-        inside = inside_one_sphere(centers, radii, tri)
         if inside.all():
             break
+        # the halves go last: test only them
         tri = _bisect(tri, ~inside)
-    return tri
+        halves = inside_one_sphere(centers, radii, tri[int(inside.sum()) :])
+        inside = np.concatenate([np.ones(int(inside.sum()), dtype=bool), halves])
+    return tri, inside
 
 
 TIGHT_FLOOR = 1e-9
