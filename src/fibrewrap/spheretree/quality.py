@@ -9,6 +9,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from ..mesh.proximity import signed_distance
+from .cover import _bisect, fine_triangles, inside_one_sphere
 from .geometry import fibonacci_sphere, union_distance
 from .tree import SphereTree, parents_enclose
 
@@ -61,17 +62,23 @@ class LevelQuality:
 
 @dataclass(frozen=True)
 class TreeQuality:
-    """Per-level quality of a tree; ``levels[k]`` is a :class:`LevelQuality`."""
+    """Per-level quality of a tree; ``levels[k]`` is a :class:`LevelQuality`.
+
+    ``exact_coverage`` is the share of the surface certified inside the leaves, by area,
+    with no sampling (:func:`exact_coverage`).
+    """
 
     levels: list[LevelQuality]
     bbox_diagonal: float
     mesh_volume: float
+    exact_coverage: float
 
     def as_dict(self) -> dict:
         """Plain dictionary (for JSON)."""
         return {
             "bbox_diagonal": self.bbox_diagonal,
             "mesh_volume": self.mesh_volume,
+            "exact_coverage": self.exact_coverage,
             "levels": [asdict(q) for q in self.levels],
         }
 
@@ -90,6 +97,10 @@ class TreeQuality:
                 f"{q.hausdorff:>9.3f} {q.volume_ratio:>7.3f} +- {q.volume_ratio_error:<5.3f} "
                 f"{100 * q.parents_enclose:>6.1f}% {q.boundary_samples:>16,}"
             )
+        rows.append(
+            f"leaves: {100 * self.exact_coverage:.4f} % of the surface certified inside a leaf "
+            "(every small triangle's corners in one sphere, no sampling)"
+        )
         return "\n".join(rows)
 
 
@@ -209,4 +220,50 @@ def tree_quality(
         out.append(
             level_quality(mesh, c, r, surface, boundary_samples, volume_samples, rng, k, frac)
         )
-    return TreeQuality(out, float(np.linalg.norm(mesh.extents)), abs(float(mesh.volume)))
+    diag, volume = float(np.linalg.norm(mesh.extents)), abs(float(mesh.volume))
+    return TreeQuality(out, diag, volume, exact_coverage(tree, mesh))
+
+
+def exact_coverage(
+    tree: SphereTree, mesh: trimesh.Trimesh, cover_triangles: int = 30000, rounds: int = 12
+) -> float:
+    """Share of the surface of ``mesh`` certified inside the leaves, by area; 1.0 is all of it.
+
+    The surface is tiled by small triangles (:func:`~fibrewrap.spheretree.cover.fine_triangles`,
+    the tiling of the coverage pass); a small triangle whose three corners lie in one leaf
+    lies in that leaf (a sphere is convex). A triangle in no single leaf is bisected at the
+    midpoint of its longest edge and its halves tried again, up to ``rounds`` times (the
+    builder refines its tiling the same way where it had to). The share of the area in
+    triangles found inside a leaf is a lower bound on the covered share: no sampling,
+    every point of the surface counted.
+
+    Parameters
+    ----------
+    tree : SphereTree
+    mesh : trimesh.Trimesh
+        In the tree's units.
+    cover_triangles : int
+        Size of the tiling (that of :func:`~fibrewrap.spheretree.build_tree`).
+    rounds : int
+        Bisections of a triangle at most.
+
+    Returns
+    -------
+    float
+    """
+    tiles = fine_triangles(mesh, cover_triangles)
+    total = float(_area(tiles).sum())
+    certified = 0.0
+    for k in range(rounds + 1):
+        inside = inside_one_sphere(*tree.leaves, tiles)
+        certified += float(_area(tiles[inside]).sum())
+        tiles = tiles[~inside]
+        if len(tiles) == 0 or k == rounds:
+            break
+        tiles = _bisect(tiles, np.ones(len(tiles), dtype=bool))
+    return min(1.0, certified / total)
+
+
+def _area(t: np.ndarray) -> np.ndarray:
+    """Areas of triangles ``t : (m, 3, 3)``; (m,)."""
+    return 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
