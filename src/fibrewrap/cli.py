@@ -170,6 +170,66 @@ def _cmd_quality(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_from_opensim(args: argparse.Namespace) -> int:
+    from .interop import import_opensim  # noqa: PLC0415
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: -o: expected a folder, got a file")
+    written = [out / "scene.toml", out / "motion.csv"]
+    if any(p.exists() for p in written) and not args.force:
+        raise InputError(f"{out}: -o: expected a folder without scene.toml and motion.csv "
+                         "(give --force to replace them)")  # fmt: skip
+    result = import_opensim(
+        args.model,
+        out,
+        motion=args.motion,
+        ligaments=args.ligaments,
+        spheres=args.spheres,
+        radius=args.radius,
+    )
+    for line in result.skipped:
+        print(f"fibrewrap: not imported: {line}", file=sys.stderr)
+    if not args.quiet:
+        print(
+            f"{result.scene}: {len(result.bodies)} bodies ({', '.join(result.bodies)}), "
+            f"{len(result.fibres)} fibres; {result.motion}: {result.steps} steps"
+        )
+        print(f"run it with: fibrewrap run {result.scene} --out RESULTS")
+    return 0
+
+
+def _add_from_opensim(sub, raw) -> None:
+    p = sub.add_parser(
+        "from-opensim",
+        help="write a scene and motion from an OpenSim model (.osim) and motion (.mot/.sto)",
+        description=(
+            "Write DIR/scene.toml and DIR/motion.csv from an OpenSim model: every Mesh\n"
+            "becomes a body, every Blankevoort1991Ligament (and Ligament with a polynomial\n"
+            "force-length curve) a fibre; the motion's rows become steps, with the poses\n"
+            "computed by OpenSim's own kinematics (the opensim package: pip install\n"
+            "'fibrewrap[opensim]').  What is not imported is printed, one line each.\n"
+            "See docs/opensim.md."
+        ),
+        epilog=(
+            "example:\n  fibrewrap from-opensim knee.osim --motion flexion.mot -o knee_scene\n"
+            "  fibrewrap run knee_scene/scene.toml --out knee_out\n\n" + EXIT_CODES
+        ),
+        formatter_class=raw,
+    )
+    p.add_argument("model", help="OpenSim model file (.osim)")
+    p.add_argument("--motion", default=None, help="coordinates or states file (.mot, .sto)")
+    p.add_argument("--ligaments", nargs="+", default=None, metavar="GLOB",
+                   help="ligaments to import, by name pattern (default all)")  # fmt: skip
+    p.add_argument("--spheres", type=int, default=40, help="spheres a fibre (default 40)")
+    p.add_argument("--radius", type=float, default=None,
+                   help="sphere radius, model unit (default 0.8 mm)")  # fmt: skip
+    p.add_argument("-o", "--out", required=True, help="folder for scene.toml and motion.csv")
+    p.add_argument("--force", action="store_true", help="replace scene.toml and motion.csv")
+    p.add_argument("--quiet", action="store_true", help="print only what was not imported")
+    p.set_defaults(func=_cmd_from_opensim)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``fibrewrap`` command, with all its sub-commands."""
     parser = argparse.ArgumentParser(
@@ -233,6 +293,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=_cmd_quality)
+    _add_from_opensim(sub, raw)
     return parser
 
 

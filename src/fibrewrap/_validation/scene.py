@@ -258,3 +258,30 @@ def check_bodies(scene, loaded) -> None:
     for i, (spec, _mesh, note) in enumerate(loaded):
         if spec.mesh is not None and spec.repair == "close" and "filled" in note:
             print(f'{scene.path}: body[{i}].repair = "close": {note}', file=sys.stderr)
+
+
+def check_mesh_scale(value, chk, where: str) -> tuple[float, float, float]:
+    """``body.mesh_scale``: three finite, non-zero scale factors (OpenSim's scale_factors)."""
+    scale = chk.vector(value, where, 3, high=1e6)
+    if np.any(np.abs(scale) < 1e-6):
+        chk.fail(where, "three scale factors of magnitude >= 1e-06", value)
+    return tuple(float(s) for s in scale)
+
+
+def check_coordinate(value, chk, steps: int) -> dict:
+    """``[motion] coordinate``: ``{ name, unit, values }`` with one finite value a step."""
+    where = "motion.coordinate"
+    chk.keys(value, where, {"name", "unit", "values"}, {"name", "values"})
+    name = chk.string(value["name"], f"{where}.name")
+    if not name or any(c in name for c in "\t\n\r"):
+        chk.fail(f"{where}.name", "a non-empty name without tabs or line breaks", name)
+    unit = chk.string(value.get("unit", ""), f"{where}.unit")
+    values = value["values"]
+    if not isinstance(values, list) or len(values) != steps:
+        got = f"{len(values)} values" if isinstance(values, list) else values
+        chk.fail(f"{where}.values", f"a list of {steps} numbers (one a step of the motion)", got)
+    numbers = np.array(
+        [chk.number(v, f"{where}.values[{i}]", low=-1e12, high=1e12) for i, v in enumerate(values)],
+        float,
+    )
+    return {"name": name, "unit": unit, "values": numbers}

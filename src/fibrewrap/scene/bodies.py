@@ -81,8 +81,23 @@ def load_bodies(scene: Scene) -> list[tuple[BodySpec, trimesh.Trimesh | None, st
                 f' (body[{i}].repair = "close" closes it)'
             )  # fmt: skip
             raise InputError(f"{scene.path}: body[{i}].mesh: {exc}{hint}") from None
-        out.append((spec, mesh, note))
+        out.append((spec, scale_mesh(mesh, spec.mesh_scale), note))
     return out
+
+
+def scale_mesh(mesh: trimesh.Trimesh, scale) -> trimesh.Trimesh:
+    """The mesh with its vertices scaled by ``scale`` (3,) along x, y, z.
+
+    OpenSim's ``scale_factors``; an odd number of negative factors mirrors the mesh, so
+    its faces are turned over to keep their normals pointing out.
+    """
+    scale = np.asarray(scale, float)
+    if np.all(scale == 1.0):
+        return mesh
+    faces = np.asarray(mesh.faces)
+    if np.prod(np.sign(scale)) < 0:
+        faces = faces[:, ::-1]
+    return trimesh.Trimesh(np.asarray(mesh.vertices) * scale, faces, process=False)
 
 
 def tree_cache_key(spec: BodySpec, units: str) -> str:
@@ -94,6 +109,8 @@ def tree_cache_key(spec: BodySpec, units: str) -> str:
         f"{units}|{spec.mesh_units}|{spec.component}|{t.method}|{t.levels}|{t.branching}"
         f"|{t.samples}|{t.seed}|{__version__}".encode()
     )
+    if tuple(spec.mesh_scale) != (1.0, 1.0, 1.0):  # unscaled keys stay as they were
+        h.update(f"|scale {tuple(float(s) for s in spec.mesh_scale)}".encode())
     return h.hexdigest()[:16]
 
 

@@ -32,7 +32,7 @@ from .._validation.limits import (
     TOL_MAX,
     TREE_LIMITS,
 )
-from .._validation.scene import polynomial_problem
+from .._validation.scene import check_coordinate, check_mesh_scale, polynomial_problem
 from ..errors import InputError
 from .motion import Motion, pose_matrix, read_motion
 
@@ -81,6 +81,9 @@ class BodySpec:
         One exact sphere, in the scene's unit.
     placement : (4, 4) float
         The body frame in the world (scene) frame at rest; the motion acts on top of it.
+    mesh_scale : (3,) float
+        Scale factors of the mesh along its x, y, z (OpenSim's ``scale_factors``),
+        applied after the unit conversion.
     """
 
     name: str
@@ -94,6 +97,7 @@ class BodySpec:
     sphere_center: np.ndarray | None = None
     sphere_radius: float | None = None
     placement: np.ndarray = field(default_factory=lambda: np.eye(4))
+    mesh_scale: tuple = (1.0, 1.0, 1.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -134,6 +138,24 @@ class FibreSpec:
     via: tuple = ()
 
 
+@dataclass(frozen=True, eq=False)
+class Coordinate:
+    """The coordinate a motion is swept over: its name, unit and value at each step.
+
+    Attributes
+    ----------
+    name : str
+        E.g. ``"time"`` or ``"knee_flexion"``.
+    unit : str
+        E.g. ``"s"`` or ``"deg"``.
+    values : (steps,) float
+    """
+
+    name: str
+    unit: str
+    values: np.ndarray
+
+
 @dataclass(frozen=True)
 class SolverSpec:
     """Options passed to :func:`fibrewrap.solve_equilibrium` at every step."""
@@ -159,6 +181,9 @@ class Scene:
         ``motion.poses`` is (steps, bodies, 4, 4): the motion of each body at each step,
         applied on top of its placement (world = pose @ placement @ body point).
     solver : SolverSpec
+    coordinate : Coordinate or None
+        The motion's coordinate at each step (time, a joint angle), from
+        ``[motion] coordinate``; the first column of ``lengths.sto`` and ``forces.sto``.
     digest : str
         SHA-256 of the scene file and the motion file, to tie results to their input.
     """
@@ -170,6 +195,7 @@ class Scene:
     motion: Motion
     solver: SolverSpec
     digest: str
+    coordinate: Coordinate | None = None
 
     @property
     def body_names(self) -> list[str]:
@@ -226,6 +252,7 @@ def _read_body(table: dict, i: int, base: Path, chk: Checker, units: str) -> Bod
             "spheres",
             "sphere",
             "placement",
+            "mesh_scale",
         },
         {"name"},
     )
@@ -263,8 +290,10 @@ def _read_body(table: dict, i: int, base: Path, chk: Checker, units: str) -> Bod
             **params,
         )
         kwargs["repair"] = chk.string(table.get("repair", "refuse"), f"{where}.repair", REPAIRS)
+        if "mesh_scale" in table:
+            kwargs["mesh_scale"] = check_mesh_scale(table["mesh_scale"], chk, f"{where}.mesh_scale")
     else:
-        for key in ("mesh_units", "component", "tree", "repair"):
+        for key in ("mesh_units", "component", "tree", "repair", "mesh_scale"):
             if key in table:
                 chk.fail(f"{where}.{key}", "no such field without mesh", table[key])
     if "spheres" in table:
@@ -463,14 +492,19 @@ def load_scene(path: str | Path) -> Scene:
             chk.fail(f"fibre[{i}].name", "a name no other fibre has", n)
 
     digest = hashlib.sha256(raw)
+    coordinate = None
     if "motion" in data:
-        chk.keys(data["motion"], "motion", {"file"}, {"file"})
+        chk.keys(data["motion"], "motion", {"file", "coordinate"}, {"file"})
         ref = chk.string(data["motion"]["file"], "motion.file")
         mpath = (base / ref).resolve()
         if not mpath.is_file():
             chk.fail("motion.file", "an existing motion file (CSV)", ref)
         motion = read_motion(mpath, list(index))
         digest.update(mpath.read_bytes())
+        if "coordinate" in data["motion"]:
+            coordinate = Coordinate(
+                **check_coordinate(data["motion"]["coordinate"], chk, motion.n_steps)
+            )
     else:
         motion = Motion(poses=np.broadcast_to(np.eye(4), (1, len(bodies), 4, 4)).copy())
 
@@ -502,6 +536,7 @@ def load_scene(path: str | Path) -> Scene:
         motion=motion,
         solver=solver,
         digest=digest.hexdigest(),
+        coordinate=coordinate,
     )
     check_scene(scene)
     return scene
