@@ -397,6 +397,27 @@ def _write_vtp(tmp: Path, r, bodies, poses) -> None:
     write_step_vtp(tmp, r, _meshes_world(bodies, poses))
 
 
+def _depths(scene, bodies, results) -> np.ndarray:
+    """The straight line's depth into bone of every fibre, in the order of fibres_columns."""
+    from .results.straight import straight_line_depths  # noqa: PLC0415
+
+    out = []
+    for r in results:
+        poses = body_poses(scene, r.step)
+        origins, inserts = attachments(scene, poses)
+        out.append(straight_line_depths(origins, inserts, bodies, poses))
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+def straight_csv(fibres: dict) -> str:
+    """``straight.csv``: step, fibre, straight_length, straight_depth (scene unit)."""
+    lines = ["step,fibre,straight_length,straight_depth"]
+    for s, f, length, depth in zip(fibres["step"], fibres["fibre"], fibres["straight_length"],
+                                   fibres["straight_depth"], strict=True):  # fmt: skip
+        lines.append(f"{int(s)},{f},{float(length)!r},{float(depth)!r}")
+    return "\n".join(lines) + "\n"
+
+
 def _finish(scene, bodies, out, folder, results, figure_step, title, first_step) -> RunSummary:
     """Series, figure, report and result.json, from the step results in memory."""
     import scipy  # noqa: PLC0415
@@ -404,6 +425,7 @@ def _finish(scene, bodies, out, folder, results, figure_step, title, first_step)
 
     from .results.figure import draw_step  # noqa: PLC0415
     from .results.report import write_report  # noqa: PLC0415
+    from .results.sto import write_sto_files  # noqa: PLC0415
     from .results.vtk import write_pvd  # noqa: PLC0415
 
     steps = steps_columns(results)
@@ -427,6 +449,10 @@ def _finish(scene, bodies, out, folder, results, figure_step, title, first_step)
         ),
     )
     t = _totals(steps)
+    fibres["straight_depth"] = _depths(scene, bodies, results)
+    store.atomic_write_text(folder / "straight.csv", straight_csv(fibres))
+    write_sto_files(folder, results, [f.name for f in scene.fibres], scene.units,
+                    scene.coordinate, scene.motion.n_steps)  # fmt: skip
     write_report(
         folder,
         title or f"fibrewrap: {scene_label(scene)}",
@@ -443,6 +469,8 @@ def _finish(scene, bodies, out, folder, results, figure_step, title, first_step)
         figure,
         steps,
         fibres,
+        coordinate=scene.coordinate,
+        units=scene.units,
     )
     summary = RunSummary(
         out_dir=out,
@@ -474,6 +502,9 @@ def _finish(scene, bodies, out, folder, results, figure_step, title, first_step)
         figure_step=fig_step,
         files={
             **{f: str(out / f) for f in TABLES},
+            "straight.csv": str(out / "straight.csv"),
+            "lengths.sto": str(out / "lengths.sto"),
+            "forces.sto": str(out / "forces.sto"),
             "vtk": str(out / "vtk" / pvd.name),
             "figure": str(out / "figure.png"),
             "report": str(out / "report.html"),

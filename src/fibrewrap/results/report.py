@@ -32,8 +32,72 @@ def _per_fibre(table, value: str):
     return out
 
 
+def _against_coordinate(tmp: Path, x, xlabel: str, fibres: dict, units: str) -> list[str]:
+    """Plots of each fibre's length (beside its straight line), force and the straight line's
+    depth into bone against the motion's coordinate."""
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    names = list(dict.fromkeys(fibres["fibre"]))
+    out = []
+    for key, ylabel, title in (
+        ("length", f"length ({units})", "Wrapped length (solid) and straight line (dashed)"),
+        ("max_force", "tension (N)", "Fibre tension"),
+        ("straight_depth", f"depth ({units})", "How deep the straight line goes into bone"),
+    ):
+        fig, ax = plt.subplots(figsize=(6.2, 3.6), dpi=100)
+        for k, name in enumerate(names):
+            rows = fibres["fibre"] == name
+            colour = f"C{k % 10}"
+            ax.plot(x[fibres["step"][rows].astype(int)], fibres[key][rows], color=colour,
+                    linewidth=1.2, label=str(name))  # fmt: skip
+            if key == "length":
+                ax.plot(x[fibres["step"][rows].astype(int)], fibres["straight_length"][rows],
+                        color=colour, linewidth=1.0, linestyle="--")  # fmt: skip
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, ncol=2)
+        fig.tight_layout()
+        path = Path(tmp) / f"coord_{key}.png"
+        fig.savefig(path)
+        plt.close(fig)
+        out.append(_img(path, title))
+    return out
+
+
+def _fibre_table(fibres: dict, x, xlabel: str, units: str) -> str:
+    """Per fibre: the range of length, straight length, depth and tension over the motion."""
+    head = (f"<tr><th>fibre</th><th>length ({units})</th><th>straight line ({units})</th>"
+            f"<th>straight line's depth in bone ({units})</th><th>tension (N)</th>"
+            f"<th>{html.escape(xlabel)} at max tension</th></tr>")  # fmt: skip
+    rows = []
+    for name in dict.fromkeys(fibres["fibre"]):
+        r = fibres["fibre"] == name
+        force = fibres["max_force"][r]
+        at = (
+            x[int(fibres["step"][r][int(np.nanargmax(force))])]
+            if np.any(np.isfinite(force))
+            else np.nan
+        )
+        cells = [html.escape(str(name))]
+        for key in ("length", "straight_length", "straight_depth", "max_force"):
+            v = fibres[key][r]
+            cells.append(f"{np.nanmin(v):.4g} to {np.nanmax(v):.4g}")
+        cells.append(f"{at:.4g}")
+        rows.append("<tr>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
+    return f"<table>{head}{''.join(rows)}</table>"
+
+
 def write_report(
-    out_dir: Path, title: str, summary: dict, figure: Path | None, steps: dict, fibres: dict
+    out_dir: Path,
+    title: str,
+    summary: dict,
+    figure: Path | None,
+    steps: dict,
+    fibres: dict,
+    coordinate=None,
+    units: str = "",
 ) -> Path:
     """Write ``report.html`` in ``out_dir``.
 
@@ -77,6 +141,17 @@ def write_report(
             x = steps["step"] if name in ("contacts", "time") else next(iter(lengths.values()))[0]
             p = plot_series(Path(tmp) / f"{name}.png", x, series, "step", ylabel, plot_title)
             plots.append(_img(p, plot_title))
+        against = ""
+        if "straight_depth" in fibres:
+            if coordinate is not None:
+                cx, xlabel = np.asarray(coordinate.values, float), coordinate.name
+                xlabel += f" ({coordinate.unit})" if coordinate.unit else ""
+            else:
+                cx, xlabel = np.arange(len(steps["step"]), dtype=float), "step"
+            pics = _against_coordinate(Path(tmp), cx, xlabel, fibres, units)
+            against = (f"<h2>Against {html.escape(xlabel)}</h2>"
+                       f"{_fibre_table(fibres, cx, xlabel, units)}"
+                       f'<div class="plots">{"".join(pics)}</div>')  # fmt: skip
 
     head = "".join(f"<th>{html.escape(c)}</th>" for c in steps)
     rows = []
@@ -113,6 +188,7 @@ figure img {{ max-width: 100%; }}
 <h1>{html.escape(title)}</h1>
 <table>{totals}</table>
 <h2>Figure</h2><figure>{fig_html}</figure>
+{against}
 <h2>Over the steps</h2><div class="plots">{"".join(plots)}</div>
 <h2>Steps</h2>
 <table><tr>{head}</tr>{"".join(rows)}</table>

@@ -36,7 +36,15 @@ from ..errors import EnvError, InputError
 from .tables import COLUMNS, ORDER, TEXT_COLUMNS, read_table, rows_per_step
 
 MARKER = "run.json"
-SUMMARY_FILES = ("result.json", "report.html", "figure.png", "vtk/steps.pvd")
+SUMMARY_FILES = (
+    "result.json",
+    "report.html",
+    "figure.png",
+    "vtk/steps.pvd",
+    "lengths.sto",
+    "forces.sto",
+    "straight.csv",
+)
 
 
 # --- atomic files ---------------------------------------------------------------------
