@@ -6,6 +6,8 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 # The IPOPT comparison back end (extra `ipopt`, cyipopt) builds only where the system
 # IPOPT is installed (Debian: coinor-libipopt-dev pkg-config liblapack-dev libblas-dev, as .ci/run does).
+# The opensim extra (OpenSim's kinematics and ligaments, for the from-opensim tests) is a wheel
+# on the package registry; where it cannot be installed, the tests that need it are skipped.
 TEST_EXTRAS := test$(shell pkg-config --exists ipopt 2>/dev/null && echo ,ipopt)
 export OPENBLAS_NUM_THREADS ?= 1
 
@@ -20,7 +22,9 @@ demo: $(BIN)/python
 	$(BIN)/fibrewrap demo
 
 test: $(BIN)/python
-	$(BIN)/python -m pip install -q -e ".[$(TEST_EXTRAS)]"
+	$(BIN)/python -m pip install -q -e ".[$(TEST_EXTRAS),opensim]" || \
+	  { echo "make: the opensim extra cannot be installed here: its tests are skipped"; \
+	    $(BIN)/python -m pip install -q -e ".[$(TEST_EXTRAS)]"; }
 	$(MAKE) lint
 	$(BIN)/python -m pytest
 
