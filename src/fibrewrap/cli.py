@@ -230,6 +230,76 @@ def _add_from_opensim(sub, raw) -> None:
     p.set_defaults(func=_cmd_from_opensim)
 
 
+def _cmd_from_mujoco(args: argparse.Namespace) -> int:
+    import numpy as np  # noqa: PLC0415
+
+    from .interop.mujoco import load_model, sweep_joint, write_motion_csv  # noqa: PLC0415
+    from .interop.toml_out import toml_value  # noqa: PLC0415
+
+    out = Path(args.out)
+    if out.is_dir():
+        raise InputError(f"{out}: -o: expected a motion file (CSV), got a folder")
+    if out.exists() and not args.force:
+        raise InputError(f"{out}: -o: expected a new file (give --force to replace it)")
+    if args.units not in ("m", "mm"):
+        raise InputError(f"--units: expected m or mm, got {args.units!r}")
+    pairs = [b.split("=", 1) if "=" in b else [b, b] for b in args.body]
+    model = load_model(args.model)
+    import mujoco  # noqa: PLC0415
+
+    jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, args.joint)
+    hinge = jid >= 0 and int(model.jnt_type[jid]) == int(mujoco.mjtJoint.mjJNT_HINGE)
+    shown = np.linspace(args.range[0], args.range[1], args.steps)
+    values = np.radians(shown) if hinge else shown
+    sweep = sweep_joint(model, args.joint, values, [m for _, m in pairs], frame=args.frame,
+                        units=args.units, path=args.model)  # fmt: skip
+    unit = "deg" if hinge else "m"
+    comment = (
+        f"fibrewrap from-mujoco {args.model}: {args.joint} from {args.range[0]:g} to "
+        f"{args.range[1]:g} {unit} in {args.steps} steps, equality constraints solved "
+        f"(largest residual {sweep.residual:.2g});\nposes of "
+        + ", ".join(f"{n} (MuJoCo body {m})" for n, m in pairs)
+        + f" in the frame of {args.frame or 'the world'}, translations in {args.units}"
+    )
+    write_motion_csv(out, [n for n, _ in pairs], sweep.poses, comment)
+    if not args.quiet:
+        coord = {"name": args.joint, "unit": unit, "values": [float(v) for v in shown]}
+        print(f"{out}: {args.steps} steps of {len(pairs)} bodies; for the scene:")
+        print(f"[motion]\nfile = {toml_value(out.name)}\ncoordinate = {toml_value(coord)}")
+    return 0
+
+
+def _add_from_mujoco(sub, raw) -> None:
+    p = sub.add_parser(
+        "from-mujoco",
+        help="write a motion file from a sweep of one joint of a MuJoCo model",
+        description=(
+            "Write a motion CSV: the poses of the named bodies over a sweep of one joint\n"
+            "of a MuJoCo model (MJCF, or myo-sim:NAME for myo-sim's composed models),\n"
+            "with the model's equality constraints (coupled joints) solved at each step."
+        ),
+        epilog=(
+            "example:\n  fibrewrap from-mujoco myo-sim:myolegs --joint knee_angle_r "
+            "--range 0 90 --steps 61 \\\n      --body tibia=tibia_r --frame femur_r "
+            "--units mm -o flexion.csv\n\n" + EXIT_CODES
+        ),
+        formatter_class=raw,
+    )
+    p.add_argument("model", help="MuJoCo model (MJCF file, or myo-sim:myolegs)")
+    p.add_argument("--joint", required=True, help="the hinge or slide joint swept")
+    p.add_argument("--range", type=float, nargs=2, required=True, metavar=("A", "B"),
+                   help="from A to B (degrees for a hinge, model unit for a slide)")  # fmt: skip
+    p.add_argument("--steps", type=int, required=True, help="number of steps (A and B included)")
+    p.add_argument("--body", nargs="+", required=True, metavar="[SCENE=]BODY",
+                   help="MuJoCo bodies whose poses are written (SCENE=: named so)")  # fmt: skip
+    p.add_argument("--frame", default=None, help="express poses in this body's frame")
+    p.add_argument("--units", default="m", help="unit of the translations: m (default) or mm")
+    p.add_argument("-o", "--out", required=True, help="motion file to write (CSV)")
+    p.add_argument("--force", action="store_true", help="replace the motion file")
+    p.add_argument("--quiet", action="store_true", help="print nothing")
+    p.set_defaults(func=_cmd_from_mujoco)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``fibrewrap`` command, with all its sub-commands."""
     parser = argparse.ArgumentParser(
@@ -294,6 +364,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=_cmd_quality)
     _add_from_opensim(sub, raw)
+    _add_from_mujoco(sub, raw)
     return parser
 
 

@@ -134,7 +134,10 @@ def check_sweep(model, joint: str, lo: float, hi: float, steps: int, path: str) 
         names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, i) for i in range(model.njnt)]
         shown = ", ".join(n for n in names[:12] if n) + (", ..." if len(names) > 12 else "")
         raise InputError(f"{path}: --joint: expected a joint of the model ({shown}), got {joint!r}")
-    if model.jnt_type[jid] not in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE):
+    if int(model.jnt_type[jid]) not in (
+        int(mujoco.mjtJoint.mjJNT_HINGE),
+        int(mujoco.mjtJoint.mjJNT_SLIDE),
+    ):
         raise InputError(f"{path}: --joint: expected a hinge or slide joint, got {joint!r}")
     if not (math.isfinite(lo) and math.isfinite(hi)):
         raise InputError(f"{path}: --range: expected two finite numbers, got {lo} {hi}")
