@@ -401,12 +401,12 @@ def _depths(scene, bodies, results) -> np.ndarray:
     """The straight line's depth into bone of every fibre, in the order of fibres_columns."""
     from .results.straight import straight_line_depths  # noqa: PLC0415
 
-    out = []
-    for r in results:
-        poses = body_poses(scene, r.step)
-        origins, inserts = attachments(scene, poses)
-        out.append(straight_line_depths(origins, inserts, bodies, poses))
-    return np.concatenate(out) if out else np.zeros(0)
+    if not results:
+        return np.zeros(0)
+    poses = np.stack([body_poses(scene, r.step) for r in results])
+    ends = [attachments(scene, p) for p in poses]
+    origins, inserts = np.stack([e[0] for e in ends]), np.stack([e[1] for e in ends])
+    return straight_line_depths(origins, inserts, bodies, poses).reshape(-1)
 
 
 def straight_csv(fibres: dict) -> str:

@@ -9,40 +9,43 @@ from __future__ import annotations
 import numpy as np
 
 
-def straight_line_depths(origins, insertions, bodies, poses, samples: int = 96) -> np.ndarray:
-    """The deepest point of each straight origin-insertion line inside any body.
+def straight_line_depths(origins, insertions, bodies, poses, samples: int = 32) -> np.ndarray:
+    """The deepest point of each straight origin-insertion line inside any body, every step.
 
     Parameters
     ----------
-    origins, insertions : (fibres, 3) float
-        World attachment points at one step, scene unit.
+    origins, insertions : (steps, fibres, 3) float
+        World attachment points, scene unit.
     bodies : list of Body
         With ``mesh`` in the body frame (scene unit).
-    poses : (bodies, 4, 4) float
-        World pose of each body at the step.
+    poses : (steps, bodies, 4, 4) float
+        World pose of each body at each step.
     samples : int
         Points along each line (both ends included).
 
     Returns
     -------
-    (fibres,) float
+    (steps, fibres) float
         The largest distance from a point of the line inside a body to that body's
         surface, scene unit; 0 where the line stays outside every body.
     """
-    from ..mesh import contains  # noqa: PLC0415
-    from ..mesh.proximity import surface_distance  # noqa: PLC0415
+    from ..mesh.proximity import signed_distance  # noqa: PLC0415
 
-    t = np.linspace(0.0, 1.0, samples)[None, :, None]
-    line = origins[:, None, :] + t * (insertions - origins)[:, None, :]  # (f, s, 3)
-    pts = line.reshape(-1, 3)
-    depth = np.zeros(len(pts))
-    for body, pose in zip(bodies, poses, strict=True):
-        local = (pts - pose[:3, 3]) @ pose[:3, :3]  # world -> body frame
+    origins, insertions = np.asarray(origins, float), np.asarray(insertions, float)
+    n_steps, n_fibres = origins.shape[:2]
+    t = np.linspace(0.0, 1.0, samples)[None, None, :, None]
+    line = origins[:, :, None, :] + t * (insertions - origins)[:, :, None, :]  # (s, f, k, 3)
+    depth = np.zeros(line.shape[:3])  # 0 outside every body
+    for b, body in enumerate(bodies):
+        rot, shift = poses[:, b, :3, :3], poses[:, b, :3, 3]
+        # world -> body frame, step by step: R^T (x - p)
+        local = np.einsum("sji,sfkj->sfki", rot, line - shift[:, None, None, :]).reshape(-1, 3)
         lo, hi = body.mesh.bounds
         near = np.flatnonzero(np.all((local >= lo) & (local <= hi), axis=1))
         if len(near) == 0:
             continue
-        inside = near[contains(body.mesh, local[near])]
-        if len(inside):
-            depth[inside] = np.maximum(depth[inside], surface_distance(body.mesh, local[inside]))
-    return depth.reshape(len(origins), samples).max(axis=1)
+        # negative inside: the closest face's normal, or the winding number at an edge
+        d = -signed_distance(body.mesh, local[near])
+        flat = depth.reshape(-1)
+        flat[near] = np.maximum(flat[near], d)
+    return depth.max(axis=2)
