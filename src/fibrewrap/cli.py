@@ -81,15 +81,24 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return _run(Path(args.scene), args)
 
 
-def demo_scene() -> Path:
-    """The bundled ankle drawer scene (``examples/ankle_drawer/scene.toml``)."""
-    return Path(__file__).parent / "examples" / "ankle_drawer" / "scene.toml"
+DEMOS = {
+    "ankle": ("ankle_drawer", "fibrewrap demo: tibiocalcaneal ligament, anterior drawer"),
+    "knee": (
+        "knee",
+        "fibrewrap demo knee: ACL, PCL and superficial MCL, 0 to 90 degrees of flexion",
+    ),
+}
+
+
+def demo_scene(case: str = "ankle") -> Path:
+    """A bundled demo scene: ``examples/ankle_drawer/scene.toml`` or ``examples/knee/...``."""
+    return Path(__file__).parent / "examples" / DEMOS[case][0] / "scene.toml"
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    return _run(
-        demo_scene(), args, title="fibrewrap demo: tibiocalcaneal ligament, anterior drawer"
-    )
+    if args.out is None:
+        args.out = "demo_out" if args.case == "ankle" else f"demo_{args.case}_out"
+    return _run(demo_scene(args.case), args, title=DEMOS[args.case][1])
 
 
 def _add_run_arguments(p: argparse.ArgumentParser, required: bool) -> None:
@@ -97,7 +106,8 @@ def _add_run_arguments(p: argparse.ArgumentParser, required: bool) -> None:
     if required:
         p.add_argument("--out", "-o", required=True, help="output folder")
     else:
-        p.add_argument("--out", "-o", default="demo_out", help="output folder (default demo_out)")
+        p.add_argument("--out", "-o", default=None,
+                       help="output folder (default demo_out, demo_knee_out)")  # fmt: skip
     p.add_argument(
         "--resume",
         action="store_true",
@@ -333,16 +343,21 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "demo",
-        help="run the ankle drawer demo (bundled scene)",
+        help="run a bundled demo: the ankle drawer (default) or the knee",
         description=(
-            "Run the bundled ankle drawer demo: four fibres of the tibiocalcaneal ligament\n"
-            "wrapping the talus through 61 steps of a 10 mm anterior drawer, on the myo-sim\n"
-            "bone meshes.  About 20 s on 2 cores the first time (building the four sphere\n"
-            "trees), under 10 s once the trees are cached in OUT/cache."
+            "Run a bundled demo on the myo-sim bone meshes.\n"
+            "ankle (default): four fibres of the tibiocalcaneal ligament wrapping the talus\n"
+            "  through 61 steps of a 10 mm anterior drawer; about 20 s on 2 cores the first\n"
+            "  time (building the four sphere trees), under 10 s once they are cached.\n"
+            "knee: three fibres each of the ACL, PCL and superficial MCL of the right knee,\n"
+            "  flexed from 0 to 90 degrees in 61 steps (docs/knee.md); about 1.5 min the\n"
+            "  first time, under a minute once the trees are cached in OUT/cache."
         ),
         epilog=EXIT_CODES,
         formatter_class=raw,
     )
+    p.add_argument("case", nargs="?", default="ankle", choices=sorted(DEMOS),
+                   help="which demo (default ankle)")  # fmt: skip
     _add_run_arguments(p, required=False)
     p.set_defaults(func=_cmd_demo)
     p = sub.add_parser("tree", help="build a sphere tree of a mesh and write it as .sph")

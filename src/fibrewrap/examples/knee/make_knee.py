@@ -77,7 +77,34 @@ def landmarks(m: dict) -> dict:
             "medial_border": medial_border}  # fmt: skip
 
 
-def fibre_ends(m: dict, lm: dict) -> list[tuple[str, np.ndarray, np.ndarray]]:
+def _segment_distance(p1, q1, p2, q2, samples: int = 200) -> float:
+    """Smallest distance between segments p1-q1 and p2-q2 (sampled), mm."""
+    t = np.linspace(0.0, 1.0, samples)[:, None]
+    a, b = p1 + t * (q1 - p1), p2 + t * (q2 - p2)
+    return float(np.min(np.linalg.norm(a[:, None] - b[None], axis=2)))
+
+
+def side_by_side(femoral, tibial, pose_femur, pose_tibia) -> list[int]:
+    """The pairing of tibial with femoral footprints whose fibres run furthest apart at 0 deg.
+
+    Fibres of one ligament that cross each other at the first step are pushed apart by the
+    cold start in a direction of its choosing; paired so that they run side by side, they
+    start as a band.
+    """
+    import itertools
+
+    fw = [pose_femur[:3, :3] @ p + pose_femur[:3, 3] for p in femoral]
+    tw = [pose_tibia[:3, :3] @ p + pose_tibia[:3, 3] for p in tibial]
+    best, order = -1.0, None
+    for perm in itertools.permutations(range(len(tibial))):
+        d = min(_segment_distance(fw[i], tw[perm[i]], fw[j], tw[perm[j]])
+                for i in range(len(fw)) for j in range(i + 1, len(fw)))  # fmt: skip
+        if d > best:
+            best, order = d, list(perm)
+    return order
+
+
+def fibre_ends(m: dict, lm: dict, poses) -> list[tuple[str, np.ndarray, np.ndarray]]:
     """(name, femur point, tibia point) of every fibre, from the landmark targets."""
     jl = lm["joint_line"]
     out = []
@@ -91,6 +118,8 @@ def fibre_ends(m: dict, lm: dict) -> list[tuple[str, np.ndarray, np.ndarray]]:
     pcl_t = [(-40.0, jl - 10, 3.0), (-40.0, jl - 15, 8.0), (-40.0, jl - 13, -2.0)]
     for name, fs, ts in (("ACL", acl_f, acl_t), ("PCL", pcl_f, pcl_t)):
         fp, tp = on_surface(m["femur"], fs), on_surface(m["tibia"], ts)
+        if name == "ACL":  # the ACL's three fibres side by side at 0 degrees, not crossed
+            tp = tp[side_by_side(fp, tp, poses[0, 0], poses[0, 1])]
         out += [(f"{name}{k + 1}", fp[k], tp[k]) for k in range(3)]
     # sMCL: femur 3.2 mm proximal and 4.8 mm posterior to the medial epicondyle;
     # tibia 61.2 mm distal to the joint line on the medial tibia (LaPrade 2007)
@@ -105,10 +134,15 @@ def fibre_ends(m: dict, lm: dict) -> list[tuple[str, np.ndarray, np.ndarray]]:
 
 # per fibre: spheres, radius (mm), Blankevoort stiffness (N per unit strain, Lenhart 2015)
 FIBRE_KIND = {
-    "ACL": (30, 1.75, (820.0, 820.0, 820.0)),
+    "ACL": (30, 1.5, (820.0, 820.0, 820.0)),
     "PCL": (30, 1.75, (900.0, 900.0, 300.0)),  # two anterolateral, one posteromedial
     "sMCL": (40, 1.0, (500.0, 500.0, 500.0)),
 }
+# via hints (femur frame, mm) for the cold start: points in the notch, between the walls,
+# where the ACL fibres' start clears the bones' spheres (their straight lines graze the
+# notch walls' spheres by up to 0.4 mm, and the shortest detour the cold start then finds
+# for them runs through the lateral condyle, inside which the trees have no spheres)
+VIA = {"ACL1": (5.4, -421.4, -1.0), "ACL2": (-5.6, -414.5, -0.9), "ACL3": (-4.1, -419.6, -0.4)}
 SLACK_BELOW_SHORTEST = 0.03  # rest length: 3 % below the fibre's shortest straight line
 
 
@@ -145,6 +179,8 @@ def fibre_tables(poses, ends) -> list[str]:
             f'material = {{ law = "blankevoort", stiffness = {k}, transition_strain = 0.06 }}',
             f"rest_length = {rest}",
         ]
+        if name in VIA:
+            lines.append(f'via = [{{ body = "femur", point = {_vec(VIA[name])} }}]')
     return lines
 
 
@@ -204,7 +240,7 @@ HEADER = """\
 # far more strained in extension than a real ACL: read its forces as illustrative.
 #
 # Trees: Burst, 5 levels of 8 children from 2000 surface samples (leaves stand about
-# 0.8 mm out of the meshes, up to 2.3 mm); nodes within 4.5 mm of their attachment do
+# 0.8 mm out of the meshes, up to 2.3 mm); nodes within 3.5 mm of their attachment do
 # not collide with their own bone (solver.attachment_clearance).
 """
 
@@ -217,14 +253,14 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     poses = flexion(out / "flexion.csv")
     m = meshes()
-    ends = fibre_ends(m, landmarks(m))
+    ends = fibre_ends(m, landmarks(m), poses)
     angles = np.linspace(0.0, FLEXION, STEPS)
     lines = [HEADER.rstrip(), "", 'units = "mm"', *body_tables(), *fibre_tables(poses, ends)]
     values = ", ".join(f"{a:g}" for a in angles)
     lines += ["", "[motion]", 'file = "flexion.csv"',
               f'coordinate = {{ name = "knee flexion", unit = "deg", values = [{values}] }}',
               "", "[solver]", "tolerance = 1e-8", "max_iterations = 200",
-              "attachment_clearance = 4.5"]  # fmt: skip
+              "attachment_clearance = 3.5"]  # fmt: skip
     (out / "scene.toml").write_text("\n".join(lines).lstrip() + "\n")
 
 
