@@ -223,7 +223,12 @@ HEADER = """\
 #   89(9):2000-2010.
 # The footprints of one ligament are spread a few mm (the three fibres' end spheres do
 # not overlap), and the cruciate footprints chosen within these regions so that the ACL
-# and the PCL cross in both the sagittal and the frontal view, as they do.
+# and the PCL cross in both the sagittal and the frontal view, as they do. The ACL's
+# tibial footprints are paired with its femoral ones so that its fibres run side by side
+# at 0 degrees, and each ACL fibre has a via hint in the notch between the condyles: its
+# straight line grazes the spheres of the notch walls, and without the hint the cold
+# start's shortest way around runs inside the lateral condyle (a sphere tree has spheres
+# along the surface, none deep inside).
 #
 # Material: Blankevoort, tension only, per fibre, PUBLISHED stiffness: Lenhart RL,
 # Kaiser J, Smith CR, Thelen DG (2015) Ann Biomed Eng 43(11):2675-2685 (OpenSim-JAM):
@@ -232,9 +237,9 @@ HEADER = """\
 # where this scene has 3 a ligament, so the ligaments here are less stiff overall.
 # ILLUSTRATIVE (no source claimed): the rest lengths, 3 % below each fibre's shortest
 # straight line over the flexion so that every fibre is taut at every step (a slack
-# tension-only chain has no unique equilibrium); the sphere counts and radii (cruciates
-# 30 spheres of 1.75 mm, three side by side about a cruciate's width of about a
-# centimetre; sMCL 40 of 1.0 mm). In this model's kinematics the ACL's straight line
+# tension-only chain has no unique equilibrium); the sphere counts and radii (30 spheres
+# of 1.5 mm for the ACL and 1.75 mm for the PCL, three side by side about a cruciate's
+# width of about a centimetre; sMCL 40 of 1.0 mm). In this model's kinematics the ACL's straight line
 # shortens and the PCL's lengthens strongly with flexion (the model's flexion axis lies
 # in front of the posterior condyles' centres), so with these rest lengths the ACL is
 # far more strained in extension than a real ACL: read its forces as illustrative.
