@@ -227,8 +227,7 @@ def _scene_text(model, bodies, fibre_lines, skipped, times, out: Path, motion) -
         "from-opensim.",
         f"# Lengths in {model.units} as in the model; forces in N. Each body's frame is the",
         "# frame its mesh is attached to in the model; motion.csv gives that frame's pose in",
-        "# ground at each",
-        "# step"
+        "# ground at each step"
         + (
             f", from OpenSim's kinematics over {Path(motion).name}."
             if motion

@@ -239,10 +239,11 @@ HEADER = """\
 # straight line over the flexion so that every fibre is taut at every step (a slack
 # tension-only chain has no unique equilibrium); the sphere counts and radii (30 spheres
 # of 1.5 mm for the ACL and 1.75 mm for the PCL, three side by side about a cruciate's
-# width of about a centimetre; sMCL 40 of 1.0 mm). In this model's kinematics the ACL's straight line
-# shortens and the PCL's lengthens strongly with flexion (the model's flexion axis lies
-# in front of the posterior condyles' centres), so with these rest lengths the ACL is
-# far more strained in extension than a real ACL: read its forces as illustrative.
+# width of about a centimetre; sMCL 40 of 1.0 mm). In this model's kinematics the ACL's
+# straight line shortens and the PCL's lengthens strongly with flexion (the model's
+# flexion axis lies in front of the posterior condyles' centres), so with these rest
+# lengths the ACL is far more strained in extension than a real ACL: read its forces as
+# illustrative.
 #
 # Trees: Burst, 5 levels of 8 children from 2000 surface samples (leaves stand about
 # 0.8 mm out of the meshes, up to 2.3 mm); nodes within 3.5 mm of their attachment do
