@@ -42,6 +42,7 @@ bench: $(BIN)/python
 	$(BIN)/python benchmarks/scale.py
 	$(BIN)/python benchmarks/demo.py
 	$(BIN)/python benchmarks/spheretrees.py
+	$(BIN)/python benchmarks/knee.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info src/*.egg-info .pytest_cache .ruff_cache

@@ -1,7 +1,7 @@
 """Write a small OpenSim model with ligaments, its meshes and a motion (docs/opensim.md).
 
 Two bodies, ``thigh`` (welded to ground) and ``shank`` (a pin joint ``knee``, its
-coordinate ``knee_flexion``), each with a capsule mesh on an offset frame; two
+coordinate ``knee_flexion``), each with a cylinder mesh on an offset frame; two
 Blankevoort1991Ligaments, one of them over a WrapCylinder; a plugin force of the JAM
 models (``Smith2018ArticularContactForce``, which stock OpenSim cannot load) added to the
 file, which fibrewrap names and leaves out; a .mot of 5 rows in degrees.
@@ -21,12 +21,10 @@ import trimesh
 
 def main(out: Path) -> None:
     (out / "Geometry").mkdir(parents=True, exist_ok=True)
-    trimesh.creation.capsule(height=0.3, radius=0.03).apply_translation((0, 0, -0.18)).export(
-        out / "Geometry" / "thigh.stl"
-    )
-    trimesh.creation.capsule(height=0.3, radius=0.025).apply_translation((0, 0, -0.2)).export(
-        out / "Geometry" / "shank.stl"
-    )
+    # bones as closed 16-sided cylinders along z (rotated to -y by their mesh frames)
+    for name, radius, z in (("thigh", 0.03, -0.2), ("shank", 0.025, -0.2)):
+        bone = trimesh.creation.cylinder(radius=radius, height=0.32, sections=16)
+        bone.apply_translation((0, 0, z)).export(out / "Geometry" / f"{name}.stl")
     m = osim.Model()
     m.setName("two_segment_knee")
     thigh = osim.Body("thigh", 5.0, osim.Vec3(0), osim.Inertia(0.1))
@@ -50,8 +48,8 @@ def main(out: Path) -> None:
     wrap.set_translation(osim.Vec3(0, -0.4, 0))
     thigh.addWrapObject(wrap)
     for name, a, b, k, slack in (
-        ("lig_anterior", (0.032, -0.38, 0.0), (0.027, -0.05, 0.0), 800.0, 0.07),
-        ("lig_posterior", (-0.032, -0.37, 0.01), (-0.027, -0.04, 0.01), 500.0, 0.065),
+        ("lig_anterior", (0.032, -0.38, 0.0), (0.027, -0.05, 0.0), 800.0, 0.066),
+        ("lig_posterior", (-0.032, -0.37, 0.01), (-0.027, -0.04, 0.01), 500.0, 0.062),
     ):
         lig = osim.Blankevoort1991Ligament(name, thigh, osim.Vec3(*a), shank, osim.Vec3(*b))
         lig.set_linear_stiffness(k)
