@@ -35,7 +35,7 @@ def draw_step(
     contact_body,
     meshes_world,
     title: str = "",
-    views=((15, -10, "medial (from +z)"), (15, 80, "anterior (from +x)")),
+    views=((15, -10, "from +z"), (15, 80, "from +x (anterior)")),
     vertical_axis: str = "y",
     margin: float | None = None,
 ) -> Path:
