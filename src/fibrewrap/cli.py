@@ -81,15 +81,24 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return _run(Path(args.scene), args)
 
 
-def demo_scene() -> Path:
-    """The bundled ankle drawer scene (``examples/ankle_drawer/scene.toml``)."""
-    return Path(__file__).parent / "examples" / "ankle_drawer" / "scene.toml"
+DEMOS = {
+    "ankle": ("ankle_drawer", "fibrewrap demo: tibiocalcaneal ligament, anterior drawer"),
+    "knee": (
+        "knee",
+        "fibrewrap demo knee: ACL, PCL and superficial MCL, 0 to 90 degrees of flexion",
+    ),
+}
+
+
+def demo_scene(case: str = "ankle") -> Path:
+    """A bundled demo scene: ``examples/ankle_drawer/scene.toml`` or ``examples/knee/...``."""
+    return Path(__file__).parent / "examples" / DEMOS[case][0] / "scene.toml"
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    return _run(
-        demo_scene(), args, title="fibrewrap demo: tibiocalcaneal ligament, anterior drawer"
-    )
+    if args.out is None:
+        args.out = "demo_out" if args.case == "ankle" else f"demo_{args.case}_out"
+    return _run(demo_scene(args.case), args, title=DEMOS[args.case][1])
 
 
 def _add_run_arguments(p: argparse.ArgumentParser, required: bool) -> None:
@@ -97,7 +106,8 @@ def _add_run_arguments(p: argparse.ArgumentParser, required: bool) -> None:
     if required:
         p.add_argument("--out", "-o", required=True, help="output folder")
     else:
-        p.add_argument("--out", "-o", default="demo_out", help="output folder (default demo_out)")
+        p.add_argument("--out", "-o", default=None,
+                       help="output folder (default demo_out, demo_knee_out)")  # fmt: skip
     p.add_argument(
         "--resume",
         action="store_true",
@@ -170,6 +180,136 @@ def _cmd_quality(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_from_opensim(args: argparse.Namespace) -> int:
+    from .interop import import_opensim  # noqa: PLC0415
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"{out}: -o: expected a folder, got a file")
+    written = [out / "scene.toml", out / "motion.csv"]
+    if any(p.exists() for p in written) and not args.force:
+        raise InputError(f"{out}: -o: expected a folder without scene.toml and motion.csv "
+                         "(give --force to replace them)")  # fmt: skip
+    result = import_opensim(
+        args.model,
+        out,
+        motion=args.motion,
+        ligaments=args.ligaments,
+        spheres=args.spheres,
+        radius=args.radius,
+    )
+    for line in result.skipped:
+        print(f"fibrewrap: not imported: {line}", file=sys.stderr)
+    if not args.quiet:
+        print(
+            f"{result.scene}: {len(result.bodies)} bodies ({', '.join(result.bodies)}), "
+            f"{len(result.fibres)} fibres; {result.motion}: {result.steps} steps"
+        )
+        print(f"run it with: fibrewrap run {result.scene} --out RESULTS")
+    return 0
+
+
+def _add_from_opensim(sub, raw) -> None:
+    p = sub.add_parser(
+        "from-opensim",
+        help="write a scene and motion from an OpenSim model (.osim) and motion (.mot/.sto)",
+        description=(
+            "Write DIR/scene.toml and DIR/motion.csv from an OpenSim model: every Mesh\n"
+            "becomes a body, every Blankevoort1991Ligament (and Ligament with a polynomial\n"
+            "force-length curve) a fibre; the motion's rows become steps, with the poses\n"
+            "computed by OpenSim's own kinematics (the opensim package: pip install\n"
+            "'fibrewrap[opensim]').  What is not imported is printed, one line each.\n"
+            "See docs/opensim.md."
+        ),
+        epilog=(
+            "example:\n  fibrewrap from-opensim knee.osim --motion flexion.mot -o knee_scene\n"
+            "  fibrewrap run knee_scene/scene.toml --out knee_out\n\n" + EXIT_CODES
+        ),
+        formatter_class=raw,
+    )
+    p.add_argument("model", help="OpenSim model file (.osim)")
+    p.add_argument("--motion", default=None, help="coordinates or states file (.mot, .sto)")
+    p.add_argument("--ligaments", nargs="+", default=None, metavar="GLOB",
+                   help="ligaments to import, by name pattern (default all)")  # fmt: skip
+    p.add_argument("--spheres", type=int, default=40, help="spheres a fibre (default 40)")
+    p.add_argument("--radius", type=float, default=None,
+                   help="sphere radius, model unit (default 0.8 mm)")  # fmt: skip
+    p.add_argument("-o", "--out", required=True, help="folder for scene.toml and motion.csv")
+    p.add_argument("--force", action="store_true", help="replace scene.toml and motion.csv")
+    p.add_argument("--quiet", action="store_true", help="print only what was not imported")
+    p.set_defaults(func=_cmd_from_opensim)
+
+
+def _cmd_from_mujoco(args: argparse.Namespace) -> int:
+    import numpy as np  # noqa: PLC0415
+
+    from .interop.mujoco import load_model, sweep_joint, write_motion_csv  # noqa: PLC0415
+    from .interop.toml_out import toml_value  # noqa: PLC0415
+
+    out = Path(args.out)
+    if out.is_dir():
+        raise InputError(f"{out}: -o: expected a motion file (CSV), got a folder")
+    if out.exists() and not args.force:
+        raise InputError(f"{out}: -o: expected a new file (give --force to replace it)")
+    if args.units not in ("m", "mm"):
+        raise InputError(f"--units: expected m or mm, got {args.units!r}")
+    pairs = [b.split("=", 1) if "=" in b else [b, b] for b in args.body]
+    model = load_model(args.model)
+    import mujoco  # noqa: PLC0415
+
+    jid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, args.joint)
+    hinge = jid >= 0 and int(model.jnt_type[jid]) == int(mujoco.mjtJoint.mjJNT_HINGE)
+    shown = np.linspace(args.range[0], args.range[1], args.steps)
+    values = np.radians(shown) if hinge else shown
+    sweep = sweep_joint(model, args.joint, values, [m for _, m in pairs], frame=args.frame,
+                        units=args.units, path=args.model)  # fmt: skip
+    unit = "deg" if hinge else "m"
+    comment = (
+        f"fibrewrap from-mujoco {args.model}: {args.joint} from {args.range[0]:g} to "
+        f"{args.range[1]:g} {unit} in {args.steps} steps, equality constraints solved "
+        f"(largest residual {sweep.residual:.2g});\nposes of "
+        + ", ".join(f"{n} (MuJoCo body {m})" for n, m in pairs)
+        + f" in the frame of {args.frame or 'the world'}, translations in {args.units}"
+    )
+    write_motion_csv(out, [n for n, _ in pairs], sweep.poses, comment)
+    if not args.quiet:
+        coord = {"name": args.joint, "unit": unit, "values": [float(v) for v in shown]}
+        print(f"{out}: {args.steps} steps of {len(pairs)} bodies; for the scene:")
+        print(f"[motion]\nfile = {toml_value(out.name)}\ncoordinate = {toml_value(coord)}")
+    return 0
+
+
+def _add_from_mujoco(sub, raw) -> None:
+    p = sub.add_parser(
+        "from-mujoco",
+        help="write a motion file from a sweep of one joint of a MuJoCo model",
+        description=(
+            "Write a motion CSV: the poses of the named bodies over a sweep of one joint\n"
+            "of a MuJoCo model (MJCF, or myo-sim:NAME for myo-sim's composed models),\n"
+            "with the model's equality constraints (coupled joints) solved at each step."
+        ),
+        epilog=(
+            "example:\n  fibrewrap from-mujoco myo-sim:myolegs --joint knee_angle_r "
+            "--range 0 90 --steps 61 \\\n      --body tibia=tibia_r --frame femur_r "
+            "--units mm -o flexion.csv\n\n" + EXIT_CODES
+        ),
+        formatter_class=raw,
+    )
+    p.add_argument("model", help="MuJoCo model (MJCF file, or myo-sim:myolegs)")
+    p.add_argument("--joint", required=True, help="the hinge or slide joint swept")
+    p.add_argument("--range", type=float, nargs=2, required=True, metavar=("A", "B"),
+                   help="from A to B (degrees for a hinge, model unit for a slide)")  # fmt: skip
+    p.add_argument("--steps", type=int, required=True, help="number of steps (A and B included)")
+    p.add_argument("--body", nargs="+", required=True, metavar="[SCENE=]BODY",
+                   help="MuJoCo bodies whose poses are written (SCENE=: named so)")  # fmt: skip
+    p.add_argument("--frame", default=None, help="express poses in this body's frame")
+    p.add_argument("--units", default="m", help="unit of the translations: m (default) or mm")
+    p.add_argument("-o", "--out", required=True, help="motion file to write (CSV)")
+    p.add_argument("--force", action="store_true", help="replace the motion file")
+    p.add_argument("--quiet", action="store_true", help="print nothing")
+    p.set_defaults(func=_cmd_from_mujoco)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``fibrewrap`` command, with all its sub-commands."""
     parser = argparse.ArgumentParser(
@@ -203,16 +343,21 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "demo",
-        help="run the ankle drawer demo (bundled scene)",
+        help="run a bundled demo: the ankle drawer (default) or the knee",
         description=(
-            "Run the bundled ankle drawer demo: four fibres of the tibiocalcaneal ligament\n"
-            "wrapping the talus through 61 steps of a 10 mm anterior drawer, on the myo-sim\n"
-            "bone meshes.  About 20 s on 2 cores the first time (building the four sphere\n"
-            "trees), under 10 s once the trees are cached in OUT/cache."
+            "Run a bundled demo on the myo-sim bone meshes.\n"
+            "ankle (default): four fibres of the tibiocalcaneal ligament wrapping the talus\n"
+            "  through 61 steps of a 10 mm anterior drawer; about 20 s on 2 cores the first\n"
+            "  time (building the four sphere trees), under 10 s once they are cached.\n"
+            "knee: three fibres each of the ACL, PCL and superficial MCL of the right knee,\n"
+            "  flexed from 0 to 90 degrees in 61 steps (docs/knee.md); about 1.5 min the\n"
+            "  first time, under a minute once the trees are cached in OUT/cache."
         ),
         epilog=EXIT_CODES,
         formatter_class=raw,
     )
+    p.add_argument("case", nargs="?", default="ankle", choices=sorted(DEMOS),
+                   help="which demo (default ankle)")  # fmt: skip
     _add_run_arguments(p, required=False)
     p.set_defaults(func=_cmd_demo)
     p = sub.add_parser("tree", help="build a sphere tree of a mesh and write it as .sph")
@@ -233,6 +378,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=_cmd_quality)
+    _add_from_opensim(sub, raw)
+    _add_from_mujoco(sub, raw)
     return parser
 
 
