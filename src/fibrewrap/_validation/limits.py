@@ -51,6 +51,12 @@ TREE_LIMITS = {
 }
 """Ranges of the tree parameters (before the memory estimate)."""
 
+MAX_SAMPLES = 1_000_000
+"""Most samples of a sweep design (a grid's product included)."""
+
+MAX_SEED = 2**63 - 1
+"""Largest seed of a sweep design (numpy's generators take any integer >= 0)."""
+
 # bytes a run holds per item (rough upper bounds, measured orders of magnitude)
 BYTES_PER_NODE = 4096
 """A fibre node: its coordinates, Newton bands, contact candidates and step tables."""
