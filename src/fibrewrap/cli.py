@@ -110,6 +110,28 @@ def _add_run_arguments(p: argparse.ArgumentParser, required: bool) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bars, no table")
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweeps import sweep  # noqa: PLC0415
+
+    result = sweep(
+        args.scene,
+        args.design,
+        out=args.out,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        resume=args.resume,
+        force=args.force,
+        quiet=args.quiet,
+    )
+    status = result.samples["status"]
+    if not args.quiet:
+        counts = status.value_counts()
+        text = ", ".join(f"{n} {s}" for s, n in counts.items())
+        print(f"{len(status)} samples: {text}; results in {Path(args.out).resolve()}; "
+              "open sweep.html")  # fmt: skip
+    return 0 if bool((status == "ok").all()) else 1
+
+
 def _add_mesh_arguments(p: argparse.ArgumentParser) -> None:
     """The mesh argument and its unit and component options, shared by tree and quality."""
     p.add_argument("mesh", help="mesh file (STL, OBJ, PLY, OFF, VTP)")
@@ -215,6 +237,49 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_run_arguments(p, required=False)
     p.set_defaults(func=_cmd_demo)
+    p = sub.add_parser(
+        "sweep",
+        help="run a scene for every sample of a design (a parameter study, on Dask)",
+        description=(
+            "Solve a scene's motion for every sample of a design file: scene fields (by path)\n"
+            "sampled at random, by latin hypercube or on a grid, one Dask task a sample, on a\n"
+            "LocalCluster of one worker per core or on an existing cluster (--scheduler)."
+        ),
+        epilog=(
+            "example:\n  fibrewrap sweep examples/ankle_drawer/scene.toml "
+            "--design examples/ankle_drawer/origins.toml --out drawer_sweep\n\n"
+            "The design format and the files written are described in docs/sweeps.md.\n"
+            "exit codes: 0 every sample ok; 1 some samples not ok (the sweep completed);\n"
+            "2, 3, 4, 130 as for run.\n"
+        ),
+        formatter_class=raw,
+    )
+    p.add_argument("scene", help="scene file (TOML)")
+    p.add_argument("--design", required=True, help="design file (TOML)")
+    p.add_argument("--out", "-o", required=True, help="output folder")
+    engine = p.add_mutually_exclusive_group()
+    engine.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="worker processes of the LocalCluster (default: one per core)",
+    )
+    engine.add_argument(
+        "--scheduler",
+        default=None,
+        help="address of an existing Dask scheduler, e.g. tcp://10.0.0.5:8786",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue a sweep that was cut short: only unfinished samples run",
+    )
+    p.add_argument(
+        "--force", action="store_true", help="replace whatever --out holds (once the sweep is done)"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bars, no summary")
+    p.set_defaults(func=_cmd_sweep)
+
     p = sub.add_parser("tree", help="build a sphere tree of a mesh and write it as .sph")
     _add_mesh_arguments(p)
     p.add_argument("--method", default="burst", choices=["burst", "hubbard", "octree"])
