@@ -133,6 +133,23 @@ def logs_above_bars() -> Iterator[None]:
         logger.setLevel(level)
 
 
+def _import_fibrewrap() -> None:
+    import fibrewrap.sweeps.task  # noqa: F401, PLC0415 (the solver, the scene, the bodies)
+
+
+def warm_up(client, prefix: str) -> list:
+    """Have every worker import the solver now (a second), not with its first sample.
+
+    Returns the tasks' futures: hold them until the samples are submitted (a released
+    future's task is not run).
+    """
+    workers = list(client.scheduler_info().get("workers", {}))
+    return [
+        client.submit(_import_fibrewrap, key=f"{prefix}-warm-{i}", workers=[w], pure=False)
+        for i, w in enumerate(workers)
+    ]
+
+
 def _identity(value):
     """A task that returns its argument: data the scheduler can make again if it is lost."""
     return value
@@ -174,6 +191,7 @@ def solve(client, jobs, bodies, on_result: Callable[[int, dict], None], prefix: 
     from distributed import as_completed  # noqa: PLC0415
 
     shared = client.submit(_identity, bodies, key=f"{prefix}-bodies", pure=False)
+    client.replicate([shared])  # on every worker: the samples go where a worker is free
     futures = {
         client.submit(run_sample, scene, shared, key=f"{prefix}-{k}", pure=False): k
         for k, scene in jobs

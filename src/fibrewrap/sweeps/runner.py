@@ -10,6 +10,7 @@ tables.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -279,7 +280,9 @@ class _Progress:
 def _record(folder: Path, inp: _Inputs, k: int, result: dict, done: dict, bar) -> None:
     """Write a finished sample's part and count it."""
     write_part(folder, k, inp.design.samples, result, inp.scene.units)
-    done[k] = {key: v for key, v in result.items() if key not in ("fibres", "bodies", "detail")}
+    done[k] = {
+        key: v for key, v in result.items() if key not in ("fibres", "bodies", "detail", "warnings")
+    }
     bar.add(k, result)
 
 
@@ -309,52 +312,53 @@ def _scenes(folder: Path, inp: _Inputs, drawn, done: dict, bar) -> list:
     return jobs
 
 
-def _open(engine: _Engine):
-    from .engine import open_client  # noqa: PLC0415
+@contextlib.contextmanager
+def _cluster(engine: _Engine, pending: int, quiet: bool, prefix: str):
+    """The client to run on (None when nothing is pending), its workers warming up.
 
-    return open_client(engine.client, engine.scheduler, engine.workers)
-
-
-def _solve(folder, inp, jobs, bodies, engine, done, bar, quiet) -> dict:
-    """Run the pending samples on the cluster; what it was (workers, dashboard)."""
+    Yields (client, {"workers": n, "dashboard": link}); prints the dashboard above the bar.
+    """
     from tqdm import tqdm  # noqa: PLC0415
 
-    from .engine import describe, logs_above_bars, solve  # noqa: PLC0415
-    from .task import shared_bodies  # noqa: PLC0415
+    from .engine import describe, logs_above_bars, open_client, warm_up  # noqa: PLC0415
 
-    if not jobs:
-        return {"workers": 0, "dashboard": None}
-    with _open(engine) as client, logs_above_bars():
+    if not pending:
+        yield None, {"workers": 0, "dashboard": None}
+        return
+    with open_client(engine.client, engine.scheduler, engine.workers) as client, logs_above_bars():
+        warming = warm_up(client, prefix)  # the workers import while the scenes are written
         n_workers, link = describe(client)
         if not quiet:
             where = engine.scheduler or ("the given client" if engine.client else "LocalCluster")
-            tqdm.write(f"fibrewrap: sweep: {len(jobs)} samples to solve on {n_workers} workers "
+            tqdm.write(f"fibrewrap: sweep: {pending} samples to solve on {n_workers} workers "
                        f"({where}); dashboard: {link or 'none (install bokeh on the scheduler)'}",
                        file=sys.stderr)  # fmt: skip
-        solve(
-            client,
-            jobs,
-            shared_bodies(bodies),
-            lambda k, result: _record(folder, inp, k, result, done, bar),
-            prefix=f"fibrewrap-sweep-{inp.digest[:12]}",
-        )
-    return {"workers": n_workers, "dashboard": link}
+        yield client, {"workers": n_workers, "dashboard": link}
+        del warming
 
 
 def _sweep_into(inp, out, folder, mode, cache_dir, engine, quiet) -> SweepResult:
     """Run the sweep into ``folder`` (``out`` itself or its staging folder)."""
     from ..run import _messages_above_bars  # noqa: PLC0415
+    from .engine import solve  # noqa: PLC0415
+    from .task import shared_bodies  # noqa: PLC0415
 
     t0 = time.perf_counter()
+    prefix = f"fibrewrap-sweep-{inp.digest[:12]}"
     done = _prepare(folder, mode, inp)
     before = set(done)
     drawn = inp.design.draw()
     with _messages_above_bars():
         bodies = _bodies(inp, cache_dir, quiet)
         bar = _Progress(inp.design.samples, done, quiet)
+        pending = inp.design.samples - len(done)
         try:
-            jobs = _scenes(folder, inp, drawn, done, bar)
-            ran = _solve(folder, inp, jobs, bodies, engine, done, bar, quiet)
+            with _cluster(engine, pending, quiet, prefix) as (client, ran):
+                jobs = _scenes(folder, inp, drawn, done, bar)
+                if jobs:
+                    solve(client, jobs, shared_bodies(bodies),
+                          lambda k, result: _record(folder, inp, k, result, done, bar),
+                          prefix=prefix)  # fmt: skip
         finally:
             bar.close()
     ran.update(time_s=time.perf_counter() - t0, solved=sorted(set(done) - before))

@@ -13,6 +13,7 @@ import os
 import socket
 import time
 import traceback
+import warnings
 from dataclasses import replace
 
 import numpy as np
@@ -36,6 +37,8 @@ FIBRE_COLUMNS = (
 """Columns of a sample's rows per step and fibre (lengths in the scene unit, forces N)."""
 BODY_COLUMNS = ("step", "body", "converged", "fx", "fy", "fz", "mx", "my", "mz")
 """Columns of a sample's rows per step and body (N; N * scene unit, world frame)."""
+MAX_WARNINGS = 20
+"""Distinct warnings a sample keeps (in its part's status)."""
 STEP_FIELDS = ("energy", "iterations", "max_penetration", "kkt_residual", "pierced",
                "max_link_ratio", "min_curvature")  # fmt: skip
 
@@ -112,7 +115,8 @@ def run_sample(scene: Scene, bodies: list[Body]) -> dict:
         ``status`` (:data:`OK` or :data:`NOT_CONVERGED`, :data:`ERROR` if it raised),
         ``reason`` (one line, "" when ok), ``detail`` (a traceback for an error),
         ``steps``, ``steps_converged``, ``solve_s`` (the solves' wall time, s), ``task_s``
-        (the task's), ``worker``, and the rows: ``fibres`` and ``bodies``, dicts of
+        (the task's), ``worker``, ``warnings`` (the distinct warnings of its solves, at
+        most :data:`MAX_WARNINGS`), and the rows: ``fibres`` and ``bodies``, dicts of
         columns (:data:`FIBRE_COLUMNS`, :data:`BODY_COLUMNS`) as numpy arrays.
     """
     from threadpoolctl import threadpool_limits  # noqa: PLC0415
@@ -122,9 +126,15 @@ def run_sample(scene: Scene, bodies: list[Body]) -> dict:
     rows_b = {k: [] for k in BODY_COLUMNS}
     failed, solve_s, n = [], 0.0, 0
     out = {"status": OK, "reason": "", "detail": "", "worker": _where()}
+    caught: list = []
     try:
-        # one BLAS thread a worker: the Newton systems are small (see fibrewrap.cli.main)
-        with threadpool_limits(limits=1, user_api="blas"):
+        # one BLAS thread a worker: the Newton systems are small (see fibrewrap.cli.main);
+        # warnings are the sample's (a worker's stderr is not above the sweep's bar)
+        with (
+            threadpool_limits(limits=1, user_api="blas"),
+            warnings.catch_warnings(record=True) as caught,
+        ):
+            warnings.simplefilter("default")  # each once per place in the code
             rest = rest_lengths(scene)
             for r in iter_steps(scene, _sample_bodies(scene, bodies)):
                 _step_rows(scene, r, rest, fibres, rows_b)
@@ -140,6 +150,9 @@ def run_sample(scene: Scene, bodies: list[Body]) -> dict:
         out.update(status=NOT_CONVERGED, reason=f"steps {steps} did not converge "
                    f"(step {failed[0][0]}: {failed[0][1]})")  # fmt: skip
     out.update(
+        warnings=list(dict.fromkeys(f"{w.category.__name__}: {w.message}" for w in caught))[
+            :MAX_WARNINGS
+        ],
         steps=n,
         steps_converged=n - len(failed),
         solve_s=solve_s,
