@@ -300,3 +300,29 @@ def read_design(design, scene, data: dict, loaded):
         text=text,
         digest=hashlib.sha256(text.encode()).hexdigest(),
     )
+
+
+def check_engine(client, workers, scheduler) -> None:
+    """The options that choose the cluster: one of a client, ``workers`` or ``scheduler``.
+
+    Raises
+    ------
+    InputError
+        Two of them given, ``workers`` that is not an integer >= 1, or a scheduler
+        address that is not ``PROTOCOL://HOST:PORT``.
+    """
+    if workers is not None and scheduler is not None:
+        raise InputError("--workers, --scheduler: expected one of them, got both")
+    if client is not None and (workers is not None or scheduler is not None):
+        raise InputError("client: expected a client, or workers or scheduler, not both")
+    if workers is not None and (
+        isinstance(workers, bool) or not isinstance(workers, int) or workers < 1
+    ):
+        raise InputError(f"--workers: expected an integer >= 1, got {workers!r}")
+    if scheduler is not None:
+        ok = isinstance(scheduler, str) and "://" in scheduler
+        if not ok or not scheduler.rsplit(":", 1)[-1].isdigit():
+            raise InputError(
+                "--scheduler: expected an address PROTOCOL://HOST:PORT such as "
+                f"tcp://10.0.0.5:8786, got {scheduler!r}"
+            )

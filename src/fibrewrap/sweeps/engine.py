@@ -19,7 +19,7 @@ import socket
 import sys
 from collections.abc import Callable, Iterator
 
-from ..errors import EnvError, InputError
+from ..errors import EnvError
 from .task import ERROR, LOST, run_sample
 
 DASHBOARD_PORT = 8787
@@ -67,8 +67,6 @@ def open_client(client=None, scheduler: str | None = None, workers: int | None =
 
     Raises
     ------
-    InputError
-        A scheduler address that is not ``PROTOCOL://HOST:PORT``.
     EnvError
         A scheduler that cannot be reached in :data:`CONNECT_TIMEOUT_S`.
     """
@@ -78,11 +76,6 @@ def open_client(client=None, scheduler: str | None = None, workers: int | None =
         yield client
         return
     if scheduler is not None:
-        if "://" not in scheduler or not scheduler.rsplit(":", 1)[-1].isdigit():
-            raise InputError(
-                f"--scheduler: expected an address PROTOCOL://HOST:PORT such as "
-                f"tcp://10.0.0.5:8786, got {scheduler!r}"
-            )
         try:
             c = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
         except (OSError, TimeoutError) as exc:

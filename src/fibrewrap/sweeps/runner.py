@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 from .._validation import check_bodies
+from .._validation.design import check_engine
 from .._version import __version__
 from ..errors import EnvError, InputError
 from ..results import store
@@ -101,13 +102,7 @@ def _check(scene_path, design, engine: _Engine, out, resume: bool, force: bool) 
         raise InputError("--resume, --force: expected one of them, got both")
     if resume and out is None:
         raise InputError("resume: expected an out folder to resume")
-    if engine.workers is not None and engine.scheduler is not None:
-        raise InputError("--workers, --scheduler: expected one of them, got both")
-    if engine.client is not None and (engine.workers is not None or engine.scheduler):
-        raise InputError("client: expected a client, or workers or scheduler, not both")
-    w = engine.workers
-    if w is not None and (isinstance(w, bool) or not isinstance(w, int) or w < 1):
-        raise InputError(f"--workers: expected an integer >= 1, got {w!r}")
+    check_engine(engine.client, engine.workers, engine.scheduler)
     _need_extra()
     scene = load_scene(scene_path)
     data = read_scene_tables(scene.path)
@@ -313,7 +308,7 @@ def _scenes(folder: Path, inp: _Inputs, drawn, done: dict, bar) -> list:
 
 
 @contextlib.contextmanager
-def _cluster(engine: _Engine, pending: int, quiet: bool, prefix: str):
+def _cluster(engine: _Engine, pending: int, total: int, quiet: bool, prefix: str):
     """The client to run on (None when nothing is pending), its workers warming up.
 
     Yields (client, {"workers": n, "dashboard": link}); prints the dashboard above the bar.
@@ -330,9 +325,9 @@ def _cluster(engine: _Engine, pending: int, quiet: bool, prefix: str):
         n_workers, link = describe(client)
         if not quiet:
             where = engine.scheduler or ("the given client" if engine.client else "LocalCluster")
-            tqdm.write(f"fibrewrap: sweep: {pending} samples to solve on {n_workers} workers "
-                       f"({where}); dashboard: {link or 'none (install bokeh on the scheduler)'}",
-                       file=sys.stderr)  # fmt: skip
+            dashboard = link or "none (install bokeh on the scheduler)"
+            tqdm.write(f"fibrewrap: sweep: {pending} of {total} samples to run on {n_workers} "
+                       f"workers ({where}); dashboard: {dashboard}", file=sys.stderr)  # fmt: skip
         yield client, {"workers": n_workers, "dashboard": link}
         del warming
 
@@ -353,7 +348,7 @@ def _sweep_into(inp, out, folder, mode, cache_dir, engine, quiet) -> SweepResult
         bar = _Progress(inp.design.samples, done, quiet)
         pending = inp.design.samples - len(done)
         try:
-            with _cluster(engine, pending, quiet, prefix) as (client, ran):
+            with _cluster(engine, pending, inp.design.samples, quiet, prefix) as (client, ran):
                 jobs = _scenes(folder, inp, drawn, done, bar)
                 if jobs:
                     solve(client, jobs, shared_bodies(bodies),
