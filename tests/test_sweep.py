@@ -419,3 +419,59 @@ def test_the_api_without_a_folder_returns_the_tables(tmp_path, client, monkeypat
     over = fibres[(fibres["fibre"] == "over") & (fibres["step"] == STEPS - 1)]
     assert over["max_force"].iloc[1] > over["max_force"].iloc[0]  # stiffer: more force
     assert len(bodies) == 2 * STEPS * 2
+
+
+MESH_SCENE = """
+units = "mm"
+
+[[body]]
+name = "ball"
+mesh = "ball.stl"
+tree = { method = "octree", levels = 3 }
+
+[[body]]
+name = "post"
+sphere = { center = [0.0, -30.0, 0.0], radius = 2.0 }
+
+[[fibre]]
+name = "over"
+origin = { body = "post", point = [-12.0, -2.0, 1.0] }
+insertion = { body = "post", point = [12.0, -2.0, 1.0] }
+spheres = 20
+radius = 0.6
+material = { law = "funk", A = 2.0, B = 20.0 }
+reference_strain = 0.02
+"""
+
+
+def test_a_varied_placement_reuses_the_tree_built_once(tmp_path, client, monkeypatch):
+    """A mesh body moved by each sample: one tree for the sweep, the same as a run alone builds."""
+    import trimesh
+
+    from fibrewrap.scene import bodies as bodies_module
+
+    trimesh.creation.icosphere(subdivisions=2, radius=5.0).export(tmp_path / "ball.stl")
+    (tmp_path / "scene.toml").write_text(MESH_SCENE)
+    (tmp_path / "design.toml").write_text(
+        "samples = 3\nseed = 1\n[[vary]]\npath = 'body.ball.placement.translation'\n"
+        "distribution = 'normal'\nsd = [0.3, 0.3, 0.0]\n"
+    )
+    built = []
+    original = bodies_module._build
+    monkeypatch.setattr(bodies_module, "_build", lambda *a: built.append(1) or original(*a))
+    result = fibrewrap.sweep(tmp_path / "scene.toml", tmp_path / "design.toml", client=client,
+                             out=tmp_path / "out")  # fmt: skip
+    assert len(built) == 1 and list(result.samples["status"]) == ["ok"] * 3
+    moved = result.samples[[f"body.ball.placement.translation.{a}" for a in "xy"]].to_numpy()
+    assert np.all(np.abs(moved) > 0) and len({tuple(r) for r in moved}) == 3
+    monkeypatch.undo()
+    alone = tmp_path / "alone"
+    assert main(["run", str(tmp_path / "out/scenes/sample_0002.toml"), "-o", str(alone),
+                 "--quiet"]) == 0  # fmt: skip
+    run_f = read_table(alone / "fibres.csv")
+    f = _sample_rows(result.fibres, 2)
+    assert (f["nodes_touching_body"] > 0).all()  # wrapped on the moved ball
+    last = result.fibres[result.fibres["fibre"] == "over"]["max_force"]  # one step, no motion
+    assert np.ptp(last) > 1e-3  # where the ball is matters
+    np.testing.assert_allclose(f["max_force"], run_f["max_force"], rtol=0, atol=TOL)
+    np.testing.assert_allclose(f["length"], run_f["length"], rtol=0, atol=TOL)
