@@ -152,20 +152,25 @@ def test_the_report_has_bands_and_rank_correlations(swept):
     assert np.isnan(rank_correlation(np.ones(5), y[:5]))
 
 
+def _executing(dask_worker) -> list[str]:
+    """The keys a worker is executing (run on the worker by ``client.run``)."""
+    return [str(ts.key) for ts in dask_worker.state.executing]
+
+
 def _kill_a_busy_worker(client, prefix: str, killed: dict, stop: threading.Event) -> None:
-    """Kill (SIGKILL) the worker of a sample task that has just started."""
+    """Kill (SIGKILL) a worker in the middle of a sample: executing it in two polls running."""
     pids = client.run(os.getpid)
-    seen: set = set()
+    before: dict = {}
     while not stop.is_set():
-        for address, keys in client.processing().items():
-            started = [k for k in keys if k.startswith(prefix) and k[-1].isdigit()]
-            fresh = [k for k in started if k not in seen and not k.endswith("bodies")]
-            seen.update(started)
-            if fresh and seen - set(fresh):  # not the first tasks: the sweep is under way
+        now = client.run(_executing)
+        for address, keys in now.items():
+            samples = [k for k in keys if k.startswith(prefix) and k.rsplit("-", 1)[1].isdigit()]
+            if samples and samples[0] in before.get(address, ()):
                 os.kill(pids[address], signal.SIGKILL)
-                killed.update(address=address, pid=pids[address], key=fresh[0])
+                killed.update(address=address, pid=pids[address], key=samples[0])
                 return
-        time.sleep(0.005)
+        before = now
+        time.sleep(0.01)
 
 
 def test_a_worker_killed_mid_sweep_still_yields_every_sample(swept, client, tmp_path):
@@ -190,7 +195,9 @@ def test_a_worker_killed_mid_sweep_still_yields_every_sample(swept, client, tmp_
     pd.testing.assert_frame_equal(result.fibres, reference.fibres)
     pd.testing.assert_frame_equal(result.bodies, reference.bodies)
     story = [s[1:4] for s in client.story(killed["key"]) if s[0] == "scheduler"]
-    assert (killed["key"], "processing", "released") in story  # it was running, and ran again
+    cut = story.index((killed["key"], "processing", "released"))  # it ran on the killed worker
+    assert (killed["key"], "waiting", "processing") in story[cut:]  # and once more elsewhere
+    assert (killed["key"], "processing", "memory") in story[cut:]
     deadline = time.monotonic() + 30
     while len(client.run(os.getpid)) < 2 and time.monotonic() < deadline:
         time.sleep(0.1)  # the nanny restarts the worker
@@ -475,3 +482,41 @@ def test_a_varied_placement_reuses_the_tree_built_once(tmp_path, client, monkeyp
     assert np.ptp(last) > 1e-3  # where the ball is matters
     np.testing.assert_allclose(f["max_force"], run_f["max_force"], rtol=0, atol=TOL)
     np.testing.assert_allclose(f["length"], run_f["length"], rtol=0, atol=TOL)
+
+
+def test_a_sample_lost_with_its_workers_is_recorded_and_resume_redoes_it(swept, client, tmp_path):
+    """No retries allowed: the killed worker's sample is lost (not stopping the sweep), then
+    ``--resume`` solves it, and only it."""
+    import dask
+    from distributed import Client
+
+    from fibrewrap.sweeps.engine import local_cluster
+    from fibrewrap.sweeps.runner import _check, _Engine
+
+    _, scene, design, _, reference = swept
+    out = tmp_path / "out"
+    digest = _check(scene, design, _Engine(client), out, False, False).digest
+    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
+        cluster = local_cluster(2)
+    killed: dict = {}
+    stop = threading.Event()
+    with cluster, Client(cluster) as fragile:
+        killer = threading.Thread(
+            target=_kill_a_busy_worker,
+            args=(fragile, f"fibrewrap-sweep-{digest[:12]}", killed, stop),
+        )
+        killer.start()  # fmt: skip
+        try:
+            first = fibrewrap.sweep(scene, design, client=fragile, out=out)
+        finally:
+            stop.set()
+            killer.join()
+    assert killed
+    lost = [int(k) for k in first.samples.index[first.samples["status"] == "lost"]]
+    assert int(killed["key"].rsplit("-", 1)[1]) in lost
+    assert set(first.samples["status"]) == {"ok", "lost"}
+    assert all("KilledWorker" in r or "died" in r for r in first.samples["reason"][lost])
+    again = fibrewrap.sweep(scene, design, client=client, out=out, resume=True)
+    assert json.loads((out / "result.json").read_text())["this_run"]["solved"] == lost
+    assert list(again.samples["status"]) == ["ok"] * 8
+    pd.testing.assert_frame_equal(again.fibres, reference.fibres)

@@ -19,6 +19,7 @@ import shutil
 import sys
 import tempfile
 import time
+import uuid
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -339,7 +340,7 @@ def _sweep_into(inp, out, folder, mode, cache_dir, engine, quiet) -> SweepResult
     from .task import shared_bodies  # noqa: PLC0415
 
     t0 = time.perf_counter()
-    prefix = f"fibrewrap-sweep-{inp.digest[:12]}"
+    prefix = f"fibrewrap-sweep-{inp.digest[:12]}-{uuid.uuid4().hex[:8]}"  # keys of this run
     done = _prepare(folder, mode, inp)
     before = set(done)
     drawn = inp.design.draw()
