@@ -170,8 +170,9 @@ def solve(client, jobs, bodies, on_result: Callable[[int, dict], None], prefix: 
     Parameters
     ----------
     client : distributed.Client
-    jobs : list of (int, Scene)
-        The samples to solve and their scenes.
+    jobs : iterable of (int, Scene)
+        The samples to solve and their scenes; each is submitted as it comes, and the
+        results that have arrived meanwhile are handed over.
     bodies : list of Body
         The sweep's bodies (:func:`fibrewrap.sweeps.task.shared_bodies`), sent once: a task
         of their own, which the scheduler runs again if every copy is lost with its worker.
@@ -185,16 +186,24 @@ def solve(client, jobs, bodies, on_result: Callable[[int, dict], None], prefix: 
 
     shared = client.submit(_identity, bodies, key=f"{prefix}-bodies", pure=False)
     client.replicate([shared])  # on every worker: the samples go where a worker is free
-    futures = {
-        client.submit(run_sample, scene, shared, key=f"{prefix}-{k}", pure=False): k
-        for k, scene in jobs
-    }
-    try:
-        for future in as_completed(list(futures)):
+    futures: dict = {}
+    finished = as_completed()
+
+    def hand_over(done) -> None:
+        for future in done:
             k = futures.pop(future)
             result = _outcome(client, future)
             future.release()
             on_result(k, result)
+
+    try:
+        for k, scene in jobs:  # each submitted as soon as it is made: the workers start at once
+            future = client.submit(run_sample, scene, shared, key=f"{prefix}-{k}", pure=False)
+            futures[future] = k
+            finished.add(future)
+            hand_over(finished.next_batch(block=False))
+        for future in finished:
+            hand_over([future])
     finally:
         if futures:  # interrupted: what is left is not run
             client.cancel(list(futures))

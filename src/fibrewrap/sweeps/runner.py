@@ -20,6 +20,7 @@ import sys
 import tempfile
 import time
 import uuid
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
@@ -282,13 +283,13 @@ def _record(folder: Path, inp: _Inputs, k: int, result: dict, done: dict, bar) -
     bar.add(k, result)
 
 
-def _scenes(folder: Path, inp: _Inputs, drawn, done: dict, bar) -> list:
+def _scenes(folder: Path, inp: _Inputs, drawn, done: dict, bar) -> Iterator[tuple]:
     """Write every sample's scene file (a finished one's if missing) and read the pending ones.
 
-    A sample whose scene is refused is recorded as invalid. Returns [(sample, Scene)].
+    A sample whose scene is refused is recorded as invalid. Yields (sample, Scene) of the
+    others, one by one.
     """
     design, n = inp.design, inp.design.samples
-    jobs = []
     for k in range(n):
         path = folder / "scenes" / f"{sample_stem(k, n)}.toml"
         if k in done and path.is_file():
@@ -301,11 +302,12 @@ def _scenes(folder: Path, inp: _Inputs, drawn, done: dict, bar) -> list:
         if k in done:
             continue
         try:
-            jobs.append((k, load_sample(path, inp.loaded)))
+            scene = load_sample(path, inp.loaded)
         except InputError as exc:
             _record(folder, inp, k, {"status": INVALID, "reason": str(exc)}, done, bar)
+            continue
+        yield k, scene
     store.fsync_dir(folder / "scenes")
-    return jobs
 
 
 @contextlib.contextmanager
@@ -351,7 +353,10 @@ def _sweep_into(inp, out, folder, mode, cache_dir, engine, quiet) -> SweepResult
         try:
             with _cluster(engine, pending, inp.design.samples, quiet, prefix) as (client, ran):
                 jobs = _scenes(folder, inp, drawn, done, bar)
-                if jobs:
+                if client is None:  # nothing to solve: a finished sweep's missing scene files
+                    for _ in jobs:
+                        pass
+                else:
                     solve(client, jobs, shared_bodies(bodies),
                           lambda k, result: _record(folder, inp, k, result, done, bar),
                           prefix=prefix)  # fmt: skip
