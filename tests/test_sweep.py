@@ -520,3 +520,50 @@ def test_a_sample_lost_with_its_workers_is_recorded_and_resume_redoes_it(swept, 
     assert json.loads((out / "result.json").read_text())["this_run"]["solved"] == lost
     assert list(again.samples["status"]) == ["ok"] * 8
     pd.testing.assert_frame_equal(again.fibres, reference.fibres)
+
+
+def test_a_sweep_on_an_existing_cluster_by_address(swept, tmp_path):
+    """`dask scheduler` and `dask worker` started by hand; `fibrewrap sweep --scheduler`."""
+    _, scene, _, _, reference = swept
+    bin_dir = Path(sys.executable).parent
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    info = tmp_path / "scheduler.json"
+    common = {"env": env, "stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    scheduler = subprocess.Popen([str(bin_dir / "dask"), "scheduler", "--host", "127.0.0.1",
+                                  "--port", "0", "--dashboard-address", "127.0.0.1:0",
+                                  "--scheduler-file", str(info)], **common)  # fmt: skip
+    worker = None
+    try:
+        deadline = time.monotonic() + 60
+        while not info.is_file() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(0.2)
+        address = json.loads(info.read_text())["address"]
+        worker = subprocess.Popen([str(bin_dir / "dask"), "worker", address, "--nworkers", "2",
+                                   "--nthreads", "1", "--host", "127.0.0.1"], **common)  # fmt: skip
+        from distributed import Client
+
+        with Client(address, timeout=30) as c:
+            c.wait_for_workers(2, timeout=60)
+        design = tmp_path / "design.toml"
+        design.write_text(DESIGN)
+        out = tmp_path / "out"
+        code = main(["sweep", str(scene), "--design", str(design), "--out", str(out), "--quiet",
+                     "--scheduler", address])  # fmt: skip
+        assert code == 0
+        fibres = pd.read_parquet(out / "fibres.parquet")
+        pd.testing.assert_frame_equal(fibres, reference.fibres)
+        summary = json.loads((out / "result.json").read_text())
+        assert summary["this_run"]["workers"] == 2
+        assert summary["this_run"]["dashboard"].startswith("http://127.0.0.1:")
+    finally:
+        for proc in (worker, scheduler):
+            if proc is not None:
+                proc.terminate()
+        for proc in (worker, scheduler):
+            if proc is not None:
+                try:
+                    proc.wait(timeout=20)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()

@@ -331,7 +331,9 @@ def _cluster(engine: _Engine, pending: int, total: int, quiet: bool, prefix: str
             dashboard = link or "none (install bokeh on the scheduler)"
             tqdm.write(f"fibrewrap: sweep: {pending} of {total} samples to run on {n_workers} "
                        f"workers ({where}); dashboard: {dashboard}", file=sys.stderr)  # fmt: skip
-        yield client, {"workers": n_workers, "dashboard": link}
+        ran = {"workers": n_workers, "dashboard": link}
+        yield client, ran
+        ran["workers"] = max(n_workers, describe(client)[0])  # a cluster may grow meanwhile
         del warming
 
 
