@@ -38,6 +38,7 @@ bench: $(BIN)/python
 	$(BIN)/python benchmarks/scale.py
 	$(BIN)/python benchmarks/demo.py
 	$(BIN)/python benchmarks/spheretrees.py
+	$(BIN)/python benchmarks/sweep.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info src/*.egg-info .pytest_cache .ruff_cache
