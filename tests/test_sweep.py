@@ -567,3 +567,31 @@ def test_a_sweep_on_an_existing_cluster_by_address(swept, tmp_path):
                 except subprocess.TimeoutExpired:
                     proc.kill()
                     proc.wait()
+
+
+def test_without_the_sweep_extra_it_says_what_to_install(swept, tmp_path, capsys, monkeypatch):
+    from fibrewrap.sweeps import runner
+
+    _, scene, design, _, _ = swept
+    with pytest.raises(SystemExit) as exc:
+        main(["sweep", "--help"])
+    assert exc.value.code == 0 and "--scheduler" in capsys.readouterr().out
+    monkeypatch.setattr(runner, "EXTRA", (*runner.EXTRA, "no_such_module_here"))
+    out = tmp_path / "out"
+    code = main(["sweep", str(scene), "--design", str(design), "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 3 and "pip install 'fibrewrap[sweep]'" in err and "no_such_module_here" in err
+    assert not out.exists()
+
+
+def test_the_report_of_a_sweep_without_a_converged_sample(tmp_path, client):
+    design = ("samples = 3\nseed = 0\n[[vary]]\npath = 'fibre.over.radius'\n"
+              "distribution = 'normal'\nmean = 0.6\nsd = 0.001\napply = 'set'\n"
+              "[[vary]]\npath = 'solver.tolerance'\ndistribution = 'uniform'\nlow = 1e-30\n"
+              "high = 2e-30\n")  # fmt: skip
+    scene, design_path = _inputs(tmp_path, design, steps=1)
+    result = fibrewrap.sweep(scene, design_path, client=client, out=tmp_path / "out")
+    assert set(result.samples["status"]) == {"not converged"}
+    page = (tmp_path / "out" / "sweep.html").read_text()
+    assert page.count("data:image/png;base64,") == 3  # drawn all the same
+    assert page.count(">-</td>") == 2 * 2  # no final force: no rank correlation

@@ -66,6 +66,7 @@ class Parameter:
 
     @property
     def columns(self) -> list[str]:
+        """Its column names: ``NAME``, or ``NAME.x``, ``NAME.y``, ``NAME.z``."""
         return columns(self.name, self.size)
 
     def field_value(self, target: Target, drawn: np.ndarray) -> np.ndarray:

@@ -27,6 +27,8 @@ BAND = (5.0, 50.0, 95.0)
 """The band's percentiles: low edge, median, high edge."""
 MAX_SCATTER = 6
 """Scatter plots per fibre: the sampled values its final force depends on most."""
+SCATTER_COLUMNS = 3
+"""Scatter plots in a row."""
 MAX_FAILURES = 100
 """Samples listed in the failures table."""
 COLOURS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
@@ -74,7 +76,7 @@ def band(fibres, fibre: str, column: str, n_steps: int) -> np.ndarray:
 
     Only converged steps count; a step with none is NaN.
     """
-    rows = fibres[(fibres["fibre"] == fibre) & fibres["converged"]]
+    rows = fibres[(fibres["fibre"] == fibre) & fibres["converged"].astype(bool)]
     out = np.full((3, n_steps), np.nan)
     for s, values in rows.groupby("step")[column]:
         v = values.to_numpy(float)
@@ -111,7 +113,7 @@ def final_forces(fibres, samples, names, last_step: int) -> dict[str, np.ndarray
     """{fibre: (samples,) its max force at the last step}, NaN where it did not converge."""
     out = {}
     index = samples["sample"].to_numpy()
-    rows = fibres[(fibres["step"] == last_step) & fibres["converged"]]
+    rows = fibres[(fibres["step"] == last_step) & fibres["converged"].astype(bool)]
     for name in names:
         r = rows[rows["fibre"] == name]
         f = np.full(len(index), np.nan)
@@ -147,18 +149,23 @@ def _shade(v: float) -> str:
     return f"rgb({r}, {g}, {b})"
 
 
-def _scatter_figure(samples, force, rho: dict, name: str, units: str) -> str:
-    """Final force against the sampled values it correlates with most."""
+def _scatter_figure(samples, force, rho: dict, name: str) -> str:
+    """Final force against the sampled values it correlates with most (rows of three)."""
     ranked = sorted((c for c in rho if np.isfinite(rho[c])), key=lambda c: -abs(rho[c]))
     ranked = ranked[:MAX_SCATTER] or list(rho)[:MAX_SCATTER]
-    n = len(ranked)
-    fig, axes = plt.subplots(1, n, figsize=(3.0 * n + 0.5, 2.9), squeeze=False)
-    for ax, c in zip(axes[0], ranked, strict=True):
+    cols = min(len(ranked), SCATTER_COLUMNS)
+    rows = -(-len(ranked) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols + 0.5, 2.8 * rows), squeeze=False)
+    for ax in axes.flat[len(ranked) :]:
+        ax.set_visible(False)
+    for ax, c in zip(axes.flat, ranked, strict=False):
         ax.scatter(samples[c].to_numpy(float), force, s=10, alpha=0.7)
         ax.set_xlabel(c, fontsize=8)
         ax.set_title(f"rho = {rho[c]:+.2f}" if np.isfinite(rho[c]) else "rho: -", fontsize=9)
         ax.grid(alpha=0.3)
-    axes[0, 0].set_ylabel(f"{name}: final max force (N)")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("final max force (N)", fontsize=8)
+    fig.suptitle(name)
     fig.tight_layout()
     return _png(fig)
 
@@ -215,9 +222,7 @@ def write_sweep_report(path: Path, scene, design, samples, fibres, counts: dict,
     x, xlabel = coordinate(scene, design)
     forces = final_forces(fibres, samples, names, scene.motion.n_steps - 1)
     table, rho = _sensitivity(samples, forces, design.columns)
-    scatters = "".join(
-        _img(_scatter_figure(samples, forces[n], rho[n], n, scene.units), n) for n in names
-    )
+    scatters = "".join(_img(_scatter_figure(samples, forces[n], rho[n], n), n) for n in names)
     bad = samples[samples["status"] != "ok"].head(MAX_FAILURES)
     failures = (
         _table(

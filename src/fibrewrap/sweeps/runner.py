@@ -23,7 +23,7 @@ import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 from .._validation import check_bodies
 from .._validation.design import check_engine
@@ -46,6 +46,9 @@ from .folder import (
 from .scenes import load_sample, read_scene_tables, write_sample
 from .task import INVALID, OK, STATUSES
 
+if TYPE_CHECKING:
+    from pandas import DataFrame
+
 EXTRA = ("dask", "distributed", "pandas", "pyarrow", "tomli_w")
 """The packages of the ``sweep`` extra."""
 
@@ -64,9 +67,9 @@ class SweepResult(NamedTuple):
         A row per sample, step and body: force (N) and moment (N * scene unit).
     """
 
-    samples: object
-    fibres: object
-    bodies: object
+    samples: DataFrame
+    fibres: DataFrame
+    bodies: DataFrame
 
 
 @dataclass(frozen=True, eq=False)
@@ -178,7 +181,11 @@ def sweep(
             folder = Path(tmp) / "sweep"
             cache = None if cache_dir is None else Path(cache_dir)
             return _sweep_into(inp, folder, folder, "new", cache, engine, quiet)
-    out = Path(os.path.abspath(out))
+    return _into_folder(inp, Path(os.path.abspath(out)), resume, force, cache_dir, engine, quiet)
+
+
+def _into_folder(inp, out: Path, resume, force, cache_dir, engine, quiet) -> SweepResult:
+    """The sweep into ``out`` with its lock held: in place, or beside it and swapped in."""
     plan(out, inp.digest, resume, force)  # refused before a lock file is made beside it
     out.parent.mkdir(parents=True, exist_ok=True)
     with store.FolderLock(out):
