@@ -138,7 +138,7 @@ def write_part(folder: Path, k: int, samples: int, result: dict, units: str) -> 
         table = pa.table(columns).replace_schema_metadata(meta)
         store.atomic_save(paths[name], lambda tmp, t=table: pq.write_table(t, tmp))
     status = {key: result.get(key) for key in ("status", "reason", "detail", "steps",
-              "steps_converged", "solve_s", "task_s", "worker", "warnings")}  # fmt: skip
+              "steps_converged", "solve_s", "task_s", "cpu_s", "worker", "warnings")}  # fmt: skip
     status["sample"] = k
     status["tables"] = all(result.get(name) is not None for name in ("fibres", "bodies"))
     store.atomic_write_text(paths["status"], json.dumps(status, indent=1))

@@ -5,7 +5,8 @@
 - ``bodies.parquet``: a row per sample, step and body: ``sample``, the columns of
   :data:`fibrewrap.sweeps.task.BODY_COLUMNS`, then the sampled values.
 - ``samples.csv``: a row per sample: ``sample``, ``status``, ``reason``, ``steps``,
-  ``steps_converged``, ``solve_s``, ``task_s``, ``worker``, then the sampled values.
+  ``steps_converged``, ``solve_s``, ``task_s``, ``cpu_s``, ``worker``, then the sampled
+  values.
 
 Lengths are in the scene's unit, forces in N; the Parquet files say so in their metadata
 (``units``, ``forces``).  Floats in ``samples.csv`` are written with every digit.
@@ -22,7 +23,7 @@ from .folder import read_part
 from .task import BODY_COLUMNS, FIBRE_COLUMNS
 
 SAMPLE_COLUMNS = ("sample", "status", "reason", "steps", "steps_converged", "solve_s", "task_s",
-                  "worker")  # fmt: skip
+                  "cpu_s", "worker")  # fmt: skip
 """The columns of ``samples.csv`` before the sampled values."""
 
 
@@ -53,6 +54,7 @@ def samples_table(design, recorded: np.ndarray, done: dict[int, dict]):
             "steps_converged": int(s.get("steps_converged") or 0),
             "solve_s": float(s["solve_s"]) if s.get("solve_s") is not None else np.nan,
             "task_s": float(s["task_s"]) if s.get("task_s") is not None else np.nan,
+            "cpu_s": float(s["cpu_s"]) if s.get("cpu_s") is not None else np.nan,
             "worker": s.get("worker") or "",
         })  # fmt: skip
     table = pd.DataFrame(rows, columns=list(SAMPLE_COLUMNS))

@@ -115,13 +115,14 @@ def run_sample(scene: Scene, bodies: list[Body]) -> dict:
         ``status`` (:data:`OK` or :data:`NOT_CONVERGED`, :data:`ERROR` if it raised),
         ``reason`` (one line, "" when ok), ``detail`` (a traceback for an error),
         ``steps``, ``steps_converged``, ``solve_s`` (the solves' wall time, s), ``task_s``
-        (the task's), ``worker``, ``warnings`` (the distinct warnings of its solves, at
-        most :data:`MAX_WARNINGS`), and the rows: ``fibres`` and ``bodies``, dicts of
-        columns (:data:`FIBRE_COLUMNS`, :data:`BODY_COLUMNS`) as numpy arrays.
+        (the task's), ``cpu_s`` (the task's CPU time, s), ``worker``, ``warnings`` (the
+        distinct warnings of its solves, at most :data:`MAX_WARNINGS`), and the rows:
+        ``fibres`` and ``bodies``, dicts of columns (:data:`FIBRE_COLUMNS`,
+        :data:`BODY_COLUMNS`) as numpy arrays.
     """
     from threadpoolctl import threadpool_limits  # noqa: PLC0415
 
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.thread_time()
     fibres = {k: [] for k in FIBRE_COLUMNS}
     rows_b = {k: [] for k in BODY_COLUMNS}
     failed, solve_s, n = [], 0.0, 0
@@ -157,6 +158,7 @@ def run_sample(scene: Scene, bodies: list[Body]) -> dict:
         steps_converged=n - len(failed),
         solve_s=solve_s,
         task_s=time.perf_counter() - t0,
+        cpu_s=time.thread_time() - cpu0,
         fibres={k: np.asarray(v) for k, v in fibres.items()},
         bodies={k: np.asarray(v) for k, v in rows_b.items()},
     )
