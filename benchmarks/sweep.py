@@ -64,13 +64,17 @@ def serial(samples: int, cache: Path, tmp: Path) -> dict:
         write_sample(path, data, scene.path.parent, design.assignments(drawn[k]), "")
         scenes.append(load_sample(path, loaded))
     prep = time.perf_counter() - t0
-    t0 = time.perf_counter()
+    load = os.getloadavg()[0]
+    t0, cpu0 = time.perf_counter(), time.process_time()
     results = [run_sample(s, bodies) for s in scenes]
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
     return {
         "prep_s_per_sample": prep / samples,
         "wall_s": wall,
+        "cpu_s": cpu,
+        "load": (load, os.getloadavg()[0]),
         "task_s": [r["task_s"] for r in results],
+        "task_cpu_s": [r["cpu_s"] for r in results],
         "solve_s": [r["solve_s"] for r in results],
         "status": [r["status"] for r in results],
     }
@@ -108,6 +112,7 @@ def cluster(samples: int, cache: Path, tmp: Path) -> dict:
             (runner, "write_part"),
         )
     ]
+    load = os.getloadavg()[0]
     t0 = time.perf_counter()
     try:
         result = fibrewrap.sweep(demo_scene(), _design(samples), out=tmp / "out", cache_dir=cache)
@@ -121,8 +126,10 @@ def cluster(samples: int, cache: Path, tmp: Path) -> dict:
         "phases": phases,
         "workers": int(s["worker"].nunique()),
         "task_s": s["task_s"].tolist(),
+        "cpu_s": s["cpu_s"].tolist(),
         "solve_s": s["solve_s"].tolist(),
         "status": s["status"].tolist(),
+        "load": (load, os.getloadavg()[0]),
         **dask_costs(),
     }
 
@@ -233,7 +240,9 @@ def report(ser: dict, clu: dict, scale: dict, samples: int) -> str:
     per_task = (solve_phase * n - sum(clu["task_s"])) / samples
     lines = [
         machine(),
-        f"load average before: {os.getloadavg()[0]:.2f}",
+        f"load average (1 min) before and after: serial {ser['load'][0]:.1f}, "
+        f"{ser['load'][1]:.1f}; cluster {clu['load'][0]:.1f}, {clu['load'][1]:.1f} "
+        "(a shared machine: wall times stretch with the load, CPU times far less)",
         f"{samples} samples of the demo (61 steps, origins perturbed by 1 mm, sd per axis)",
         "",
         f"{'':34} {'serial':>10} {'LocalCluster':>13}",
@@ -241,6 +250,8 @@ def report(ser: dict, clu: dict, scale: dict, samples: int) -> str:
         f"{'wall time, s':34} {ser['wall_s']:>10.1f} {clu['wall_s']:>13.1f}",
         f"{'  of which solving the samples, s':34} {ser['wall_s']:>10.1f} {solve_phase:>13.1f}",
         f"{'sum of task times, s':34} {sum(ser['task_s']):>10.1f} {sum(clu['task_s']):>13.1f}",
+        f"{'sum of task CPU times, s':34} {sum(ser['task_cpu_s']):>10.1f} "
+        f"{sum(clu['cpu_s']):>13.1f}",
         f"{'median task, s':34} {statistics.median(ser['task_s']):>10.2f} "
         f"{statistics.median(clu['task_s']):>13.2f}",
         f"{'samples ok':34} {ser['status'].count('ok'):>10} {clu['status'].count('ok'):>13}",

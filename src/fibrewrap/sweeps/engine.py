@@ -92,9 +92,9 @@ def open_client(client=None, scheduler: str | None = None, workers: int | None =
 
 def describe(client) -> tuple[int, str | None]:
     """(workers, dashboard address or None when the scheduler serves none)."""
-    info = client.scheduler_info()
-    link = client.dashboard_link if "dashboard" in info.get("services", {}) else None
-    return len(info.get("workers", {})), link
+    services = client.scheduler_info().get("services", {})
+    link = client.dashboard_link if "dashboard" in services else None
+    return len(client.nthreads()), link  # every worker (scheduler_info may list a few)
 
 
 class _AboveBars(logging.Handler):
@@ -136,7 +136,7 @@ def warm_up(client, prefix: str) -> list:
     Returns the tasks' futures: hold them until the samples are submitted (a released
     future's task is not run).
     """
-    workers = list(client.scheduler_info().get("workers", {}))
+    workers = list(client.nthreads())
     return [
         client.submit(_import_fibrewrap, key=f"{prefix}-warm-{i}", workers=[w], pure=False)
         for i, w in enumerate(workers)
