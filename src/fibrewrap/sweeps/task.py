@@ -148,7 +148,8 @@ def run_sample(scene: Scene, bodies: list[Body]) -> dict:
                    detail="".join(traceback.format_exception(exc)))  # fmt: skip
     if failed and out["status"] == OK:
         steps = ", ".join(str(s) for s, _ in failed[:5]) + (", ..." if len(failed) > 5 else "")
-        out.update(status=NOT_CONVERGED, reason=f"steps {steps} did not converge "
+        which = f"step {steps}" if len(failed) == 1 else f"{len(failed)} steps ({steps})"
+        out.update(status=NOT_CONVERGED, reason=f"{which} did not converge "
                    f"(step {failed[0][0]}: {failed[0][1]})")  # fmt: skip
     out.update(
         warnings=list(dict.fromkeys(f"{w.category.__name__}: {w.message}" for w in caught))[
