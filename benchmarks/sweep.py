@@ -216,15 +216,17 @@ def estimate(ser: dict, clu: dict, scale: dict) -> dict:
     sample is submitted when its scene is made, each result written when it comes), so
     the solving phase lasts the longer of the two.
     """
-    task = statistics.mean(ser["task_s"])
-    spread = max(ser["task_s"]) - min(ser["task_s"])
+    # a sample on a core of its own: its CPU time here (the wall time stretches with the
+    # load of a shared machine; a single-threaded task on a free core has wall = CPU)
+    task = statistics.mean(ser["task_cpu_s"])
+    spread = max(ser["task_cpu_s"]) - statistics.median(ser["task_cpu_s"])
     rounds = -(-TARGET_SAMPLES // TARGET_CORES)
     solving = rounds * task + spread
     per_sample = ser["prep_s_per_sample"] + scale["part_s"] + clu["dask_task_ms"] / 1e3
     start = clu["phases"].get("local_cluster", 0.0) + clu["worker_import_s"]
     terms = {
         "cluster start and a worker's import": start,
-        f"solving: {rounds} rounds of the mean sample + the spread of a sample": solving,
+        f"solving: {rounds} rounds of the mean sample (CPU) + the slowest's excess": solving,
         "client + scheduler per sample, overlapped with solving": TARGET_SAMPLES * per_sample,
         "joined tables, samples.csv and the report of 1,000 samples": scale["finish_s"],
     }
@@ -258,7 +260,8 @@ def report(ser: dict, clu: dict, scale: dict, samples: int) -> str:
         "",
         f"speed-up, whole sweep (cluster start, trees from cache, tables, report): "
         f"{ser['wall_s'] / clu['wall_s']:.2f}x",
-        f"speed-up, solving phase: {ser['wall_s'] / solve_phase:.2f}x (ideal {n}x)",
+        f"speed-up, solving phase: {ser['wall_s'] / solve_phase:.2f}x (ideal {n}x); CPU time a "
+        f"sample, cluster / serial: {sum(clu['cpu_s']) / sum(ser['task_cpu_s']):.2f}",
         f"per-task overhead (solving phase x workers - sum of tasks) / samples: "
         f"{per_task:.2f} s; ideal phase {ideal:.1f} s",
         f"Dask's own cost of an empty task: {clu['dask_task_ms']:.2f} ms; a worker's import of "
