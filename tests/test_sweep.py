@@ -595,3 +595,17 @@ def test_the_report_of_a_sweep_without_a_converged_sample(tmp_path, client):
     page = (tmp_path / "out" / "sweep.html").read_text()
     assert page.count("data:image/png;base64,") == 3  # drawn all the same
     assert page.count(">-</td>") == 2 * 2  # no final force: no rank correlation
+
+
+def test_a_bad_design_of_the_demo_is_one_line_too(tmp_path, capsys):
+    """The demo closes a mesh hole (a note on stderr when the input is accepted): not before a
+    refused design."""
+    pytest.importorskip("myo_sim")
+    from fibrewrap.cli import demo_scene
+
+    design = tmp_path / "design.toml"
+    design.write_text("samples = 2\n[[vary]]\npath = 'fibre.TiCa9.origin.point'\n"
+                      "distribution = 'normal'\nsd = 1.0\n")  # fmt: skip
+    out = tmp_path / "out"
+    code = main(["sweep", str(demo_scene()), "--design", str(design), "--out", str(out)])
+    assert_refused(code, capsys.readouterr().err, out, "design.toml", "vary[0].path", "TiCa4")

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, NamedTuple
 
-from .._validation import check_bodies
+from .._validation import check_attachments_outside_bodies, check_bodies
 from .._validation.design import check_engine
 from .._version import __version__
 from ..errors import EnvError, InputError
@@ -112,8 +112,9 @@ def _check(scene_path, design, engine: _Engine, out, resume: bool, force: bool) 
     scene = load_scene(scene_path)
     data = read_scene_tables(scene.path)
     loaded = load_bodies(scene)
-    check_bodies(scene, loaded)
+    check_attachments_outside_bodies(scene, loaded)
     design = load_design(design, scene, data, loaded)
+    check_bodies(scene, loaded)  # the input is accepted: say what a mesh repair did
     digest = hashlib.sha256(f"{scene.digest}|{design.digest}".encode()).hexdigest()
     return _Inputs(scene, data, loaded, design, digest)
 
