@@ -44,8 +44,9 @@ STEP_FIELDS = ("energy", "iterations", "max_penetration", "kkt_residual", "pierc
 
 
 def shared_bodies(bodies: list[Body]) -> list[Body]:
-    """The bodies as the workers get them: leaf spheres only (no mesh, no tree)."""
-    return [replace(b, mesh=None, tree=None) for b in bodies]
+    """The bodies as the workers get them: leaf spheres and meshes, without the trees' levels
+    above the leaves (a solve needs the leaves, and the meshes for ``contact = "mesh"``)."""
+    return [replace(b, tree=None) for b in bodies]
 
 
 def _sample_bodies(scene: Scene, shared: list[Body]) -> list[Body]:
