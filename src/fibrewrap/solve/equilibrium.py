@@ -7,6 +7,7 @@ import numpy as np
 from .._validation import check_obstacles, check_solve_options
 from ..contact.keys import SEG_KEY_OFFSET, body_keys, pair_keys
 from ..contact.pairs import Contacts
+from ..contact.triangles import winding_numbers
 from ..errors import InputError
 from ..fibre.chain import Fibre
 from .ipm import candidate_margin, candidate_shell, carry_candidates, interior_point
@@ -20,6 +21,7 @@ __all__ = ["solve_equilibrium", "EquilibriumResult", "ChainSystem"]
 METHODS = ("ipm", "slsqp", "ipopt")
 TOL_MAX = 1e-2  # a looser stopping test would not certify an equilibrium
 MAX_ESCAPES = 8  # saddle escapes (steps along negative curvature) per solve
+LEAF_ROUNDS = 100  # contact = "mesh": lifting rounds out of the leaf spheres, then the mesh
 
 
 def _start(S: ChainSystem, x0):
@@ -85,7 +87,7 @@ def _check_warm(S: ChainSystem, warm) -> Contacts:
         sizes = np.array([f.n_spheres for f in S.fibres])
         fa, na = np.asarray(c.fibre_a), np.asarray(c.node_a)
         same = same and int(fa.max()) < len(sizes) and bool(np.all(na < sizes[fa]))
-        same = same and int(np.max(c.obstacle)) < len(S.centers)
+        same = same and int(np.max(c.obstacle)) < max(len(S.centers), S.n_key)
     if not same:
         raise InputError("warm: expected a solution of the same fibres and obstacles")
     return c
@@ -100,7 +102,7 @@ def _warm_multipliers(S: ChainSystem, c: Contacts):
     a = off[c.fibre_a] + c.node_a
     body = c.kind == 1
     b = np.where(body, 0, off[np.maximum(c.fibre_b, 0)] + c.node_b)
-    M, N = len(S.centers), S.n_nodes
+    M, N = S.n_key, S.n_nodes
     # b is the other fibre's node of a fibre row or a node-segment row
     key = np.where(body, body_keys(a, c.obstacle, M), pair_keys(a, b, N, M))
     key = np.where(c.segment, SEG_KEY_OFFSET + key, key)
@@ -143,8 +145,15 @@ def _check_ends(fibres, centers, radii, body, S: ChainSystem | None = None) -> N
     # inside an obstacle sphere of another body (or of any body for an unattached end);
     # the first offender, fibre by fibre, origin first
     bad = (own[hit_p] < 0) | (body[hit_k] != own[hit_p])
+    mesh = None if S is None else S.mesh
     for j, k in zip(hit_p[bad], hit_k[bad], strict=True):
-        if np.linalg.norm(centers[k] - points[j]) < radii[k]:
+        if mesh is not None:
+            # contact = "mesh": inside that body's mesh, not merely inside its leaf sphere
+            tri = mesh.vertices[mesh.faces[mesh.face_body == body[k]]]
+            inside = winding_numbers(points[j][None], tri)[0] > 0.5
+        else:
+            inside = np.linalg.norm(centers[k] - points[j]) < radii[k]
+        if inside:
             i, which = divmod(int(j), 2)
             which = ("origin", "insertion")[which]
             raise InputError(
@@ -168,6 +177,7 @@ def solve_equilibrium(
     via=None,
     obstacle_index=None,
     candidates=None,
+    mesh=None,
 ) -> EquilibriumResult:
     """Frictionless equilibrium of fibres with fixed ends over obstacle spheres.
 
@@ -224,6 +234,12 @@ def solve_equilibrium(
         The ``obstacle_index`` of an earlier result over the same obstacle spheres (same
         order; they may have moved), reused for the contact search while it covers them: a
         cache, the result does not depend on it.
+    mesh : MeshContact or None, optional
+        ``contact = "mesh"``: the bone meshes in the world frame
+        (:class:`fibrewrap.contact.triangles.MeshContact`, with what each obstacle sphere
+        meets). The constraints are then the exact distances to the triangles, convex edges
+        and vertices, and the obstacle spheres only find candidates; ``contacts.obstacle``
+        are triangle indices for node rows, and vertex (then edge) indices for segment rows.
     candidates : CandidateState or None, optional
         The ``candidates`` of a previous solution of fibres of the same topology over the
         same obstacle spheres (both may have moved; default: ``warm.candidates``): its
@@ -261,12 +277,12 @@ def solve_equilibrium(
             pre = solve_equilibrium(
                 soft, obstacles=(centers, radii), obstacle_body=body, tol=tol,
                 max_iterations=max_iterations, attachment_clearance=attachment_clearance,
-                presolve=False, via=via,
+                presolve=False, via=via, mesh=mesh,
             )  # fmt: skip
             # its last iterate is feasible and free of the huge forces even when it stopped early
             x0 = pre.nodes
     S = _system(fibres, (centers, radii, body), attachment_clearance, warm, pre,
-                      obstacle_index)  # fmt: skip
+                obstacle_index, mesh)  # fmt: skip
     warm_contacts = None
     if warm is not None:
         warm_contacts = _check_warm(S, warm)
@@ -291,7 +307,7 @@ def solve_equilibrium(
     )
 
 
-def _system(fibres, obstacles, attachment_clearance, warm, pre, obstacle_index):
+def _system(fibres, obstacles, attachment_clearance, warm, pre, obstacle_index, mesh=None):
     """The ChainSystem of this solve.
 
     A quasi-static step of the same fibres (``warm.system``) only takes the new obstacles;
@@ -301,10 +317,10 @@ def _system(fibres, obstacles, attachment_clearance, warm, pre, obstacle_index):
     centers, radii, body = obstacles
     prev = getattr(warm, "system", None)
     same = isinstance(prev, ChainSystem) and prev.same_fibres(fibres, attachment_clearance)
-    if same:
-        S = prev.with_obstacles(centers, radii, body)
+    if same and (prev.mesh is None) == (mesh is None):
+        S = prev.with_obstacles(centers, radii, body, mesh)
     else:
-        S = ChainSystem(fibres, centers, radii, body, attachment_clearance)
+        S = ChainSystem(fibres, centers, radii, body, attachment_clearance, mesh)
         if pre is not None:
             # the presolve searched the same obstacles: its index serves while it covers
             S.reuse_index(pre.obstacle_index)
@@ -334,11 +350,22 @@ def _feasible_start(S: ChainSystem, x0, warm, warm_contacts, via, candidates):
     shell = candidate_shell(S, warm=x0 is not None)
     if x0 is None:
         X = sweep_start(S, lift_to, via)
+        if S.mesh is not None:
+            # contact = "mesh": first out of the leaf spheres where that can be done (they
+            # cover the surface, so a chain outside them is outside the bone), then the lift
+            # against the mesh itself (its rows signed by the bones' winding numbers)
+            leaves = S.with_obstacles(S.centers, S.obst_radii, S.body)
+            try:
+                X = leaves.lift(X, trigger=0.0, target=lift_to, margin=margin, shell=shell,
+                                max_rounds=LEAF_ROUNDS)[0]  # fmt: skip
+            except InputError:
+                pass  # e.g. an attachment inside another body's leaf, outside its mesh
     X, cs, X_cs, gaps = S.lift(
         X, trigger=0.0, target=lift_to, margin=margin, shell=shell,
         found=None if carried is None else carried.cs,
         X_found=None if carried is None else carried.X_ref,
         rows=None if carried is None else carried.rows, return_gaps=True,
+        signed=warm is None,  # a start of the user's own, or a cold one, may be inside a bone
     )  # fmt: skip
     if carried is not None and cs is not carried.cs:
         carried = None  # the lift had to search again

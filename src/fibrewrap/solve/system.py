@@ -13,7 +13,6 @@ import copy
 import hashlib
 
 import numpy as np
-from numba import njit
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 from scipy.spatial import cKDTree
@@ -21,16 +20,21 @@ from scipy.spatial import cKDTree
 from ..contact.capsules import (
     SegmentSet,
     point_segment_distance,
-    row_geometry,
-    segment_blocks,
     segment_geometry,
     segment_weights,
 )
 from ..contact.pairs import MOVE_FRACTION, ContactSet, ObstacleIndex, gaps_and_normals
+from ..contact.rows import ContactRows
+from ..contact.triangles import (
+    expand_pairs,
+    node_mesh_gaps,
+    segment_mesh_gaps,
+    winding_numbers,
+)
 from ..errors import InputError
 from .linalg import SYM_DIAG, SYM_I, SYM_J, BlockScatter, NewtonStructure
 
-__all__ = ["ChainSystem", "ContactRows"]
+__all__ = ["ChainSystem"]
 
 
 def _scatter(index, values, n: int) -> np.ndarray:
@@ -82,8 +86,11 @@ class ChainSystem:
         the ends) are exempt from contact with the body of that attachment; None: 2 r of the node.
     """
 
-    def __init__(self, fibres, centers, radii, body, attachment_clearance=None):
+    def __init__(self, fibres, centers, radii, body, attachment_clearance=None, mesh=None):
         self.fibres = list(fibres)
+        # contact = "mesh": the bone meshes (fibrewrap.contact.triangles.MeshContact); the
+        # obstacle spheres then only find candidates
+        self.mesh = mesh
         nf = len(self.fibres)
         sizes = np.array([f.n_spheres for f in self.fibres])
         self.offsets = np.concatenate(([0], np.cumsum(sizes)))
@@ -195,19 +202,24 @@ class ChainSystem:
                 self.clear,
                 near,
                 self._shared_attachment(pa, pb),
+                *(
+                    ()
+                    if self.mesh is None
+                    else (self.mesh.faces, self.mesh.edges, self.mesh.face_body)
+                ),  # fmt: skip
             ):
                 h.update(np.ascontiguousarray(v).tobytes())
             self._signature = f"{self.n_nodes}:{len(self.obst_radii)}:{h.hexdigest()}"
         return self._signature
 
-    def with_obstacles(self, centers, radii, body) -> ChainSystem:
+    def with_obstacles(self, centers, radii, body, mesh=None) -> ChainSystem:
         """The same fibres over other obstacle spheres (M, 3), (M,), (M,) int, in the start order.
 
         Skips the fibre set-up of the constructor (a quasi-static sequence moves only the
         obstacles); the copy has no obstacle index and its own node order.
         """
         S = copy.copy(self)
-        S.centers, S.obst_radii, S.body = centers, radii, body
+        S.centers, S.obst_radii, S.body, S.mesh = centers, radii, body, mesh
         S.free, S.pos = self._free0.copy(), self._pos0.copy()
         S.index = None
         S._signature = None
@@ -326,24 +338,79 @@ class ChainSystem:
         return (f.take(s_in, axis=0) - f.take(s_out, axis=0)).ravel()
 
     # -- contacts --------------------------------------------------------------------------
+    @property
+    def n_key(self) -> int:
+        """The obstacle count of the candidate keys (:mod:`fibrewrap.contact.keys`): the
+        obstacle spheres, or with a mesh its triangles and its vertices and edges."""
+        if self.mesh is None:
+            return len(self.centers)
+        return max(len(self.mesh.faces), self.mesh.n_features)
+
+    def contact_points(self) -> np.ndarray:
+        """(M, 3) what the constraints' obstacles move with: the obstacle centres, or the
+        mesh's vertices (a carried candidate set's clearance drops by their largest move)."""
+        return self.centers if self.mesh is None else self.mesh.vertices
+
+    def obstacle_points(self, k) -> np.ndarray:
+        """(q, 3) the centres of obstacle spheres ``k`` (zeros with a mesh: body rows are
+        triangles, segment body rows vertices or edges, see :class:`ContactRows`)."""
+        if self.mesh is not None:
+            return np.zeros((len(k), 3))
+        return np.ascontiguousarray(self.centers.take(k, axis=0).reshape(-1, 3), dtype=float)
+
+    def obstacle_radii(self, k) -> np.ndarray:
+        """(q,) the radii of obstacle spheres ``k`` (0 for mesh features)."""
+        return np.zeros(len(k)) if self.mesh is not None else self.obst_radii[k]
+
+    def row_body(self, k, segment: bool = False) -> np.ndarray:
+        """(q,) the body of the obstacles ``k`` of node rows (spheres, or with a mesh its
+        triangles) or of segment rows (spheres, or mesh vertices then edges)."""
+        mesh = self.mesh
+        if mesh is None:
+            return self.body[k]
+        if not segment:
+            return mesh.face_body[k]
+        nv = len(mesh.vertices)
+        return np.where(k < nv, mesh.vertex_body[np.minimum(k, nv - 1)],
+                        mesh.edge_body[np.maximum(k - nv, 0)])  # fmt: skip
+
     def gaps(self, X, cs: ContactSet):
-        """Gaps (m,), unit normals (m, 3) and centre distances (m,) of the candidates."""
-        return gaps_and_normals(X, self.radii, cs, self.centers, self.obst_radii)
+        """Gaps (m,), unit normals (m, 3) and centre distances (m,) of the candidates (with
+        a mesh, the body rows' distances to their triangles)."""
+        if self.mesh is None:
+            return gaps_and_normals(X, self.radii, cs, self.centers, self.obst_radii)
+        nb = cs.n_body
+        fib = ContactSet(cs.a[nb:], cs.b[nb:], cs.k[nb:], cs.key[nb:], 0)
+        g, n, d = gaps_and_normals(X, self.radii, fib, self.centers, self.obst_radii)
+        gb, nb_, db = node_mesh_gaps(X, self.radii, cs.a[:nb], cs.k[:nb], self.mesh)
+        return np.concatenate((gb, g)), np.concatenate((nb_, n)), np.concatenate((db, d))
 
     def segment_gaps(self, X, seg: SegmentSet):
         """Gaps (q,), closest-point parameters s (q,), normals (q, 3) (from the point to the
         segment) and distances (q,) of the segment rows ``seg`` at X (N, 3)."""
         snb = seg.n_body
+        r_seg = np.minimum(self.radii[seg.a], self.radii[seg.a + 1])
+        if self.mesh is not None:
+            # vertex and edge rows, then the node-segment rows as below
+            gb, sb, nb_, db = segment_mesh_gaps(X, r_seg[:snb], seg.a[:snb], seg.k[:snb],
+                                                self.mesh)  # fmt: skip
+            s, n, d, _ = segment_geometry(X.take(seg.p[snb:], axis=0), X.take(seg.a[snb:], axis=0),
+                                          X.take(seg.a[snb:] + 1, axis=0))  # fmt: skip
+            gn = d - self.radii[seg.p[snb:]] - r_seg[snb:]
+            return (np.concatenate((gb, gn)), np.concatenate((sb, s)), np.concatenate((nb_, n)),
+                    np.concatenate((db, d)))  # fmt: skip
         Y = np.concatenate((self.centers.take(seg.k[:snb], axis=0),
                             X.take(seg.p[snb:], axis=0)))  # fmt: skip
         s, n, d, _ = segment_geometry(Y, X.take(seg.a, axis=0), X.take(seg.a + 1, axis=0))
         rho = np.concatenate((self.obst_radii[seg.k[:snb]], self.radii[seg.p[snb:]]))
-        r_seg = np.minimum(self.radii[seg.a], self.radii[seg.a + 1])
         return d - rho - r_seg, s, n, d
 
     def all_gaps(self, X, cs: ContactSet) -> np.ndarray:
         """(n_rows,) gaps of the node rows and then the segment rows of ``cs`` at X."""
-        g = gaps_and_normals(X, self.radii, cs, self.centers, self.obst_radii, normals=False)
+        if self.mesh is None:
+            g = gaps_and_normals(X, self.radii, cs, self.centers, self.obst_radii, normals=False)
+        else:
+            g = self.gaps(X, cs)[0]
         if len(cs.seg) == 0:
             return g
         return np.concatenate((g, self.segment_gaps(X, cs.seg)[0]))
@@ -384,16 +451,19 @@ class ChainSystem:
         # one KD-tree over all nodes serves both searches
         tree = cKDTree(X)
         # fibre-body: free nodes against obstacle spheres within reach of their surfaces
+        # (with a mesh: against the triangles those spheres meet)
         a, k = self.index.near_tree(tree, reach)
         keep = self.is_free[a]
-        # the attachment exemption, checked only on the few pairs of nodes near an end
-        near = np.flatnonzero(self.exempt_any[a])
-        an, kn = a[near], k[near]
-        for end in (0, 1):
-            keep[near] &= ~(self.exempt_end[an, end] & (self.body[kn] == self.end_body[an, end]))
         a, k = a[keep], k[keep]
-        d = X.take(a, axis=0) - self.centers.take(k, axis=0)
-        g_body = np.sqrt(np.einsum("ij,ij->i", d, d)) - self.radii[a] - self.obst_radii[k]
+        if self.mesh is not None:
+            a, k = expand_pairs(a, k, self.mesh.leaf_faces, len(self.mesh.faces))
+        keep = ~self.exempt_from(a, k)
+        a, k = a[keep], k[keep]
+        if self.mesh is not None:
+            g_body = node_mesh_gaps(X, self.radii, a, k, self.mesh)[0]
+        else:
+            d = X.take(a, axis=0) - self.centers.take(k, axis=0)
+            g_body = np.sqrt(np.einsum("ij,ij->i", d, d)) - self.radii[a] - self.obst_radii[k]
         # fibre-fibre: nodes of different fibres, at least one free
         pairs = tree.query_pairs(r_max + reach, output_type="ndarray")
         pa, pb = pairs[:, 0], pairs[:, 1]
@@ -414,7 +484,7 @@ class ChainSystem:
         np.minimum.at(clearance, pb[~lp], g_pair[~lp])
         seg = self._segment_candidates(X, tree, reach, margin, clearance)
         return ContactSet.build(
-            a[lb], k[lb], pa[lp], pb[lp], self.n_nodes, len(self.centers), clearance, seg
+            a[lb], k[lb], pa[lp], pb[lp], self.n_nodes, self.n_key, clearance, seg
         )
 
     def _segment_candidates(self, X, tree, reach: float, margin: float, clearance):
@@ -437,18 +507,27 @@ class ChainSystem:
         r_seg = np.minimum(self.radii[sa], self.radii[sa + 1])
         # segment-body: every segment against the obstacles near its midpoint
         j, k = self.index.near_tree(mtree, reach + half)
+        if self.mesh is not None:
+            # the vertices and convex edges those spheres meet (edges numbered after vertices)
+            mesh = self.mesh
+            jv, kv = expand_pairs(j, k, mesh.leaf_vertices, len(mesh.vertices))
+            je, ke = expand_pairs(j, k, mesh.leaf_edges, len(mesh.edges))
+            j, k = np.concatenate((jv, je)), np.concatenate((kv, len(mesh.vertices) + ke))
         if len(j):
             # exempt where either end node is exempt from that body (near an attachment)
-            keep = ~(self.exempt_from(sa[j], k) | self.exempt_from(sa[j] + 1, k))
+            keep = ~(self.exempt_from(sa[j], k, True) | self.exempt_from(sa[j] + 1, k, True))
             j, k = j[keep], k[keep]
         a = sa[j]
-        g_body = (
-            point_segment_distance(
-                self.centers.take(k, axis=0), X.take(a, axis=0), X.take(a + 1, axis=0)
+        if self.mesh is not None:
+            g_body = segment_mesh_gaps(X, r_seg[j], a, k, self.mesh)[0]
+        else:
+            g_body = (
+                point_segment_distance(
+                    self.centers.take(k, axis=0), X.take(a, axis=0), X.take(a + 1, axis=0)
+                )
+                - self.obst_radii[k]
+                - r_seg[j]
             )
-            - self.obst_radii[k]
-            - r_seg[j]
-        )
         # node-segment: nodes of other fibres near a segment's midpoint
         r_max = float(self.radii.max())
         pairs = tree.sparse_distance_matrix(mtree, r_max + reach + half, output_type="ndarray")
@@ -468,16 +547,19 @@ class ChainSystem:
             np.minimum.at(clearance, node, g_body[~lb])
         for node in (p[~ln], an[~ln], an[~ln] + 1):
             np.minimum.at(clearance, node, g_node[~ln])
-        return SegmentSet.build(a[lb], k[lb], an[ln], p[ln], self.n_nodes, len(self.centers))
+        return SegmentSet.build(a[lb], k[lb], an[ln], p[ln], self.n_nodes, self.n_key)
 
-    def exempt_from(self, nodes, k) -> np.ndarray:
-        """(q,) bool: node ``nodes[i]`` is exempt from the body of obstacle ``k[i]``."""
+    def exempt_from(self, nodes, k, segment: bool = False, spheres: bool = False) -> np.ndarray:
+        """(q,) bool: node ``nodes[i]`` is exempt from the body of obstacle ``k[i]`` (of a
+        node row, or of a segment row: see :meth:`row_body`; ``spheres``: k are obstacle
+        spheres whatever the contact model)."""
         out = np.zeros(len(nodes), bool)
         # only the few nodes near an attachment can be exempt
         near = np.flatnonzero(self.exempt_any[nodes])
-        n, kn = nodes[near], k[near]
+        n = nodes[near]
+        body = self.body[k[near]] if spheres else self.row_body(k[near], segment)
         for end in (0, 1):
-            out[near] |= self.exempt_end[n, end] & (self.body[kn] == self.end_body[n, end])
+            out[near] |= self.exempt_end[n, end] & (body == self.end_body[n, end])
         return out
 
     def _shared_attachment(self, pa, pb) -> np.ndarray:
@@ -531,11 +613,14 @@ class ChainSystem:
                           pos[seg.a + 1]), axis=1) if len(seg) else None  # fmt: skip
         return BlockScatter(self.n_free, diag, diag_src, off_i, off_j, off_src, ns + m, slots)
 
-    def newton_stack(self, sp, normal, dist, lam, sigma, spring_factor=1.0) -> np.ndarray:
+    def newton_stack(self, sp, normal, dist, lam, sigma, spring_factor=1.0,
+                     curvature=None) -> np.ndarray:  # fmt: skip
         """The spring blocks K (S, 6) and contact blocks W (m, 6) stacked, (S + m, 6).
 
         K = (F'/l0 - F/L) u u^T + (F/L) I and W = (sigma + lam / dist) n n^T - (lam / dist) I,
         both of the form c v v^T + b I, computed together (see :meth:`hessian_blocks`).
+        ``curvature`` (a mesh solve, :attr:`RowGeometry.curvature`): each row's factor kappa
+        (m,) and edge tangent t (m, 3): W = sigma n n^T - lam kappa (I - n n^T - t t^T) / dist.
         """
         d, L, _, F, dF = sp
         b = F / L
@@ -543,6 +628,9 @@ class ChainSystem:
         if spring_factor != 1.0:
             c, b = c * spring_factor, b * spring_factor
         curv = lam / dist
+        if curvature is not None:
+            kappa, tan = curvature
+            curv = kappa * curv
         # every block is c v v^T + b I, v the unit spring direction u or the contact normal n
         v = np.concatenate((d / L[:, None], normal))
         c = np.concatenate((c, sigma + curv))
@@ -552,6 +640,9 @@ class ChainSystem:
         out *= c[:, None]
         for k in SYM_DIAG:
             out[:, k] += b
+        if curvature is not None:
+            # + lam kappa t t^T / dist: an edge is not curved along itself
+            out[len(L) :] += curv[:, None] * tan[:, SYM_I] * tan[:, SYM_J]
         return out
 
     def newton_blocks(self, sp, normal, dist, lam, sigma, spring_factor=1.0):
@@ -577,7 +668,7 @@ class ChainSystem:
     # -- a feasible start -------------------------------------------------------------------
     def lift(self, X, trigger: float, target: float, margin: float = 0.0, shell=None,
              max_rounds: int = LIFT_ROUNDS, found=None, X_found=None, rows=None,
-             return_gaps: bool = False):  # fmt: skip
+             return_gaps: bool = False, signed: bool = False):  # fmt: skip
         """Move penetrating free nodes out of the obstacles and other fibres.
 
         Each round pushes every node with a gap <= ``trigger`` along the part of its
@@ -598,7 +689,9 @@ class ChainSystem:
         returned as they are when no node had to search again. ``rows``: the
         :class:`ContactRows` of ``found``, to evaluate its gaps faster. ``return_gaps``: also
         return the gaps, normals and distances of the returned candidates at the lifted nodes
-        (a fourth value).
+        (a fourth value). ``signed`` (a mesh solve from a cold start): a node inside a bone
+        is found by the bone's winding number and pushed out (a warm start moves too little
+        for a node's centre to cross the surface, and skips that cost).
         """
         X = X.copy()
         if self._side is None:
@@ -619,15 +712,23 @@ class ChainSystem:
                 np.linalg.norm(X - X_found, axis=1) >= MOVE_FRACTION * found.clearance
             ):
                 found, X_found, rows = self.candidates(X, reach, shell), X.copy(), None
-            gap, normal, dist = self.gaps(X, found)
+            if rows is None:
+                rows = ContactRows(self, found)
+            # every row's gap in one compiled pass (node rows first, then segment rows)
+            g_all, geo = rows.gaps(X)
+            m = len(found)
+            gap, normal, dist = g_all[:m], geo.normal[:m], geo.dist[:m]
+            if signed and self.mesh is not None:
+                gap, normal = self._signed(X, found, gap, normal, dist)
             bad = gap <= trigger
             if not np.any(bad):
                 # the node rows are clear: now the segments (the fibre between its nodes)
-                if self._lift_segments(X, found.seg, trigger, target):
+                if self._lift_segments(X, found.seg, trigger, target,
+                                       (g_all[m:], geo.s, geo.normal[m:])):  # fmt: skip
                     continue
                 if not return_gaps:
                     return X, found, X_found
-                return X, found, X_found, (None if rows is None else rows.gaps(X))
+                return X, found, X_found, rows.gaps(X)
             cs = self.subset(found, np.concatenate((bad, np.zeros(len(found.seg), bool))))
             if gap[bad].min() > -0.25 * r_min:
                 self._push_shallow(X, cs, gap[bad], normal[bad], target, prev, nxt)
@@ -638,6 +739,30 @@ class ChainSystem:
             f"or other fibres after {max_rounds} lifting rounds (check that the attachment points "
             "lie outside the obstacles or set origin_body / insertion_body)"
         )
+
+    def _signed(self, X, cs, gap, normal, dist):
+        """``contact = "mesh"``: the body rows of nodes inside their triangle's bone (by its
+        winding number) get the signed gap -(dist + r) and the outward normal, so that the
+        lift pushes them out; the other rows are as they are."""
+        nb = cs.n_body
+        if nb == 0:
+            return gap, normal
+        a, body = cs.a[:nb], self.mesh.face_body[cs.k[:nb]]
+        key, inv = np.unique(a.astype(np.int64) * (int(body.max()) + 1) + body,
+                             return_inverse=True)  # fmt: skip
+        inside = np.zeros(len(key), bool)
+        nbody = int(body.max()) + 1
+        for b in np.unique(key % nbody):
+            sel = np.flatnonzero(key % nbody == b)
+            tri = self.mesh.vertices[self.mesh.faces[self.mesh.face_body == b]]
+            inside[sel] = winding_numbers(X[key[sel] // nbody], tri) > 0.5
+        flip = np.flatnonzero(inside[inv])
+        if len(flip) == 0:
+            return gap, normal
+        gap, normal = gap.copy(), normal.copy()
+        gap[flip] = -dist[flip] - self.radii[a[flip]]
+        normal[flip] = -normal[flip]
+        return gap, normal
 
     def _push_shallow(self, X, cs, gap, normal, target: float, prev, nxt) -> None:
         """One lifting round for shallow overlaps only (a warm start after the obstacles
@@ -718,15 +843,16 @@ class ChainSystem:
         pick = order[first]
         X[node[pick]] += step[pick]
 
-    def _lift_segments(self, X, seg: SegmentSet, trigger: float, target: float) -> bool:
+    def _lift_segments(self, X, seg: SegmentSet, trigger: float, target: float,
+                       geometry=None) -> bool:  # fmt: skip
         """One round of lifting for the segment rows with gap <= ``trigger``; False if none.
 
         Each violated row is opened to ``target`` by :meth:`push_segment_rows`; ``X``
-        (N, 3) is moved in place.
+        (N, 3) is moved in place. ``geometry``: the rows' (gaps, s, normals) at X if known.
         """
         if len(seg) == 0:
             return False
-        gap, sv, n, _ = self.segment_gaps(X, seg)
+        gap, sv, n = self.segment_gaps(X, seg)[:3] if geometry is None else geometry
         bad = np.flatnonzero(gap <= trigger)
         if len(bad) == 0:
             return False
@@ -768,237 +894,3 @@ class ChainSystem:
         target = dist + need
         s = -b + np.sqrt(np.maximum(b * b - (dist * dist - target * target), 0.0))
         return s[:, None] * dirn
-
-
-class RowGeometry:
-    """The geometry of all candidate rows at one set of nodes (see :meth:`ContactRows.gaps`).
-
-    Attributes
-    ----------
-    normal : (n_rows, 3) float
-        Unit normals: node rows from the obstacle (or node b) to node a; segment rows from the
-        point (obstacle centre or other fibre's node) to the segment.
-    dist : (n_rows,) float
-        Centre distances (node rows) and point-segment distances (segment rows).
-    s, u, w : (q,) float, (q, 3) float, (q, 3) float
-        Segment rows: the closest point's parameter, the segment vector and the gradient
-        weights of the slots (point, x_a, x_{a+1}).
-    """
-
-    __slots__ = ("normal", "dist", "s", "u", "w")
-
-    def __init__(self, normal, dist, s, u, w):
-        self.normal, self.dist, self.s, self.u, self.w = normal, dist, s, u, w
-
-
-class ContactRows:
-    """The candidate constraints in the free coordinates, with their index arrays precomputed.
-
-    Gradients and steps live in the band order of the free nodes, flattened (3 n_free,).
-    The Jacobian J (n_rows, 3 n_free) is a ``scipy.sparse`` CSR matrix whose pattern is fixed
-    for the candidate set; its values (+n_j at node a, -n_j at a free node b; w_i n_j at the
-    three slots of a segment row) are refreshed from the geometry when it changes. J^T is its
-    transpose view (CSC, the same values).
-    """
-
-    def __init__(self, S: ChainSystem, cs):
-        nb = self.nb = cs.n_body
-        m = self.m = len(cs)
-        seg = self.seg = cs.seg
-        self.q = len(seg)
-        self.a, self.bf = cs.a, cs.b[nb:]
-        self._k_body = cs.k[:nb]
-        self.p_body = S.centers.take(self._k_body, axis=0)
-        rho = np.concatenate((S.obst_radii[cs.k[:nb]], S.radii[self.bf]))
-        self.rsum = S.radii[cs.a] + rho
-        self.n_free = S.n_free
-        self.a_pos = S.pos[cs.a]
-        # segment rows: the point (obstacle centre or node), the segment's nodes, radii
-        snb = seg.n_body
-        self.s_a, self.s_p = seg.a, seg.p[snb:]
-        self._k_seg = seg.k[:snb]
-        self.p_seg_body = S.centers.take(self._k_seg, axis=0)
-        # one index type for the compiled geometry (row_geometry)
-        self.a, self.bf, self.s_a, self.s_p = (
-            np.ascontiguousarray(v, dtype=np.intp) for v in (self.a, self.bf, self.s_a, self.s_p)
-        )
-        self.p_body = np.ascontiguousarray(self.p_body.reshape(-1, 3), dtype=float)
-        self.p_seg_body = np.ascontiguousarray(self.p_seg_body.reshape(-1, 3), dtype=float)
-        r_seg = np.minimum(S.radii[seg.a], S.radii[seg.a + 1])
-        self.s_rsum = r_seg + np.concatenate((S.obst_radii[self._k_seg], S.radii[self.s_p]))
-        # free positions of the slots (point, x_a, x_{a+1}), -1 for a fixed node or obstacle
-        self.slots = np.stack(
-            (np.concatenate((np.full(snb, -1), S.pos[self.s_p])), S.pos[seg.a], S.pos[seg.a + 1]),
-            axis=1,
-        ) if self.q else np.zeros((0, 3), np.intp)  # fmt: skip
-        # the Jacobian pattern, row by row: three entries for node a, and for a fibre pair three
-        # for node b (a fixed b: three zeros in column 0, so that every fibre row has six);
-        # nine for a segment row (a fixed slot: three zeros in column 0)
-        b_pos = self.b_pos = np.ascontiguousarray(S.pos[self.bf], dtype=np.intp)
-        self.a_pos = np.ascontiguousarray(self.a_pos, dtype=np.intp)
-        self.slots = np.ascontiguousarray(self.slots, dtype=np.intp)
-        c3 = np.arange(3)
-        cols_body = (3 * self.a_pos[:nb])[:, None] + c3
-        cols_b = np.where((b_pos >= 0)[:, None], (3 * b_pos)[:, None] + c3, 0)
-        cols_fib = np.concatenate(((3 * self.a_pos[nb:])[:, None] + c3, cols_b), axis=1)
-        cols_seg = np.where(np.repeat(self.slots >= 0, 3, axis=1),
-                            3 * np.repeat(self.slots, 3, axis=1) + np.tile(c3, 3), 0)  # fmt: skip
-        indptr = np.concatenate((3 * np.arange(nb + 1), 3 * nb + 6 * np.arange(1, m - nb + 1),
-                                 3 * nb + 6 * (m - nb) + 9 * np.arange(1, self.q + 1)))  # fmt: skip
-        cols = np.concatenate((cols_body.ravel(), cols_fib.ravel(), cols_seg.ravel()))
-        # the sign of node b's entries: -1 for a free b, 0 for the dummy entries
-        self._neg_b = np.where(b_pos >= 0, -1.0, 0.0)[:, None]
-        self._slot_free = (self.slots >= 0).astype(float)
-        self.seg_cols = cols_seg  # (q, 9) the columns of each segment row's nine entries
-        # J and J^T share the values: J^T w and J dx are one product each
-        self.J = csr_matrix(
-            (np.zeros(len(cols)), cols.astype(np.int32), indptr.astype(np.int32)),
-            shape=(m + self.q, 3 * S.n_free),
-        )
-        self._views()
-
-    def _views(self) -> None:
-        """J^T and the views of J's values that :meth:`_set` writes the normals into."""
-        nb, m = self.nb, self.m
-        self.JT = self.J.T
-        self._body_vals = self.J.data[: 3 * nb].reshape(nb, 3)
-        end = 3 * nb + 6 * (m - nb)
-        fib = self.J.data[3 * nb : end].reshape(-1, 6)
-        self._a_vals, self._b_vals = fib[:, :3], fib[:, 3:]
-        self._seg_vals = self.J.data[end:].reshape(-1, 3, 3)
-        # the geometry J holds now, kept in a box that every copy of these rows shares
-        self._holds = [None]
-
-    def moved(self, S: ChainSystem) -> ContactRows:
-        """The same rows for the obstacle centres of ``S`` (same candidates, radii and order).
-
-        The Jacobian (pattern and values) is shared with ``self``; the values are rewritten
-        whenever rows are used with a geometry other than the one it holds.
-        """
-        rows = copy.copy(self)
-        rows.p_body = S.centers.take(self._k_body, axis=0)
-        rows.p_seg_body = S.centers.take(self._k_seg, axis=0)
-        return rows
-
-    def _set(self, geo: RowGeometry) -> None:
-        """Put the normals (and segment weights) of ``geo`` into J and J^T (once per geometry)."""
-        if geo is not self._holds[0]:
-            nb, m = self.nb, self.m
-            normal = geo.normal
-            self._body_vals[...] = normal[:nb]
-            self._a_vals[...] = normal[nb:m]
-            np.multiply(normal[nb:m], self._neg_b, out=self._b_vals)
-            if self.q:
-                w = geo.w * self._slot_free
-                np.multiply(w[:, :, None], normal[m:, None, :], out=self._seg_vals)
-            self._holds[0] = geo
-
-    def gaps(self, X, normals: bool = True):
-        """Gaps (n_rows,) and, unless ``normals`` is False, their :class:`RowGeometry`."""
-        gap, dist, normal, s, u, w = row_geometry(
-            X, self.a, self.p_body, self.bf, self.rsum, self.s_a, self.s_p, self.p_seg_body,
-            self.s_rsum,
-        )  # fmt: skip
-        if not normals:
-            return gap
-        return gap, RowGeometry(normal, dist, s, u, w)
-
-    def jacobian(self, geo: RowGeometry):
-        """J (n_rows, 3 n_free), CSR, with the values of ``geo`` (shared storage: valid until
-        the rows are next used with another geometry)."""
-        self._set(geo)
-        return self.J
-
-    def jt(self, geo: RowGeometry, w) -> np.ndarray:
-        """J^T w in the free coordinates (3 n_free,), by a compiled pass over the rows (the
-        products of :meth:`jacobian`, summed in the same order)."""
-        out = np.zeros(3 * self.n_free)
-        if len(w):
-            _jt(self.a_pos, self.b_pos, self.slots, geo.normal, self._w(geo),
-                np.ascontiguousarray(w, dtype=float), out)  # fmt: skip
-        return out
-
-    def jdx(self, geo: RowGeometry, dx) -> np.ndarray:
-        """J dx (n_rows,): the linearised change of each gap for the step ``dx`` (3 n_free,)."""
-        out = np.empty(self.m + self.q)
-        _jdx(self.a_pos, self.b_pos, self.slots, geo.normal, self._w(geo),
-             np.ascontiguousarray(dx, dtype=float), out)  # fmt: skip
-        return out
-
-    def _w(self, geo: RowGeometry) -> np.ndarray:
-        """The segment rows' gradient weights (q, 3) (an empty array without segment rows)."""
-        return geo.w if self.q else np.zeros((0, 3))
-
-    def segment_jacobian(self, geo: RowGeometry, rows) -> np.ndarray:
-        """Dense rows (r, 3 n_free) of J for the segment rows ``rows`` (r,) (0-based among
-        the segment rows), at the geometry ``geo``; for the few rows of a correction."""
-        w = geo.w[rows] * self._slot_free[rows]
-        vals = (w[:, :, None] * geo.normal[self.m + rows][:, None, :]).reshape(-1, 9)
-        D = np.zeros((len(rows), 3 * self.n_free))
-        np.add.at(D, (np.repeat(np.arange(len(rows)), 9), self.seg_cols[rows].ravel()),
-                  vals.ravel())  # fmt: skip
-        return D
-
-    def segment_terms(self, geo: RowGeometry, lam, sigma, floor: float = 0.0):
-        """The segment rows' part of the Newton matrix, for :meth:`BlockScatter.assemble`
-        (``segments=``): the blocks of :meth:`slot_blocks`, computed as they are added."""
-        m = self.m
-        return geo.s, geo.normal[m:], geo.dist[m:], geo.u, lam, sigma, floor
-
-    def slot_blocks(self, geo: RowGeometry, lam, sigma, floor: float = 0.0):
-        """Newton blocks sigma J_r^T J_r - lam H_r of the segment rows that carry any weight.
-
-        ``lam``, ``sigma`` (q,) are the segment rows' multipliers and barrier weights. Rows
-        whose weights sigma and |lam| / d are both at most ``floor`` (N / length unit) are left
-        out: far candidates, whose blocks would not change the matrix beyond round-off
-        (``floor`` a tiny fraction of the diagonal's smallest term, e.g. the proximal term).
-        Returns (rows (r,) int, blocks (r, 9, 9)) for :meth:`BlockScatter.assemble`; see
-        :func:`fibrewrap.contact.capsules.segment_blocks`.
-        """
-        m = self.m
-        return segment_blocks(geo.s, geo.normal[m:], geo.dist[m:], geo.u, lam, sigma, floor)
-
-
-@njit(cache=True)
-def _jt(a_pos, b_pos, slots, normal, w, lam, out):  # pragma: no cover - compiled
-    """out += J^T lam: node rows +n at node a and -n at a free node b (the fibre rows, the
-    last ``len(b_pos)`` node rows), segment rows w_i n at their free slots i."""
-    m, nb = a_pos.shape[0], a_pos.shape[0] - b_pos.shape[0]
-    for r in range(m):
-        p = 3 * a_pos[r]
-        for k in range(3):
-            out[p + k] += normal[r, k] * lam[r]
-        if r >= nb and b_pos[r - nb] >= 0:
-            q = 3 * b_pos[r - nb]
-            for k in range(3):
-                out[q + k] += -normal[r, k] * lam[r]
-    for r in range(slots.shape[0]):
-        for i in range(3):
-            if slots[r, i] >= 0:
-                p = 3 * slots[r, i]
-                for k in range(3):
-                    out[p + k] += w[r, i] * normal[m + r, k] * lam[m + r]
-
-
-@njit(cache=True)
-def _jdx(a_pos, b_pos, slots, normal, w, dx, out):  # pragma: no cover - compiled
-    """out = J dx (see :func:`_jt`)."""
-    m, nb = a_pos.shape[0], a_pos.shape[0] - b_pos.shape[0]
-    for r in range(m):
-        p = 3 * a_pos[r]
-        acc = 0.0
-        for k in range(3):
-            acc += normal[r, k] * dx[p + k]
-        if r >= nb and b_pos[r - nb] >= 0:
-            q = 3 * b_pos[r - nb]
-            for k in range(3):
-                acc += -normal[r, k] * dx[q + k]
-        out[r] = acc
-    for r in range(slots.shape[0]):
-        acc = 0.0
-        for i in range(3):
-            if slots[r, i] >= 0:
-                p = 3 * slots[r, i]
-                for k in range(3):
-                    acc += w[r, i] * normal[m + r, k] * dx[p + k]
-        out[m + r] = acc
