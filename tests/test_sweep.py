@@ -166,6 +166,8 @@ def _kill_a_busy_worker(client, prefix: str, killed: dict, stop: threading.Event
         for address, keys in now.items():
             samples = [k for k in keys if k.startswith(prefix) and k.rsplit("-", 1)[1].isdigit()]
             if samples and samples[0] in before.get(address, ()):
+                if address not in pids:  # a worker started since (a nanny's restart)
+                    pids = client.run(os.getpid)
                 os.kill(pids[address], signal.SIGKILL)
                 killed.update(address=address, pid=pids[address], key=samples[0])
                 return
@@ -173,12 +175,15 @@ def _kill_a_busy_worker(client, prefix: str, killed: dict, stop: threading.Event
         time.sleep(0.01)
 
 
-def test_a_worker_killed_mid_sweep_still_yields_every_sample(swept, client, tmp_path):
-    """SIGKILL of a worker running a sample: the scheduler runs it again; all 8 are there."""
-    _, scene, design, _, reference = swept
+KILL_ATTEMPTS = 3
+"""A kill can land just after its sample finished (a loaded machine): then it is tried again."""
+
+
+def _sweep_killing_a_worker(client, scene, design, out: Path) -> tuple:
+    """A sweep into ``out`` during which a worker is killed in the middle of a sample."""
     from fibrewrap.sweeps.runner import _check, _Engine
 
-    digest = _check(scene, design, _Engine(client), tmp_path / "out", False, False).digest
+    digest = _check(scene, design, _Engine(client), out, False, False).digest
     killed: dict = {}
     stop = threading.Event()
     killer = threading.Thread(
@@ -186,16 +191,26 @@ def test_a_worker_killed_mid_sweep_still_yields_every_sample(swept, client, tmp_
     )
     killer.start()
     try:
-        result = fibrewrap.sweep(scene, design, client=client, out=tmp_path / "out")
+        result = fibrewrap.sweep(scene, design, client=client, out=out)
     finally:
         stop.set()
         killer.join()
     assert killed, "no worker was killed"
-    assert list(result.samples["status"]) == ["ok"] * 8
-    pd.testing.assert_frame_equal(result.fibres, reference.fibres)
-    pd.testing.assert_frame_equal(result.bodies, reference.bodies)
-    story = [s[1:4] for s in client.story(killed["key"]) if s[0] == "scheduler"]
-    cut = story.index((killed["key"], "processing", "released"))  # it ran on the killed worker
+    return result, killed
+
+
+def test_a_worker_killed_mid_sweep_still_yields_every_sample(swept, client, tmp_path):
+    """SIGKILL of a worker running a sample: the scheduler runs it again; all 8 are there."""
+    _, scene, design, _, reference = swept
+    for attempt in range(KILL_ATTEMPTS):
+        result, killed = _sweep_killing_a_worker(client, scene, design, tmp_path / f"out{attempt}")
+        assert list(result.samples["status"]) == ["ok"] * 8
+        pd.testing.assert_frame_equal(result.fibres, reference.fibres)
+        pd.testing.assert_frame_equal(result.bodies, reference.bodies)
+        story = [s[1:4] for s in client.story(killed["key"]) if s[0] == "scheduler"]
+        if (killed["key"], "processing", "released") in story:  # it ran on the killed worker
+            break
+    cut = story.index((killed["key"], "processing", "released"))
     assert (killed["key"], "waiting", "processing") in story[cut:]  # and once more elsewhere
     assert (killed["key"], "processing", "memory") in story[cut:]
     deadline = time.monotonic() + 30
@@ -327,6 +342,12 @@ def _alive(pid: int) -> bool:
         return False
 
 
+def _finished_parts(out: Path) -> list[int]:
+    """The samples whose status file is in place (not a ``.tmp.json`` being written)."""
+    names = [p.name for p in out.glob("parts/sample_*.json") if ".tmp" not in p.name]
+    return sorted(int(n.split("_")[1].split(".")[0]) for n in names)
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 def test_resume_after_a_cut_redoes_only_the_missing_samples(swept, tmp_path):
     """kill -9 of `fibrewrap sweep` mid-sweep; --resume solves what is missing, nothing else."""
@@ -338,7 +359,7 @@ def test_resume_after_a_cut_redoes_only_the_missing_samples(swept, tmp_path):
     proc = subprocess.Popen(command, env=env, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 120
-        while len(list(out.glob("parts/*.json"))) < 2 and time.monotonic() < deadline:
+        while len(_finished_parts(out)) < 2 and time.monotonic() < deadline:
             time.sleep(0.005)
         workers = [c for c in _children(proc.pid) if _alive(c)]
         os.kill(proc.pid, signal.SIGKILL)
@@ -348,7 +369,7 @@ def test_resume_after_a_cut_redoes_only_the_missing_samples(swept, tmp_path):
             proc.kill()
             proc.wait()
     kept = {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in out.glob("parts/*")}
-    done = sorted(int(p.stem.split("_")[1]) for p in out.glob("parts/*.json"))
+    done = _finished_parts(out)  # a part half-written by the kill is not finished
     assert 2 <= len(done) < 8, done
     assert not (out / "result.json").exists()
     deadline = time.monotonic() + 15
@@ -365,6 +386,7 @@ def test_resume_after_a_cut_redoes_only_the_missing_samples(swept, tmp_path):
         if name.endswith(".json") and int(name.split("_")[1].split(".")[0]) in done:
             assert (out / "parts" / name).stat().st_ino == stamp[0]
             assert (out / "parts" / name).stat().st_mtime_ns == stamp[1]
+    assert not [p for p in out.rglob("*") if ".tmp" in p.name]  # what the cut left is gone
     result_f = pd.read_parquet(out / "fibres.parquet")
     pd.testing.assert_frame_equal(result_f, reference.fibres)
     pd.testing.assert_frame_equal(pd.read_parquet(out / "bodies.parquet"), reference.bodies)
@@ -491,28 +513,18 @@ def test_a_sample_lost_with_its_workers_is_recorded_and_resume_redoes_it(swept, 
     from distributed import Client
 
     from fibrewrap.sweeps.engine import local_cluster
-    from fibrewrap.sweeps.runner import _check, _Engine
 
     _, scene, design, _, reference = swept
-    out = tmp_path / "out"
-    digest = _check(scene, design, _Engine(client), out, False, False).digest
     with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
         cluster = local_cluster(2)
-    killed: dict = {}
-    stop = threading.Event()
     with cluster, Client(cluster) as fragile:
-        killer = threading.Thread(
-            target=_kill_a_busy_worker,
-            args=(fragile, f"fibrewrap-sweep-{digest[:12]}", killed, stop),
-        )
-        killer.start()  # fmt: skip
-        try:
-            first = fibrewrap.sweep(scene, design, client=fragile, out=out)
-        finally:
-            stop.set()
-            killer.join()
-    assert killed
-    lost = [int(k) for k in first.samples.index[first.samples["status"] == "lost"]]
+        for attempt in range(KILL_ATTEMPTS):
+            out = tmp_path / f"out{attempt}"
+            first, killed = _sweep_killing_a_worker(fragile, scene, design, out)
+            lost = [int(k) for k in first.samples.index[first.samples["status"] == "lost"]]
+            if int(killed["key"].rsplit("-", 1)[1]) in lost:
+                break
+            time.sleep(2)  # the nanny restarts the worker
     assert int(killed["key"].rsplit("-", 1)[1]) in lost
     assert set(first.samples["status"]) == {"ok", "lost"}
     assert all("KilledWorker" in r or "died" in r for r in first.samples["reason"][lost])
