@@ -473,14 +473,16 @@ reference_strain = 0.02
 """
 
 
-def test_a_varied_placement_reuses_the_tree_built_once(tmp_path, client, monkeypatch):
-    """A mesh body moved by each sample: one tree for the sweep, the same as a run alone builds."""
+@pytest.mark.parametrize("contact", ["leaves", "mesh"])
+def test_a_varied_placement_reuses_the_tree_built_once(tmp_path, client, monkeypatch, contact):
+    """A mesh body moved by each sample: one tree for the sweep, the same as a run alone
+    builds; the fibre resting on the leaf spheres, or on the mesh itself."""
     import trimesh
 
     from fibrewrap.scene import bodies as bodies_module
 
     trimesh.creation.icosphere(subdivisions=2, radius=5.0).export(tmp_path / "ball.stl")
-    (tmp_path / "scene.toml").write_text(MESH_SCENE)
+    (tmp_path / "scene.toml").write_text(MESH_SCENE + f'\n[solver]\ncontact = "{contact}"\n')
     (tmp_path / "design.toml").write_text(
         "samples = 3\nseed = 1\n[[vary]]\npath = 'body.ball.placement.translation'\n"
         "distribution = 'normal'\nsd = [0.3, 0.3, 0.0]\n"
