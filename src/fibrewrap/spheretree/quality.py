@@ -15,6 +15,7 @@ from .tree import SphereTree, parents_enclose
 
 SETTLED = 0.02  # protrusion and Hausdorff estimates that move less than this have settled
 MAX_BOUNDARY_SAMPLES = 2_560_000  # the boundary samples stop doubling here
+MAX_DOUBLINGS = 5  # or after this many doublings (32 times the samples asked for)
 
 
 @dataclass(frozen=True)
@@ -38,7 +39,7 @@ class LevelQuality:
     boundary_samples : int
         The boundary samples the protrusion and Hausdorff estimates settled at: they are
         doubled until neither moves by more than ``SETTLED`` (relative) from one count to
-        the next (:func:`level_quality`).
+        the next, at most ``MAX_DOUBLINGS`` times (:func:`level_quality`).
     volume_ratio, volume_ratio_error : float
         Union volume over mesh volume, Monte Carlo, and its standard error.
     parents_enclose : float
@@ -151,7 +152,7 @@ def level_quality(
         now = np.array([hausdorff, max(float(sd.max()), 0.0)])
         if prev is not None and np.all(np.abs(now - prev) <= SETTLED * np.maximum(now, tol)):
             break
-        if count >= MAX_BOUNDARY_SAMPLES:
+        if count >= min(MAX_BOUNDARY_SAMPLES, boundary_count << MAX_DOUBLINGS):
             break
         prev, count = now, 2 * count
     protrusion = np.maximum(sd, 0.0)
