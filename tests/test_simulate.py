@@ -86,7 +86,12 @@ def test_every_output_is_written(finished_run):
         head = fh.read(2000).decode("latin-1")
     assert 'type="PolyData"' in head and 'NumberOfVerts="50"' in head
     page = (out / "report.html").read_text()
-    assert page.count("data:image/png;base64,") == 5  # the figure and four plots
+    # the figure, three plots against the motion's coordinate (length beside the straight
+    # line, tension, the straight line's depth into bone) and four over the steps
+    assert page.count("data:image/png;base64,") == 8
+    assert "How deep the straight line goes into bone" in page
+    for name in ("lengths.sto", "forces.sto", "straight.csv"):
+        assert (out / name).stat().st_size > 0
     assert (out / "figure.png").stat().st_size > 10_000
 
 
