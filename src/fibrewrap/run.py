@@ -409,6 +409,16 @@ def _depths(scene, bodies, results) -> np.ndarray:
     return straight_line_depths(origins, inserts, bodies, poses).reshape(-1)
 
 
+def _write_straight_and_sto(scene, bodies, folder, results, fibres) -> None:
+    """``straight.csv`` (its depths also into ``fibres``), ``lengths.sto``, ``forces.sto``."""
+    from .results.sto import write_sto_files  # noqa: PLC0415
+
+    fibres["straight_depth"] = _depths(scene, bodies, results)
+    store.atomic_write_text(folder / "straight.csv", straight_csv(fibres))
+    names = [f.name for f in scene.fibres]
+    write_sto_files(folder, results, names, scene.units, scene.coordinate, scene.motion.n_steps)
+
+
 def straight_csv(fibres: dict) -> str:
     """``straight.csv``: step, fibre, straight_length, straight_depth (scene unit)."""
     lines = ["step,fibre,straight_length,straight_depth"]
@@ -425,7 +435,6 @@ def _finish(scene, bodies, out, folder, results, figure_step, title, first_step)
 
     from .results.figure import draw_step  # noqa: PLC0415
     from .results.report import write_report  # noqa: PLC0415
-    from .results.sto import write_sto_files  # noqa: PLC0415
     from .results.vtk import write_pvd  # noqa: PLC0415
 
     steps = steps_columns(results)
@@ -449,10 +458,7 @@ def _finish(scene, bodies, out, folder, results, figure_step, title, first_step)
         ),
     )
     t = _totals(steps)
-    fibres["straight_depth"] = _depths(scene, bodies, results)
-    store.atomic_write_text(folder / "straight.csv", straight_csv(fibres))
-    write_sto_files(folder, results, [f.name for f in scene.fibres], scene.units,
-                    scene.coordinate, scene.motion.n_steps)  # fmt: skip
+    _write_straight_and_sto(scene, bodies, folder, results, fibres)
     write_report(
         folder,
         title or f"fibrewrap: {scene_label(scene)}",

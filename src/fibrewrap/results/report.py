@@ -33,8 +33,11 @@ def _per_fibre(table, value: str):
 
 
 def _against_coordinate(tmp: Path, x, xlabel: str, fibres: dict, units: str) -> list[str]:
-    """Plots of each fibre's length (beside its straight line), force and the straight line's
-    depth into bone against the motion's coordinate."""
+    """Plots against the motion's coordinate: length beside straight line, tension, depth.
+
+    Each fibre's wrapped length (solid) beside its straight line (dashed), its tension, and
+    how deep the straight line goes into bone; one PNG each in ``tmp``, as ``<img>`` tags.
+    """
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
     names = list(dict.fromkeys(fibres["fibre"]))
@@ -89,6 +92,22 @@ def _fibre_table(fibres: dict, x, xlabel: str, units: str) -> str:
     return f"<table>{head}{''.join(rows)}</table>"
 
 
+def _against_section(tmp: Path, steps: dict, fibres: dict, coordinate, units: str) -> str:
+    """The HTML section of plots and ranges against the motion's coordinate (or the step)."""
+    if "straight_depth" not in fibres:
+        return ""
+    if coordinate is not None:
+        cx, xlabel = np.asarray(coordinate.values, float), coordinate.name
+        xlabel += f" ({coordinate.unit})" if coordinate.unit else ""
+    else:
+        cx, xlabel = np.arange(len(steps["step"]), dtype=float), "step"
+    pics = _against_coordinate(tmp, cx, xlabel, fibres, units)
+    return (
+        f"<h2>Against {html.escape(xlabel)}</h2>{_fibre_table(fibres, cx, xlabel, units)}"
+        f'<div class="plots">{"".join(pics)}</div>'
+    )
+
+
 def write_report(
     out_dir: Path,
     title: str,
@@ -141,17 +160,7 @@ def write_report(
             x = steps["step"] if name in ("contacts", "time") else next(iter(lengths.values()))[0]
             p = plot_series(Path(tmp) / f"{name}.png", x, series, "step", ylabel, plot_title)
             plots.append(_img(p, plot_title))
-        against = ""
-        if "straight_depth" in fibres:
-            if coordinate is not None:
-                cx, xlabel = np.asarray(coordinate.values, float), coordinate.name
-                xlabel += f" ({coordinate.unit})" if coordinate.unit else ""
-            else:
-                cx, xlabel = np.arange(len(steps["step"]), dtype=float), "step"
-            pics = _against_coordinate(Path(tmp), cx, xlabel, fibres, units)
-            against = (f"<h2>Against {html.escape(xlabel)}</h2>"
-                       f"{_fibre_table(fibres, cx, xlabel, units)}"
-                       f'<div class="plots">{"".join(pics)}</div>')  # fmt: skip
+        against = _against_section(Path(tmp), steps, fibres, coordinate, units)
 
     head = "".join(f"<th>{html.escape(c)}</th>" for c in steps)
     rows = []
