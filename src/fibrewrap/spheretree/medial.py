@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import trimesh
-from scipy.spatial import Voronoi, cKDTree
+from scipy.spatial import QhullError, Voronoi, cKDTree
 
 from ..mesh.proximity import closest_point, signed_distance, surface_distance
 from ..mesh.winding import contains
@@ -47,6 +47,22 @@ class MedialSet:
     samples: int
 
 
+QHULL_OPTIONS = ("Qbb Qz", "Qbb Qz Q12", "Qbb Qz QJ")
+"""Qhull options tried in turn for the Voronoi diagram: the usual, then with wide merges
+allowed (Q12), then with the input joggled (QJ), for nearly degenerate generators such as
+the many coplanar vertices of a decimated flat-faced mesh."""
+
+
+def _voronoi(samples: np.ndarray) -> Voronoi:
+    """The Voronoi diagram of ``samples : (n, 3)`` by Qhull, retried with :data:`QHULL_OPTIONS`."""
+    for options in QHULL_OPTIONS[:-1]:
+        try:
+            return Voronoi(samples, qhull_options=options)
+        except QhullError:
+            continue
+    return Voronoi(samples, qhull_options=QHULL_OPTIONS[-1])
+
+
 def _voronoi_inside(mesh: trimesh.Trimesh, samples: np.ndarray):
     """Voronoi vertices of ``samples`` inside ``mesh`` and each sample's cell vertices.
 
@@ -56,7 +72,7 @@ def _voronoi_inside(mesh: trimesh.Trimesh, samples: np.ndarray):
     cells : (len(samples), w) int
         Indices into ``vertices`` of the vertices of each sample's cell, padded with -1.
     """
-    vor = Voronoi(samples, qhull_options="Qbb Qz")
+    vor = _voronoi(samples)
     vertices = vor.vertices
     lo, hi = mesh.bounds
     index = np.flatnonzero(np.all((vertices >= lo) & (vertices <= hi), axis=1))
@@ -181,11 +197,39 @@ def medial_spheres(
     return MedialSet(centers, depth, np.asarray(points, dtype=float), best, len(gen))
 
 
+ON_EDGE = 1e-9
+"""Barycentric coordinate below which a closest point is on the opposite edge."""
+
+
+def _pseudo_normals(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
+    """Outward unit normal of ``mesh`` at the closest point to each point; (n, 3).
+
+    The face's normal inside a face; on an edge the mean of its two faces' normals, at a
+    vertex the vertex normal (the pseudo-normals of Baerentzen and Aanaes 2005), so that
+    a point on an edge or a corner, where the closest face is a tie, gets one direction
+    whichever face the query returned.
+    """
+    closest, _, triangle = closest_point(mesh, points)
+    normal = mesh.face_normals[triangle].copy()
+    bary = trimesh.triangles.points_to_barycentric(mesh.triangles[triangle], closest)
+    # edge e of a face runs from its corner e to corner e + 1, opposite corner e + 2
+    edge_normal = np.zeros((len(mesh.edges_unique), 3))
+    np.add.at(edge_normal, mesh.faces_unique_edges.ravel(), np.repeat(mesh.face_normals, 3, 0))
+    for k in range(3):
+        on_edge = (bary[:, k] < ON_EDGE) & (bary.min(axis=1) == bary[:, k])
+        edge = mesh.faces_unique_edges[triangle[on_edge], (k + 1) % 3]
+        normal[on_edge] = edge_normal[edge]
+    corner = bary.max(axis=1) > 1 - ON_EDGE
+    vertex = mesh.faces[triangle[corner], np.argmax(bary[corner], axis=1)]
+    normal[corner] = mesh.vertex_normals[vertex]
+    return normal / np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-300)
+
+
 def _hugging_spheres(mesh: trimesh.Trimesh, points: np.ndarray, spacing: float):
-    """Spheres centred at ``t`` below each point along the inward face normal, t in a few
-    fractions of ``spacing``; those with their centre inside, with depth = exact distance."""
-    _, _, triangle = closest_point(mesh, points)
-    inward = -mesh.face_normals[triangle]
+    """Spheres centred at ``t`` below each point along the inward normal (the pseudo-normal
+    on an edge or a corner), t in a few fractions of ``spacing``; those with their centre
+    inside, with depth = exact distance."""
+    inward = -_pseudo_normals(mesh, points)
     steps = spacing * np.array([0.125, 0.25, 0.5, 1.0])
     c = (points[:, None, :] + steps[None, :, None] * inward[:, None, :]).reshape(-1, 3)
     sd = signed_distance(mesh, c)
@@ -302,43 +346,3 @@ def build_top_down(
         if progress is not None:
             progress.update(1)
     return out
-
-
-def build_medial_tree(
-    mesh: trimesh.Trimesh,
-    levels: int,
-    branching: int,
-    samples: int,
-    seed: int,
-    points: np.ndarray,
-    reduce: Reducer,
-    adaptive: bool,
-    progress=None,
-) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """Levels of a medial-axis sphere tree: medial spheres, then :func:`build_top_down`.
-
-    Hubbard: ``adaptive=False`` (no resampling round: the Voronoi diagram of ``samples``
-    points and the mesh vertices) with the pairwise merge; per-node Burst:
-    ``adaptive=True`` (one round of resampling where poor, :func:`medial_spheres`) with
-    bursting and the set-cover optimiser (the ``burst`` builder falls back to this
-    top-down bursting when its leaf budget is too small for the global cover). Both get
-    the surface-hugging spheres where the vertices miss.
-
-    Parameters
-    ----------
-    mesh : trimesh.Trimesh
-    levels, branching, samples, seed : int
-        See :func:`fibrewrap.spheretree.build_tree`.
-    points : (n, 3) float
-        Surface points to cover.
-    reduce : callable
-        See :func:`build_top_down`.
-    adaptive : bool
-    progress : tqdm, optional
-
-    Returns
-    -------
-    levels : list of (centers, radii, parent)
-    """
-    medial = medial_spheres(mesh, points, samples=samples, seed=seed, rounds=int(adaptive))
-    return build_top_down(medial, levels, branching, reduce, progress, seed=seed)

@@ -9,8 +9,12 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from ..mesh.proximity import signed_distance
+from .cover import _bisect, fine_triangles, inside_one_sphere
 from .geometry import fibonacci_sphere, union_distance
 from .tree import SphereTree, parents_enclose
+
+SETTLED = 0.02  # protrusion and Hausdorff estimates that move less than this have settled
+MAX_BOUNDARY_SAMPLES = 2_560_000  # the boundary samples stop doubling here
 
 
 @dataclass(frozen=True)
@@ -31,6 +35,10 @@ class LevelQuality:
         The same over the mesh's bounding-box diagonal.
     hausdorff : float
         Symmetric Hausdorff distance between the union's boundary and the mesh surface.
+    boundary_samples : int
+        The boundary samples the protrusion and Hausdorff estimates settled at: they are
+        doubled until neither moves by more than ``SETTLED`` (relative) from one count to
+        the next (:func:`level_quality`).
     volume_ratio, volume_ratio_error : float
         Union volume over mesh volume, Monte Carlo, and its standard error.
     parents_enclose : float
@@ -49,21 +57,28 @@ class LevelQuality:
     volume_ratio: float
     volume_ratio_error: float
     parents_enclose: float
+    boundary_samples: int = 0
 
 
 @dataclass(frozen=True)
 class TreeQuality:
-    """Per-level quality of a tree; ``levels[k]`` is a :class:`LevelQuality`."""
+    """Per-level quality of a tree; ``levels[k]`` is a :class:`LevelQuality`.
+
+    ``exact_coverage`` is the share of the surface certified inside the leaves, by area,
+    with no sampling (:func:`exact_coverage`).
+    """
 
     levels: list[LevelQuality]
     bbox_diagonal: float
     mesh_volume: float
+    exact_coverage: float
 
     def as_dict(self) -> dict:
         """Plain dictionary (for JSON)."""
         return {
             "bbox_diagonal": self.bbox_diagonal,
             "mesh_volume": self.mesh_volume,
+            "exact_coverage": self.exact_coverage,
             "levels": [asdict(q) for q in self.levels],
         }
 
@@ -71,7 +86,8 @@ class TreeQuality:
         """A text table, one row per level."""
         head = (
             f"{'level':>5} {'spheres':>7} {'coverage':>8} {'gap':>7} {'prot max':>8} "
-            f"{'prot mean':>9} {'max/diag':>8} {'Hausdorff':>9} {'vol ratio':>15} {'enclose':>7}"
+            f"{'prot mean':>9} {'max/diag':>8} {'Hausdorff':>9} {'vol ratio':>15} {'enclose':>7} "
+            f"{'boundary samples':>16}"
         )
         rows = [head]
         for q in self.levels:
@@ -79,8 +95,12 @@ class TreeQuality:
                 f"{q.level:>5} {q.spheres:>7} {100 * q.coverage:>7.2f}% {q.max_gap:>7.3f} "
                 f"{q.protrusion_max:>8.3f} {q.protrusion_mean:>9.3f} {q.protrusion_max_rel:>8.4f} "
                 f"{q.hausdorff:>9.3f} {q.volume_ratio:>7.3f} +- {q.volume_ratio_error:<5.3f} "
-                f"{100 * q.parents_enclose:>6.1f}%"
+                f"{100 * q.parents_enclose:>6.1f}% {q.boundary_samples:>16,}"
             )
+        rows.append(
+            f"leaves: {100 * self.exact_coverage:.4f} % of the surface certified inside a leaf "
+            "(every small triangle's corners in one sphere, no sampling)"
+        )
         return "\n".join(rows)
 
 
@@ -117,14 +137,24 @@ def level_quality(
     # coverage: surface samples inside the union
     d_surface = union_distance(centers, radii, surface)
     covered = d_surface <= tol
-    # protrusion: boundary samples of the union outside the mesh
-    boundary = union_boundary_samples(centers, radii, boundary_count)
-    sd = signed_distance(mesh, boundary)
+    # protrusion and Hausdorff from samples of the union's boundary, doubled until they
+    # settle: too few under-state the protrusion and over-state the distance from the
+    # surface to the boundary (a cylinder's leaves read 12.4 mm at 20,000 and 2.8 at 200,000)
+    count, prev = boundary_count, None
+    while True:
+        boundary = union_boundary_samples(centers, radii, count)
+        sd = signed_distance(mesh, boundary)
+        # symmetric Hausdorff: boundary -> surface, and surface -> boundary (exact outside)
+        to_boundary, _ = cKDTree(boundary).query(surface)
+        surface_side = np.where(covered, to_boundary, d_surface)
+        hausdorff = max(float(np.abs(sd).max()), float(surface_side.max()))
+        now = np.array([hausdorff, max(float(sd.max()), 0.0)])
+        if prev is not None and np.all(np.abs(now - prev) <= SETTLED * np.maximum(now, tol)):
+            break
+        if count >= MAX_BOUNDARY_SAMPLES:
+            break
+        prev, count = now, 2 * count
     protrusion = np.maximum(sd, 0.0)
-    # symmetric Hausdorff: boundary -> surface, and surface -> boundary (exact outside)
-    to_boundary, _ = cKDTree(boundary).query(surface)
-    surface_side = np.where(covered, to_boundary, d_surface)
-    hausdorff = max(float(np.abs(sd).max()), float(surface_side.max()))
     # volume: Monte Carlo in a box holding the union and the mesh
     lo = np.minimum(mesh.bounds[0], (centers - radii[:, None]).min(axis=0))
     hi = np.maximum(mesh.bounds[1], (centers + radii[:, None]).max(axis=0))
@@ -145,6 +175,7 @@ def level_quality(
         volume_ratio=f * box / volume,
         volume_ratio_error=box * np.sqrt(f * (1 - f) / volume_samples) / volume,
         parents_enclose=enclose,
+        boundary_samples=int(count),
     )
 
 
@@ -167,7 +198,8 @@ def tree_quality(
         Uniform surface samples for coverage and the surface-to-union Hausdorff side.
     seed : int
     boundary_samples : int
-        Samples on the union's boundary, for protrusion and Hausdorff.
+        Samples on the union's boundary to start from, for protrusion and Hausdorff; doubled
+        until the estimates settle (see :class:`LevelQuality`).
     volume_samples : int
         Monte Carlo points for the volume ratio (its standard error is reported).
     levels : list of int, optional
@@ -188,4 +220,50 @@ def tree_quality(
         out.append(
             level_quality(mesh, c, r, surface, boundary_samples, volume_samples, rng, k, frac)
         )
-    return TreeQuality(out, float(np.linalg.norm(mesh.extents)), abs(float(mesh.volume)))
+    diag, volume = float(np.linalg.norm(mesh.extents)), abs(float(mesh.volume))
+    return TreeQuality(out, diag, volume, exact_coverage(tree, mesh))
+
+
+def exact_coverage(
+    tree: SphereTree, mesh: trimesh.Trimesh, cover_triangles: int = 30000, rounds: int = 12
+) -> float:
+    """Share of the surface of ``mesh`` certified inside the leaves, by area; 1.0 is all of it.
+
+    The surface is tiled by small triangles (:func:`~fibrewrap.spheretree.cover.fine_triangles`,
+    the tiling of the coverage pass); a small triangle whose three corners lie in one leaf
+    lies in that leaf (a sphere is convex). A triangle in no single leaf is bisected at the
+    midpoint of its longest edge and its halves tried again, up to ``rounds`` times (the
+    builder refines its tiling the same way where it had to). The share of the area in
+    triangles found inside a leaf is a lower bound on the covered share: no sampling,
+    every point of the surface counted.
+
+    Parameters
+    ----------
+    tree : SphereTree
+    mesh : trimesh.Trimesh
+        In the tree's units.
+    cover_triangles : int
+        Size of the tiling (that of :func:`~fibrewrap.spheretree.build_tree`).
+    rounds : int
+        Bisections of a triangle at most.
+
+    Returns
+    -------
+    float
+    """
+    tiles = fine_triangles(mesh, cover_triangles)
+    total = float(_area(tiles).sum())
+    certified = 0.0
+    for k in range(rounds + 1):
+        inside = inside_one_sphere(*tree.leaves, tiles)
+        certified += float(_area(tiles[inside]).sum())
+        tiles = tiles[~inside]
+        if len(tiles) == 0 or k == rounds:
+            break
+        tiles = _bisect(tiles, np.ones(len(tiles), dtype=bool))
+    return min(1.0, certified / total)
+
+
+def _area(t: np.ndarray) -> np.ndarray:
+    """Areas of triangles ``t : (m, 3, 3)``; (m,)."""
+    return 0.5 * np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
