@@ -142,7 +142,7 @@ FIBRE_KIND = {
 # where the ACL fibres' start clears the bones' spheres (their straight lines graze the
 # notch walls' spheres by up to 0.4 mm, and the shortest detour the cold start then finds
 # for them runs through the lateral condyle, inside which the trees have no spheres)
-VIA = {"ACL1": (5.4, -421.4, -1.0), "ACL2": (-5.6, -414.5, -0.9), "ACL3": (-4.1, -419.6, -0.4)}
+VIA = {"ACL1": (7.4, -423.4, -4.0), "ACL2": (-5.6, -414.5, -0.9), "ACL3": (-4.1, -419.6, -1.4)}
 SLACK_BELOW_SHORTEST = 0.03  # rest length: 3 % below the fibre's shortest straight line
 
 
