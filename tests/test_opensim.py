@@ -249,3 +249,33 @@ def test_bad_motion_one_line(imported, tmp_path):
     r = _cli("from-opensim", model, "--motion", mot, "-o", tmp_path / "s")
     assert r.returncode == 2 and f"{mot}: line 6: expected 2 numbers" in r.stderr
     assert not (tmp_path / "s").exists()
+
+
+def test_old_ligament_polynomial_equals_opensims_tension(tmp_path):
+    """OpenSim's Ligament with a PolynomialFunction force-length curve: the imported
+    polynomial law equals OpenSim's tension at ten strains."""
+    model_path = build_model(tmp_path)
+    m = osim.Model(str(model_path))
+    up, lo = m.getBodySet().get("upper"), m.getBodySet().get("lower")
+    lig = osim.Ligament()
+    lig.setName("old")
+    lig.set_pcsa_force(300.0)
+    # f(x) = 2 (x - 1) + 10 (x - 1)^2 of the normalised length x, highest power first
+    lig.set_force_length_curve(osim.PolynomialFunction(osim.Vector([10.0, -18.0, 8.0])))
+    lig.updGeometryPath().appendNewPathPoint("a", up, osim.Vec3(0.03, -0.005, 0.01))
+    lig.updGeometryPath().appendNewPathPoint("b", lo, osim.Vec3(0.03, -0.01, 0.0))
+    lig.set_resting_length(0.05)
+    m.addForce(lig)
+    m.finalizeConnections()
+    m.printToXML(str(tmp_path / "old.osim"))
+    result = import_opensim(tmp_path / "old.osim", tmp_path / "scene", ligaments=["old"])
+    fibre = load_scene(result.scene).fibres[0]
+    assert fibre.rest_length == 0.05 and fibre.material.coefficients == (600.0, 3000.0)
+    state = m.initSystem()
+    length = lig.getLength(state)
+    for e in (0.0, 0.01, 0.02, 0.05, 0.08, 0.1, 0.15, 0.2, 0.3, 0.5):
+        lig.set_resting_length(length / (1.0 + e))
+        state = m.initSystem()
+        m.realizeDynamics(state)
+        got = float(fibre.material.force(e))
+        assert got == pytest.approx(lig.getTension(state), rel=1e-9, abs=1e-9)

@@ -62,8 +62,12 @@ def _old_ligament(model: OsimModel, force: ET.Element) -> tuple[float, dict] | N
     where = f"Ligament {name!r}"
     rest = osim_float(force.find("resting_length"), model.path, f"{where}: resting_length")
     pcsa = osim_float(force.find("pcsa_force"), model.path, f"{where}: pcsa_force")
-    curve = force.find("force_length_curve")
-    fn = None if curve is None else next(iter(curve), None)
+    # OpenSim 4 writes an object property as <Type name="force_length_curve">; older
+    # files as <force_length_curve><Type/></force_length_curve>
+    fn = next((c for c in force if c.get("name") == "force_length_curve"), None)
+    if fn is None:
+        curve = force.find("force_length_curve")
+        fn = None if curve is None else next(iter(curve), None)
     if fn is None or fn.tag != "PolynomialFunction":
         kind = "none" if fn is None else fn.tag
         model.skipped.append(
