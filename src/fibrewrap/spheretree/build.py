@@ -154,25 +154,37 @@ def build_tree(
             else:
                 args = (work, levels, branching, samples, seed, points, tiles, step)
                 layers, tiles, hard = _burst_layers(*args)
-        # coverage pass on the leaves: every small triangle of the full mesh inside one leaf
         with step("coverage"):
-            c, r, p = layers[-1]
-            if method == "octree" or coarse:
-                # the full mesh tiled, finer where the burst leaves were chosen on finer tiles
-                tiles = fine_triangles(mesh, cover_triangles)
-                tiles = tiles if hard is None else refine_near(tiles, *hard)
-            depth = -signed_distance(mesh, c)
-            if method == "octree":  # the octree's spheres are its cells', fast and loose
-                r, _ = cover_surface(c, r, depth, tiles)
-            else:
-                tiles, inside = split_bare(c, r, tiles)
-                r, _ = cover_surface(c, r, depth, tiles, inside)
-                r = tighten(c, r, depth, tiles)
-            layers[-1] = (c, r, p)
+            full = method == "octree" or coarse
+            layers[-1] = _cover(mesh, method, layers[-1], None if full else tiles, hard,
+                                cover_triangles)  # fmt: skip
         with step("refit"):
             return refit(SphereTree.from_levels(layers, branching))
     finally:
         bar.close()
+
+
+def _cover(mesh, method: str, leaves, tiles, hard, cover_triangles: int):
+    """The coverage pass on the leaves ``(centers, radii, parent)``: every small triangle
+    of the full ``mesh`` inside one leaf.
+
+    ``tiles`` is the tiling the leaves were chosen on when that was the full mesh's; else
+    (None) the full mesh is tiled, finer where the burst leaves were chosen on finer tiles
+    (``hard``). The octree's spheres are its cells': only grown where needed; the medial
+    builders' leaves are grown after the bare triangles are split, then tightened.
+    """
+    c, r, p = leaves
+    if tiles is None:
+        tiles = fine_triangles(mesh, cover_triangles)
+        tiles = tiles if hard is None else refine_near(tiles, *hard)
+    depth = -signed_distance(mesh, c)
+    if method == "octree":
+        r, _ = cover_surface(c, r, depth, tiles)
+    else:
+        tiles, inside = split_bare(c, r, tiles)
+        r, _ = cover_surface(c, r, depth, tiles, inside)
+        r = tighten(c, r, depth, tiles)
+    return c, r, p
 
 
 def default_build_faces(levels: int, branching: int) -> int:

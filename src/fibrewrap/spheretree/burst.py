@@ -446,18 +446,23 @@ def select_leaves(
             lo = mid
         else:
             hi, found = mid, chosen
-    # each triangle to the chosen sphere that holds it with the least error
     taken = np.zeros(m, dtype=bool)
     taken[found] = True
     ok = ((need <= hi) | (need <= floor_of)) & taken[sphere]
-    s, t, e = sphere[ok], tri[ok], need[ok]
+    error = _assign(sphere[ok], tri[ok], need[ok], m, k)
+    used = np.flatnonzero(np.isfinite(error))
+    return Leaves(centers[used], error[used] + depth[used], held, hi, best, used_pairs, used_bound)
+
+
+def _assign(s, t, e, m: int, k: int) -> np.ndarray:
+    """Each of the ``k`` triangles to the sphere of the pairs ``(s, t, e)`` (sorted by
+    sphere) that holds it with the least error, each sphere's error the largest it is given,
+    then :func:`_shrink`; returns (m,) errors, -inf for the spheres left holding nothing."""
     order = np.lexsort((e, t))
     first = order[np.r_[True, t[order][1:] != t[order][:-1]]]
     error = np.full(m, -np.inf)
     np.maximum.at(error, s[first], e[first])
-    error = _shrink(s, t, e, error, k)
-    used = np.flatnonzero(np.isfinite(error))
-    return Leaves(centers[used], error[used] + depth[used], held, hi, best, used_pairs, used_bound)
+    return _shrink(s, t, e, error, k)
 
 
 def _shrink(sphere, tri, need, error, n: int) -> np.ndarray:
