@@ -103,6 +103,7 @@ def _load(path: Path):
         reduced = Path(tmp) / path.name
         reduced.write_text(text)
         opensim.Logger.setLevelString("error")
+        opensim.Logger.removeFileSink()  # no opensim.log in the user's folder
         try:
             model = opensim.Model(str(reduced))
             state = model.initSystem()
