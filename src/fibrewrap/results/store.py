@@ -167,6 +167,12 @@ def inspect_out(out: Path) -> tuple[str, dict | None]:
     info : dict or None
         The content of its ``run.json`` (``scene_digest``, ``version``) for ``results``.
     """
+    return inspect_folder(out, MARKER, "scene_digest", "results")
+
+
+def inspect_folder(out: Path, marker: str, key: str, kind: str) -> tuple[str, dict | None]:
+    """What the folder ``out`` holds: "missing", "file", "empty", ``kind`` (its ``marker``
+    JSON file holds a dict with ``key``, returned as the second value) or "other"."""
     out = Path(out)
     if not out.exists():
         return "missing", None
@@ -175,12 +181,12 @@ def inspect_out(out: Path) -> tuple[str, dict | None]:
     if not any(out.iterdir()):
         return "empty", None
     try:
-        info = json.loads((out / MARKER).read_text())
+        info = json.loads((out / marker).read_text())
     except (OSError, ValueError):
         return "other", None
-    if not isinstance(info, dict) or "scene_digest" not in info:
+    if not isinstance(info, dict) or key not in info:
         return "other", None
-    return "results", info
+    return kind, info
 
 
 def write_marker(folder: Path, scene_digest: str, version: str) -> None:

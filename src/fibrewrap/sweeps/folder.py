@@ -41,20 +41,7 @@ def sample_stem(k: int, samples: int) -> str:
 
 def inspect(out: Path) -> tuple[str, dict | None]:
     """What the folder ``out`` holds: missing, file, empty, sweep (with its marker) or other."""
-    out = Path(out)
-    if not out.exists():
-        return "missing", None
-    if not out.is_dir():
-        return "file", None
-    if not any(out.iterdir()):
-        return "empty", None
-    try:
-        info = json.loads((out / MARKER).read_text())
-    except (OSError, ValueError):
-        return "other", None
-    if not isinstance(info, dict) or "digest" not in info:
-        return "other", None
-    return "sweep", info
+    return store.inspect_folder(out, MARKER, "digest", "sweep")
 
 
 def plan(out: Path, digest: str, resume: bool, force: bool) -> tuple[str, str]:
