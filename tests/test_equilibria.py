@@ -268,3 +268,50 @@ def test_inertia_retries_count_the_failed_factorisations(monkeypatch):
     res = solve_equilibrium(fibres, obstacles=obstacles)
     assert res.converged and res.inertia_retries > 0  # the stretched start is not convex
     assert res.inertia_retries == sum(failed)
+
+
+def test_a_chain_inside_a_hollow_tree_is_not_converged():
+    """A sphere tree that covers only a bone's surface cannot see a chain lying inside the
+    bone; the check against the mesh itself (bone_certificate) must."""
+    import dataclasses  # noqa: PLC0415
+    import functools  # noqa: PLC0415
+
+    import trimesh  # noqa: PLC0415
+
+    from fibrewrap.simulate import bone_certificate  # noqa: PLC0415
+    from fibrewrap.solve.certificate import inside_bones  # noqa: PLC0415
+
+    ball = trimesh.creation.icosphere(subdivisions=3, radius=10.0)
+    leaves = (np.array(ball.vertices), np.full(len(ball.vertices), 1.6))  # a hollow shell
+    body = np.zeros(len(leaves[1]), int)
+    # attached on the ball's surface at both ends, exempt from it within 2.5 of them
+    fib = Fibre(origin=(-10.0, 0, 0), insertion=(10.0, 0, 0), n_spheres=30, radius=0.4,
+                rest_length=36.0, material=Funk(A=5.0, B=40.0), origin_body=0, insertion_body=0)
+    res = solve_equilibrium([fib], obstacles=leaves, obstacle_body=body,
+                            attachment_clearance=2.5)  # fmt: skip
+    assert res.converged
+    pose = np.eye(4)[None]
+    # the straight line is an equilibrium among the spheres (slack, through the exempt
+    # zones into the hollow, touching no leaf); the check against the mesh refuses it
+    assert res.pierced == 0 and np.allclose(res.nodes[0], fib.straight_nodes())
+    # the straight chain through the ball: in through the exempt zone, its inner nodes
+    # more than a radius from every leaf sphere, so the spheres see nothing wrong
+    inner = fib.straight_nodes()
+    cert = certify([fib], [inner], leaves, body, attachment_clearance=2.5)
+    assert cert.max_penetration == 0.0 and cert.pierced == 0
+    flags = inside_bones(inner, [ball], pose, res.system.exempt_end, res.system.end_body)
+    exempt = res.system.exempt_end.any(axis=1)
+    assert np.all(flags[~exempt] == 0) and np.all(flags[exempt] == -1)
+    checked = bone_certificate(dataclasses.replace(res, nodes=[inner]), [ball], pose, ["ball"])
+    assert not checked.converged and checked.pierced >= np.count_nonzero(~exempt)
+    assert "inside a bone" in checked.message and "in ball" in checked.message
+
+    # a step of a run starts again from a sweep out of the bones (simulate._solve_pose)
+    from fibrewrap.simulate import _solve_checked, _solve_pose  # noqa: PLC0415
+
+    solve = functools.partial(_solve_checked, [fib], leaves, body, None,
+                              {"attachment_clearance": 2.5}, ([ball], pose, ["ball"]))  # fmt: skip
+    step = _solve_pose(solve, None, {}, ([ball], pose), None)
+    assert step.converged and step.pierced == 0 and step.max_penetration <= 0.0
+    assert np.all(inside_bones(step.nodes[0], [ball], pose) == -1)  # no exemptions: none in
+    assert 36.0 < float(np.sum(step.lengths[0])) < 42.0  # over the leaves (pi 12 = 37.7)

@@ -11,6 +11,8 @@ converged one.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, fields
@@ -25,6 +27,7 @@ from .fibre import Fibre
 from .scene.bodies import Body
 from .scene.schema import Scene
 from .solve import solve_equilibrium
+from .solve.certificate import inside_bones
 from .solve.ipm import CandidateState
 
 
@@ -273,16 +276,22 @@ def ride_bodies(x0, previous, contacts, old_poses, new_poses):
     # ascending force: the hardest pressing body is applied last and wins; a capsule
     # contact (a segment on the body) carries both nodes of its segment
     normal = np.asarray(contacts.normal, dtype=float)
-    for j in rows[np.argsort(force[rows], kind="stable")]:
-        b = int(contacts.body[j])
-        rel = new_poses[b] @ np.linalg.inv(old_poses[b])
-        for a in (node_a[j], node_a[j] + 1) if segment[j] else (node_a[j],):
+    # each body's motion between the steps, and where it moves each contact's nodes
+    rel = np.asarray(new_poses, float) @ np.linalg.inv(np.asarray(old_poses, float))
+    order = rows[np.argsort(force[rows], kind="stable")]
+    nodes = np.stack((node_a[order], node_a[order] + segment[order]), axis=1)  # (r, 2)
+    R = rel[np.asarray(contacts.body)[order].astype(np.intp)]
+    body_move = np.einsum("rij,rkj->rki", R[:, :3, :3], prev[nodes]) + R[:, None, :3, 3] \
+        - prev[nodes]  # fmt: skip
+    for j in range(len(order)):
+        n_j = normal[order[j]]
+        for side in range(2 if segment[order[j]] else 1):
             # frictionless: the body pushes the node along the contact normal only; its
             # sliding does not drag the node along (a rigid ride cost the demo a fifth
             # more iterations)
-            body_move = rel[:3, :3] @ prev[a] + rel[:3, 3] - prev[a]
-            push = float((body_move - move[a]) @ normal[j])
-            move[a] = move[a] + max(push, 0.0) * normal[j]
+            a = nodes[j, side]
+            push = float((body_move[j, side] - move[a]) @ n_j)
+            move[a] = move[a] + max(push, 0.0) * n_j
             rides[a] = True
     # groups of nodes joined by fibre-fibre contacts (between free nodes) move together
     pair = np.flatnonzero((kind == 0) & (force > 0))
@@ -328,46 +337,57 @@ def _body_forces(res, fib_specs, origins, inserts, poses, obstacles, n_bodies,
     point along the normal, or with a mesh (``contact = "mesh"``) the closest point of the
     mesh, the contact point on the fibre's axis less its gap and radius along the normal.
     """
-    forces = np.zeros((n_bodies, 6))
-
-    def add(body, point, force):
-        forces[body, :3] += force
-        forces[body, 3:] += np.cross(point - poses[body][:3, 3], force)
-
-    for f, spec in enumerate(fib_specs):
-        ends = np.asarray(res.end_forces[f])
-        add(spec.origin_body, origins[f], ends[0])
-        add(spec.insertion_body, inserts[f], ends[1])
     c = res.contacts
     centers, radii, owner = obstacles
-    for k in np.flatnonzero(np.asarray(c.kind) == 1):
-        normal = np.asarray(c.normal[k])
-        obstacle = int(c.obstacle[k])
+    # the fibre ends: each end force acts at its attachment point on its body
+    body = [spec.origin_body for spec in fib_specs] + [spec.insertion_body for spec in fib_specs]
+    point = [np.asarray(origins, float).reshape(-1, 3), np.asarray(inserts, float).reshape(-1, 3)]
+    ends = np.asarray(res.end_forces, float).reshape(len(fib_specs), 2, 3)
+    force = [ends[:, 0], ends[:, 1]]
+    # the contacts with a body, at their touching points
+    rows = np.flatnonzero(np.asarray(c.kind) == 1)
+    if len(rows):
+        normal = np.asarray(c.normal, float)[rows].reshape(-1, 3)
+        obstacle = np.asarray(c.obstacle)[rows].astype(np.intp)
         if mesh is None:
-            point = centers[obstacle] + radii[obstacle] * normal  # the touching point
+            at = centers[obstacle] + radii[obstacle, None] * normal
         else:
-            x = res.nodes[int(c.fibre_a[k])]
-            i, s = int(c.node_a[k]), float(c.segment_s[k])
-            axis = (1.0 - s) * x[i] + s * x[i + 1] if c.segment[k] else x[i]
-            r = float(fib_specs[int(c.fibre_a[k])].radius)
-            point = axis - (float(c.gap[k]) + r) * normal
-        add(int(c.body[k]), point, -float(c.force[k]) * normal)
+            fib = np.asarray(c.fibre_a)[rows].astype(np.intp)
+            offsets = np.r_[0, np.cumsum([len(x) for x in res.nodes])]
+            X = np.concatenate([np.asarray(x, float) for x in res.nodes])
+            i = offsets[fib] + np.asarray(c.node_a)[rows].astype(np.intp)
+            s = np.where(np.asarray(c.segment, bool)[rows], np.asarray(c.segment_s, float)[rows],
+                         0.0)  # fmt: skip
+            nxt = np.minimum(i + 1, len(X) - 1)
+            axis = (1.0 - s)[:, None] * X[i] + s[:, None] * X[nxt]
+            r = np.array([float(spec.radius) for spec in fib_specs])[fib]
+            at = axis - (np.asarray(c.gap, float)[rows] + r)[:, None] * normal
+        body += list(np.asarray(c.body)[rows].astype(int))
+        point.append(at)
+        force.append(-np.asarray(c.force, float)[rows, None] * normal)
+    body, point, force = np.asarray(body, np.intp), np.concatenate(point), np.concatenate(force)
+    forces = np.zeros((n_bodies, 6))
+    origin = np.asarray(poses, float)[body, :3, 3]
+    np.add.at(forces[:, :3], body, force)
+    np.add.at(forces[:, 3:], body, np.cross(point - origin, force))
     return forces
 
 
 def _contact_flags(res, sizes):
-    fibre_flags = [np.zeros(n, bool) for n in sizes]
-    body_flags = [np.zeros(n, bool) for n in sizes]
+    """Per fibre, (n_i,) bool: the nodes touching another fibre, and those touching a body."""
+    offsets = np.r_[0, np.cumsum(sizes)]
+    touch_f, touch_b = np.zeros(offsets[-1], bool), np.zeros(offsets[-1], bool)
     c = res.contacts
-    kinds = np.asarray(c.kind)
-    for k in range(len(kinds)):
-        fa, na = int(c.fibre_a[k]), int(c.node_a[k])
-        if kinds[k] == 0:
-            fibre_flags[fa][na] = True
-            fibre_flags[int(c.fibre_b[k])][int(c.node_b[k])] = True
-        else:
-            body_flags[fa][na] = True
-    return tuple(fibre_flags), tuple(body_flags)
+    kind = np.asarray(c.kind)
+    if len(kind):
+        a = offsets[np.asarray(c.fibre_a, np.intp)] + np.asarray(c.node_a, np.intp)
+        pair = kind == 0
+        touch_f[a[pair]] = True
+        b = offsets[np.asarray(c.fibre_b, np.intp)[pair]] + np.asarray(c.node_b, np.intp)[pair]
+        touch_f[b] = True
+        touch_b[a[~pair]] = True
+    split = offsets[1:-1]
+    return tuple(np.split(touch_f, split)), tuple(np.split(touch_b, split))
 
 
 def _failed_step(step, time_s, message, n_bodies, sizes) -> StepResult:
@@ -398,6 +418,68 @@ def _failed_step(step, time_s, message, n_bodies, sizes) -> StepResult:
         contacts_fibre_fibre=0,
         contacts_fibre_body=0,
     )
+
+
+def bone_certificate(res, meshes, poses, names):
+    """``res``, or a copy that is not converged when a node lies inside a bone's mesh.
+
+    A sphere tree covers a bone's surface, not always its inside, and the nodes next to an
+    attachment are exempt from their own bone: a chain that slipped in there could lie
+    inside the bone touching no leaf sphere, which no check on the spheres sees. The
+    nodes are tested against every body's mesh (:func:`fibrewrap.solve.certificate.inside_bones`,
+    attachment exemptions applied); each segment with a node inside counts as pierced.
+    """
+    S = res.system
+    if S is None or all(m is None for m in meshes):
+        return res
+    inside = inside_bones(np.concatenate(res.nodes), meshes, poses, S.exempt_end, S.end_body)
+    bad = inside >= 0
+    if not bad.any():
+        return res
+    n_seg = int(np.count_nonzero(bad[S.seg_a] | bad[S.seg_b]))
+    where = ", ".join(f"{int(np.count_nonzero(inside == b))} in {names[b]}"
+                      for b in np.unique(inside[bad]))  # fmt: skip
+    return dataclasses.replace(
+        res, converged=False, status=2, pierced=int(res.pierced) + n_seg,
+        message=f"certificate failed: {int(bad.sum())} nodes inside a bone ({where})",
+    )  # fmt: skip
+
+
+def _solve_checked(fibres, obstacles, owner, via, options, bones, **kw):
+    """:func:`solve_equilibrium` of a step's pose, then :func:`bone_certificate` (``bones``:
+    the meshes, poses and names of the bodies)."""
+    res = solve_equilibrium(fibres, obstacles=obstacles, obstacle_body=owner, via=via,
+                            **options, **kw)  # fmt: skip
+    return bone_certificate(res, *bones)
+
+
+def _outside_bones(bones, S, f: int, P) -> np.ndarray:
+    """(c,) bool: which chains P (c, n, 3) of fibre ``f`` of the system ``S`` have no node
+    inside a bone (``bones``: meshes and poses), its attachment exemptions applied."""
+    lo, hi = S.offsets[f], S.offsets[f + 1]
+    c, n = P.shape[:2]
+    ends = np.tile(S.exempt_end[lo:hi], (c, 1)), np.tile(S.end_body[lo:hi], (c, 1))
+    inside = inside_bones(P.reshape(-1, 3), *bones, *ends).reshape(c, n)
+    return ~np.any(inside >= 0, axis=1)
+
+
+def _solve_pose(solve, x0, warm: dict, bones, via) -> object:
+    """One step's solve, and the retries that make a failed step rarer.
+
+    ``solve(**kw)``: the pose solved (:func:`_solve_checked`). First from ``x0`` with the
+    ``warm`` keywords (a previous step's state); a warm step that failed is solved again
+    from a cold start (a failed step is never the next step's start). A result with
+    nodes inside a bone (``bones``: the meshes and poses) is solved once more from a
+    cold start swept out of the bones as well as the spheres (:func:`_outside_bones`).
+    """
+    res = solve(x0=x0, **warm) if x0 is not None else solve()
+    if not res.converged and x0 is not None:
+        cold = solve()
+        res = cold if cold.converged else res
+    if not res.converged and "inside a bone" in res.message:
+        again = solve(outside=functools.partial(_outside_bones, bones))
+        res = again if again.converged else res
+    return res
 
 
 def iter_steps(
@@ -448,6 +530,9 @@ def iter_steps(
                               for b in bodies])  # fmt: skip
         local_v = [np.asarray(b.mesh.vertices, float) for b in bodies]
 
+    # the bones' own meshes, for the check no sphere tree can make (bone_certificate)
+    meshes = [getattr(b, "mesh", None) for b in bodies]
+    names = [b.name for b in bodies]
     last = start_warm  # what the next step starts from: the last converged step's state
     index = None  # the last solve's obstacle index: a cache, the results do not depend on it
     for step in range(start_step, scene.motion.n_steps):
@@ -493,27 +578,12 @@ def iter_steps(
                 carried = CandidateState.from_arrays(last.candidates, np.concatenate(before))
         t0 = time.perf_counter()
         try:
-            res = solve_equilibrium(
-                fibres,
-                obstacles=(centers, radii),
-                obstacle_body=owner,
-                x0=x0,
-                warm=warm,
-                via=via,
-                obstacle_index=index,
-                candidates=carried,
-                mesh=mesh,
-                **options,
-            )
+            solve = functools.partial(_solve_checked, fibres, (centers, radii), owner, via,
+                                      options, (meshes, poses, names))  # fmt: skip
+            res = _solve_pose(functools.partial(solve, mesh=mesh), x0,
+                              dict(warm=warm, obstacle_index=index, candidates=carried),
+                              (meshes, poses), via)  # fmt: skip
             index = res.obstacle_index
-            if not res.converged and x0 is not None:
-                # a warm step that failed is solved again from a cold start of the same pose
-                # before it is reported (a failed step is never the next step's start)
-                cold = solve_equilibrium(fibres, obstacles=(centers, radii),
-                                         obstacle_body=owner, via=via, mesh=mesh,
-                                         **options)  # fmt: skip
-                if cold.converged:
-                    res = cold
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
             # A failed step is recorded with its reason; the run goes on.
             yield _failed_step(step, time.perf_counter() - t0, str(exc), n_bodies, sizes)

@@ -2,7 +2,11 @@
 
 The same measures as an :class:`~fibrewrap.solve.result.EquilibriumResult`'s certificate,
 for nodes that come from anywhere (another solver, a hand-made start, a file): a fresh
-search over all obstacles and fibre pairs, with the solver's attachment exemptions.
+search over all obstacles and fibre pairs, with the solver's attachment exemptions. And
+:func:`inside_bones`, the check against the bones themselves that a sphere tree cannot
+make: a tree's leaves cover a bone's surface, not always its inside, and the nodes next
+to an attachment are exempt from their own bone, so a chain could slip in there and lie
+inside the bone touching no leaf.
 """
 
 from __future__ import annotations
@@ -14,10 +18,13 @@ import numpy as np
 from .._validation import check_obstacles
 from ..errors import InputError
 from ..fibre.chain import Fibre
+from ..mesh.index import fast_winding_number
 from .result import pierced_segments
 from .system import ChainSystem
 
-__all__ = ["Certificate", "certify"]
+__all__ = ["Certificate", "certify", "inside_bones"]
+
+INSIDE_WINDING = 0.5  # a point is inside a closed mesh where its winding number exceeds this
 
 
 @dataclass(frozen=True)
@@ -93,3 +100,49 @@ def certify(fibres, nodes, obstacles=None, obstacle_body=None,
         pierced=pierced_segments(S, X),
         max_link_ratio=link,
     )
+
+
+def inside_bones(X, meshes, poses, exempt_end=None, end_body=None) -> np.ndarray:
+    """The bone that holds each node's centre, by the bones' generalised winding numbers.
+
+    Parameters
+    ----------
+    X : (N, 3) float
+        Nodes in the world frame, length unit.
+    meshes : list of trimesh.Trimesh or None
+        Each body's mesh in its own frame (None: a body without a mesh, e.g. spheres).
+    poses : (bodies, 4, 4) float
+        Each body's pose (body frame to world).
+    exempt_end : (N, 2) bool, optional
+        Nodes exempt from contact with the body of their origin (column 0) or insertion
+        (column 1), near that attachment (:class:`ChainSystem`'s ``exempt_end``).
+    end_body : (N, 2) int, optional
+        Those bodies (-1: none).
+
+    Returns
+    -------
+    (N,) int
+        The body whose mesh holds the node (winding number above :data:`INSIDE_WINDING`),
+        -1 for none; a node is never inside a body it is exempt from.
+
+    Examples
+    --------
+    >>> import numpy as np, trimesh
+    >>> ball = trimesh.creation.icosphere(radius=10.0)
+    >>> inside_bones(np.array([[0.0, 0, 0], [20.0, 0, 0]]), [ball], np.eye(4)[None]).tolist()
+    [0, -1]
+    """
+    X = np.asarray(X, dtype=float)
+    out = np.full(len(X), -1)
+    for b, mesh in enumerate(meshes):
+        if mesh is None or len(mesh.faces) == 0:
+            continue
+        R, t = poses[b][:3, :3], poses[b][:3, 3]
+        check = out < 0
+        if exempt_end is not None:
+            check &= ~np.any(exempt_end & (end_body == b), axis=1)
+        idx = np.flatnonzero(check)
+        if len(idx):
+            w = fast_winding_number(mesh, (X[idx] - t) @ R)
+            out[idx[w > INSIDE_WINDING]] = b
+    return out

@@ -163,101 +163,90 @@ def _check_ends(fibres, centers, radii, body, S: ChainSystem | None = None) -> N
             )
 
 
-def solve_equilibrium(
-    fibres,
-    obstacles=None,
-    obstacle_body=None,
-    x0=None,
-    tol: float = 1e-8,
-    max_iterations: int = 200,
-    attachment_clearance=None,
-    method: str = "ipm",
-    warm=None,
-    presolve: bool = True,
-    via=None,
-    obstacle_index=None,
-    candidates=None,
-    mesh=None,
-) -> EquilibriumResult:
-    """Frictionless equilibrium of fibres with fixed ends over obstacle spheres.
+def solve_equilibrium(fibres, obstacles=None, obstacle_body=None, x0=None, tol: float = 1e-8,
+                      max_iterations: int = 200, attachment_clearance=None, method: str = "ipm",
+                      warm=None, presolve: bool = True, via=None, obstacle_index=None,
+                      candidates=None, mesh=None, outside=None) -> EquilibriumResult:  # fmt: skip
+    """Frictionless equilibrium of fibres with fixed ends over obstacle spheres or meshes.
 
-    Minimises the total elastic energy of the fibres' springs subject to
-    |x_a - x_b| >= r_a + r_b for spheres of different fibres and |x_a - c_k| >= r_a + R_k for
-    fibre spheres against obstacle spheres (see ``docs/solver.md``).
+    Minimises the fibres' elastic energy with every node and segment outside the obstacles
+    and the other fibres, from a cold or warm start, and certifies it (docs/solver.md).
 
     Parameters
     ----------
     fibres : list of Fibre
     obstacles : tuple ((m, 3) float, (m,) float) or None
-        Obstacle sphere centres and radii (e.g. the sphere-tree leaves of all bodies in the
-        world frame), length unit.
+        Obstacle sphere centres and radii (e.g. all bodies' sphere-tree leaves, world frame).
     obstacle_body : (m,) int or None
-        Body id of each obstacle sphere (default all 0); a fibre end with ``origin_body`` or
-        ``insertion_body`` equal to it is exempt from contact with it near the attachment.
+        Body of each sphere (default 0); an end attached to it is exempt from it nearby.
     x0 : list of (n_i, 3) float or None
-        Warm start (e.g. the previous step's nodes); None: the straight lines. The end nodes
-        are always put at the attachment points; penetrating nodes are lifted out first.
+        Start nodes (ends reset, penetrating nodes lifted); None: straight or ``warm.nodes``.
     tol : float
-        Stopping tolerance on the scaled stationarity and complementarity (default 1e-8).
+        Tolerance on the scaled stationarity and complementarity, in (0, 1e-2].
     max_iterations : int
-        Newton iterations (``ipm``) or the back end's iteration limit (default 200).
+        Newton iterations (``ipm``) or the back end's limit, per solve.
     attachment_clearance : float, (N,) float or None
-        Nodes closer than this to their origin (insertion) point, measured on the straight
-        line between the ends, are exempt from contact with the origin (insertion) body, and
-        from contact with the nodes of other fibres attached within the clearance;
-        None: 2 * the node's radius.
+        Nodes this near their attachment (default 2 r) are exempt from its body and fibres.
     method : {"ipm", "slsqp", "ipopt"}
-        ``ipm``: the banded primal-dual interior-point method of this package (default);
-        ``slsqp``: scipy's SLSQP; ``ipopt``: IPOPT (cyipopt) with the exact Hessian. The
-        comparison back ends solve the same formulation and re-solve with an enlarged contact
-        set while the solution penetrates an unlisted pair.
+        This package's interior-point method, or SLSQP / IPOPT on the same formulation.
     warm : EquilibriumResult, Contacts or None
-        A previous solution of the same fibres over the same obstacle spheres (same order),
-        e.g. the previous quasi-static step: its nodes are the start unless ``x0`` is given,
-        and (for ``ipm``) its contact forces are the initial multipliers, so that a small
-        change takes a few iterations. Its ``Contacts`` alone (with ``x0``) give the
-        multipliers only: a start that depends on saved arrays alone.
+        A previous solution of the same fibres: start nodes and initial multipliers.
     presolve : bool
-        For a cold ``ipm`` solve (no ``x0``, no ``warm``) of stiffening fibres (Funk,
-        Blankevoort): first solve with their linear stand-ins (:meth:`Fibre.linearised`) and
-        start from that equilibrium (default True). The lifted straight lines can stretch a
-        spring several times over, where an exponential law's forces are astronomical; the
-        linear problem finds the wrap without them. ``iterations`` and ``cycles`` count both
-        solves; ``max_iterations`` applies to each.
-
-    via : list of (k_i, 3) float or None, optional
-        Per fibre (None or an empty array for none), via points that a cold start passes
-        through in order, world frame, length unit: the side of each obstacle the fibre
-        starts on, as OpenSim users give path points. The equilibrium is found from there;
-        the via points are not constraints. Ignored with ``x0`` or ``warm``.
-    obstacle_index : ObstacleIndex or None, optional
-        The ``obstacle_index`` of an earlier result over the same obstacle spheres (same
-        order; they may have moved), reused for the contact search while it covers them: a
-        cache, the result does not depend on it.
-    mesh : MeshContact or None, optional
-        ``contact = "mesh"``: the bone meshes in the world frame
-        (:class:`fibrewrap.contact.triangles.MeshContact`, with what each obstacle sphere
-        meets). The constraints are then the exact distances to the triangles, convex edges
-        and vertices, and the obstacle spheres only find candidates; ``contacts.obstacle``
-        are triangle indices for node rows, and vertex (then edge) indices for segment rows.
-    candidates : CandidateState or None, optional
-        The ``candidates`` of a previous solution of fibres of the same topology over the
-        same obstacle spheres (both may have moved; default: ``warm.candidates``): its
-        candidate set, node order and multipliers are the start while its clearances
-        still hold (:func:`fibrewrap.solve.ipm.carry_candidates`), instead of a fresh
-        search. :meth:`CandidateState.to_arrays` saves it with a step.
+        A cold ``ipm`` solve of stiffening fibres starts from their linear stand-ins'.
+    via : list of (k_i, 3) float or None
+        Per fibre, points a cold start passes through in order (not constraints).
+    obstacle_index : ObstacleIndex or None
+        An earlier result's ``obstacle_index`` over the same obstacles (a cache).
+    candidates : CandidateState or None
+        A previous solve's candidates (default ``warm.candidates``), while they hold.
+    mesh : MeshContact or None
+        ``contact = "mesh"``: exact distances to the bone meshes (the spheres find them).
+    outside : callable or None
+        ``outside(S, f, P)``: (c,) bool, the chains P (c, n, 3) of fibre f a sweep may take.
 
     Returns
     -------
-    EquilibriumResult
-        Nodes, energy, per-spring lengths / strains / tensions, contacts and the certificate
-        (``max_penetration``, ``kkt_residual``).
+    EquilibriumResult : nodes, energy, springs, contacts and the certificate.
 
-    Raises
-    ------
-    InputError
-        Bad fibres, obstacles, x0 or options, or no feasible start found.
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fibrewrap import Fibre, Funk, solve_equilibrium
+    >>> f = Fibre(origin=(-30, 0, 0), insertion=(30, 0, 0), n_spheres=40, radius=0.5,
+    ...           rest_length=58.0, material=Funk(A=5.0, B=40.0))
+    >>> r = solve_equilibrium([f], obstacles=(np.array([[0.0, 0.0, -8.0]]), np.array([10.0])))
+    >>> bool(r.converged), r.max_penetration <= 0.0
+    (True, True)
     """
+    fibres, tol, max_iterations, attachment_clearance = _check_arguments(
+        fibres, method, tol, max_iterations, attachment_clearance)  # fmt: skip
+    centers, radii, body = check_obstacles(obstacles, obstacle_body)
+    via = _check_via(via, len(fibres))
+    pre = None
+    if presolve and method == "ipm" and x0 is None and warm is None:
+        pre = _presolve(fibres, (centers, radii, body), tol, max_iterations,
+                        attachment_clearance, via, mesh, outside)  # fmt: skip
+        x0 = None if pre is None else pre.nodes
+    S = _system(fibres, (centers, radii, body), attachment_clearance, warm, pre,
+                obstacle_index, mesh)  # fmt: skip
+    warm_contacts, x0 = _warm_start(S, warm, x0)
+    _check_ends(fibres, centers, radii, body, S)
+    if candidates is None:
+        candidates = getattr(warm, "candidates", None)
+    X, cs, X_cs, gaps, carried, lam0 = _feasible_start(
+        S, x0, warm, warm_contacts, via, candidates if method == "ipm" else None, outside
+    )
+    if method == "ipm":
+        return _solve_ipm(S, X, cs, X_cs, gaps, tol=tol, max_iterations=int(max_iterations),
+                          warm=x0 is not None, lam0=lam0, carried=carried, pre=pre)  # fmt: skip
+    from .backends import solve_generic  # noqa: PLC0415 - scipy and IPOPT, for comparison
+
+    return solve_generic(S, X, cs, candidate_margin(S, warm=x0 is not None), method=method,
+                         tol=tol, max_iterations=int(max_iterations))  # fmt: skip
+
+
+def _check_arguments(fibres, method, tol, max_iterations, attachment_clearance):
+    """The checked fibres (a list), tol, max_iterations and attachment clearance."""
     if isinstance(fibres, Fibre):
         fibres = [fibres]
     fibres = list(fibres)
@@ -268,43 +257,40 @@ def solve_equilibrium(
     tol, max_iterations, attachment_clearance = check_solve_options(
         tol, max_iterations, attachment_clearance, sum(f.n_spheres for f in fibres)
     )
-    centers, radii, body = check_obstacles(obstacles, obstacle_body)
-    via = _check_via(via, len(fibres))
-    pre = None
-    if presolve and method == "ipm" and x0 is None and warm is None:
-        soft = [f.linearised() for f in fibres]
-        if any(s is not f for s, f in zip(soft, fibres, strict=True)):
-            pre = solve_equilibrium(
-                soft, obstacles=(centers, radii), obstacle_body=body, tol=tol,
-                max_iterations=max_iterations, attachment_clearance=attachment_clearance,
-                presolve=False, via=via, mesh=mesh,
-            )  # fmt: skip
-            # its last iterate is feasible and free of the huge forces even when it stopped early
-            x0 = pre.nodes
-    S = _system(fibres, (centers, radii, body), attachment_clearance, warm, pre,
-                obstacle_index, mesh)  # fmt: skip
-    warm_contacts = None
-    if warm is not None:
-        warm_contacts = _check_warm(S, warm)
-        if x0 is None:
-            if not isinstance(warm, EquilibriumResult):
-                raise InputError("x0: expected the nodes to start from with warm contacts")
-            x0 = warm.nodes
-    _check_ends(fibres, centers, radii, body, S)
-    if candidates is None:
-        candidates = getattr(warm, "candidates", None)
-    X, cs, X_cs, gaps, carried, lam0 = _feasible_start(
-        S, x0, warm, warm_contacts, via, candidates if method == "ipm" else None
-    )
-    if method == "ipm":
-        return _solve_ipm(S, X, cs, X_cs, gaps, tol=tol, max_iterations=int(max_iterations),
-                          warm=x0 is not None, lam0=lam0, carried=carried, pre=pre)  # fmt: skip
-    from .backends import solve_generic
+    return fibres, tol, max_iterations, attachment_clearance
 
-    margin = candidate_margin(S, warm=x0 is not None)
-    return solve_generic(
-        S, X, cs, margin, method=method, tol=tol, max_iterations=int(max_iterations)
-    )
+
+def _presolve(fibres, obstacles, tol, max_iterations, attachment_clearance, via, mesh,
+              outside=None):  # fmt: skip
+    """The equilibrium of the fibres' linear stand-ins (:meth:`Fibre.linearised`), or None
+    when every fibre is linear already.
+
+    The lifted straight lines can stretch a spring several times over, where an exponential
+    law's forces (Funk, Blankevoort) are astronomical; the linear problem finds the wrap
+    without them, and its last iterate is feasible and free of the huge forces even when it
+    stopped early: the real solve starts from there.
+    """
+    soft = [f.linearised() for f in fibres]
+    if all(s is f for s, f in zip(soft, fibres, strict=True)):
+        return None
+    centers, radii, body = obstacles
+    return solve_equilibrium(
+        soft, obstacles=(centers, radii), obstacle_body=body, tol=tol,
+        max_iterations=max_iterations, attachment_clearance=attachment_clearance,
+        presolve=False, via=via, mesh=mesh, outside=outside,
+    )  # fmt: skip
+
+
+def _warm_start(S: ChainSystem, warm, x0):
+    """(contacts of ``warm`` or None, start nodes): ``warm.nodes`` unless ``x0`` is given."""
+    if warm is None:
+        return None, x0
+    warm_contacts = _check_warm(S, warm)
+    if x0 is None:
+        if not isinstance(warm, EquilibriumResult):
+            raise InputError("x0: expected the nodes to start from with warm contacts")
+        x0 = warm.nodes
+    return warm_contacts, x0
 
 
 def _system(fibres, obstacles, attachment_clearance, warm, pre, obstacle_index, mesh=None):
@@ -331,7 +317,7 @@ def _system(fibres, obstacles, attachment_clearance, warm, pre, obstacle_index, 
     return S
 
 
-def _feasible_start(S: ChainSystem, x0, warm, warm_contacts, via, candidates):
+def _feasible_start(S: ChainSystem, x0, warm, warm_contacts, via, candidates, outside=None):
     """A strictly feasible start and its candidates: (X, cs, X_cs, gaps, carried, lam0).
 
     Penetrating (or touching) nodes are lifted out, to a tenth of a radius from a cold start
@@ -349,7 +335,8 @@ def _feasible_start(S: ChainSystem, x0, warm, warm_contacts, via, candidates):
     lift_to = (1e-2 if x0 is not None else 0.1) * float(S.radii.min())
     shell = candidate_shell(S, warm=x0 is not None)
     if x0 is None:
-        X = sweep_start(S, lift_to, via)
+        X = sweep_start(S, lift_to, via,
+                        None if outside is None else lambda f, P: outside(S, f, P))  # fmt: skip
         if S.mesh is not None:
             # contact = "mesh": first out of the leaf spheres where that can be done (they
             # cover the surface, so a chain outside them is outside the bone), then the lift

@@ -101,7 +101,7 @@ def path_nodes(origin, insertion, via, n: int) -> np.ndarray:
     return np.stack([np.interp(t, arc, P[:, c]) for c in range(3)], axis=1)
 
 
-def sweep_start(S: ChainSystem, target: float, via=None) -> np.ndarray:
+def sweep_start(S: ChainSystem, target: float, via=None, outside=None) -> np.ndarray:
     """(N, 3) start nodes: each fibre's straight line, or the shortest swept curve that clears.
 
     Heights go up to twice the chord plus the extent of the obstacles within a chord of its
@@ -117,6 +117,12 @@ def sweep_start(S: ChainSystem, target: float, via=None) -> np.ndarray:
         Per fibre, via points the start passes through in order (the user's choice of side,
         as OpenSim path points): the fibre starts on that polyline, swept out as a whole
         only where it still cuts an obstacle.
+    outside : callable or None, optional
+        ``outside(f, P)``: (c,) bool, whether each chain P (c, n, 3) of fibre ``f`` lies
+        outside the bones themselves (e.g. by :func:`fibrewrap.solve.certificate.inside_bones`),
+        a further condition on a clearing curve: a sphere tree covers a bone's surface, not
+        always its inside, which a chain entering through an attachment's exempt zone
+        could reach touching no sphere.
     """
     X = S.straight()
     for f, points in enumerate(via or ()):
@@ -131,7 +137,9 @@ def sweep_start(S: ChainSystem, target: float, via=None) -> np.ndarray:
     for f, fib in enumerate(S.fibres):
         lo, hi = S.offsets[f], S.offsets[f + 1]
         P0 = X[lo:hi].copy()
-        if _clearing(S, index, f, P0[None], target)[0]:
+        clears = _clearing if outside is None else (
+            lambda S, index, f, P, target: _clearing(S, index, f, P, target) & outside(f, P))
+        if clears(S, index, f, P0[None], target)[0]:
             continue
         chord = fib.insertion - fib.origin
         length = float(np.linalg.norm(chord))
@@ -162,7 +170,7 @@ def sweep_start(S: ChainSystem, target: float, via=None) -> np.ndarray:
             live, P, curve = live[short], P[short], curve[short]
             if len(live) == 0:
                 break
-            ok = _clearing(S, index, f, P, target)
+            ok = clears(S, index, f, P, target)
             if ok.any():
                 pick = np.flatnonzero(ok)[np.argmin(curve[ok])]
                 best, best_len = P[pick], float(curve[pick])
