@@ -390,8 +390,10 @@ def test_carried_clearance_drops_by_the_obstacle_drift():
     b = state.rows.jt(n_old, w).copy()
     assert not np.allclose(a, b)
     np.testing.assert_array_equal(out.rows.jt(n_new, w), a)
-    # a search with a wider margin than this solve's is not carried
-    assert carry_candidates(S, state, margin=0.5 * state.margin) is None
+    # a search with a margin more than twice this solve's (a cold start's) is not carried;
+    # one grown by a refresh or two is
+    assert carry_candidates(S, state, margin=0.4 * state.margin) is None
+    assert carry_candidates(S, state, margin=0.5 * state.margin) is not None
 
 
 def test_an_obstacle_moving_onto_the_fibre_is_not_missed():
@@ -536,3 +538,55 @@ def test_a_warm_start_leaves_the_previous_result_as_it_was():
         np.testing.assert_array_equal(np.concatenate(again.nodes), np.concatenate(res.nodes))
         prev = res
     assert refreshed >= 1
+
+
+def test_clearances_moved_with_the_bodies_bound_every_unlisted_gap():
+    # two bodies: one stays, the other turns and slides under the fibres; the nodes move
+    # partly with it, partly not. The carried set's clearances (moved with each body's
+    # rigid motion, the fibre pairs searched again) bound the gap of every pair it does
+    # not list, node and segment rows alike
+    from scipy.spatial.transform import Rotation
+
+    from fibrewrap.solve.ipm import carry_candidates
+
+    fibres, (centers, radii) = _scene()
+    body = (centers[:, 0] >= 0.0).astype(int)
+    res = solve_equilibrium(fibres, obstacles=(centers, radii), obstacle_body=body, x0=[
+        f.straight_nodes() + [0, 0, 1.5] for f in fibres])  # fmt: skip
+    state = res.candidates
+    assert state.cs.body_clearance.shape == (res.system.n_nodes, 2)
+    R = Rotation.from_rotvec([0.0, 0.01, 0.03]).as_matrix()
+    pivot, t = np.array([4.0, 0.0, -1.0]), np.array([0.03, -0.02, 0.02])
+
+    def turn(P):
+        return (P - pivot) @ R.T + pivot + t
+
+    moved = centers.copy()
+    moved[body == 1] = turn(centers[body == 1])
+    X = np.concatenate(res.nodes)
+    rng = np.random.default_rng(3)
+    X0 = X + np.where(X[:, :1] > 0, 0.7, 0.2) * (turn(X) - X) + rng.normal(0, 0.01, X.shape)
+    S = res.system.with_obstacles(moved, radii, body)
+    X0[S.offsets[:-1]], X0[S.offsets[1:] - 1] = X[S.offsets[:-1]], X[S.offsets[1:] - 1]
+    out = carry_candidates(S, state, state.margin, X0)
+    assert out is not None and np.all(out.X_ref == X0)
+    everything = S.candidates(X0, 6.0)  # a superset of every pair that could matter
+    gap = S.gaps(X0, everything)[0]
+    unlisted = ~np.isin(everything.key, out.cs.key)
+    a = everything.a[unlisted]
+    assert np.all(gap[unlisted] >= out.cs.clearance[a] - 1e-12)
+    b = everything.b[unlisted]
+    free_b = (b >= 0) & S.is_free[np.maximum(b, 0)]
+    assert np.all(gap[unlisted][free_b] >= out.cs.clearance[b[free_b]] - 1e-12)
+    seg = everything.seg
+    g_seg = S.all_gaps(X0, everything)[len(everything) :]
+    s_unlisted = ~np.isin(seg.key, out.cs.seg.key)
+    for node in (seg.a[s_unlisted], seg.a[s_unlisted] + 1):
+        assert np.all(g_seg[s_unlisted] >= out.cs.clearance[node] - 1e-12)
+    # and a warm solve from it equals a fresh one
+    warm = solve_equilibrium(fibres, obstacles=(moved, radii), obstacle_body=body, x0=np.split(
+        X0, S.offsets[1:-1]), warm=res.contacts, candidates=state)  # fmt: skip
+    fresh = solve_equilibrium(fibres, obstacles=(moved, radii), obstacle_body=body,
+                              x0=np.split(X0, S.offsets[1:-1]), warm=res.contacts)  # fmt: skip
+    assert warm.converged and fresh.converged
+    assert warm.energy == pytest.approx(fresh.energy, rel=1e-8)

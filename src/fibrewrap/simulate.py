@@ -381,11 +381,16 @@ def _contact_flags(res, sizes):
     kind = np.asarray(c.kind)
     if len(kind):
         a = offsets[np.asarray(c.fibre_a, np.intp)] + np.asarray(c.node_a, np.intp)
+        # a capsule contact touches node a, node a + 1, or the segment between (both)
+        seg = np.asarray(c.segment, bool)
+        s = np.where(seg, np.asarray(c.segment_s, float), 0.0)
+        first, second = ~seg | (s < 1.0), seg & (s > 0.0)
         pair = kind == 0
-        touch_f[a[pair]] = True
+        for touch, rows in ((touch_f, pair), (touch_b, ~pair)):
+            touch[a[rows & first]] = True
+            touch[a[rows & second] + 1] = True
         b = offsets[np.asarray(c.fibre_b, np.intp)[pair]] + np.asarray(c.node_b, np.intp)[pair]
         touch_f[b] = True
-        touch_b[a[~pair]] = True
     split = offsets[1:-1]
     return tuple(np.split(touch_f, split)), tuple(np.split(touch_b, split))
 

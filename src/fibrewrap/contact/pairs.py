@@ -86,6 +86,9 @@ class ContactSet:
     ``clearance`` (N,) float or None: a lower bound, per node, on the gap of every pair with
     that node that is *not* listed (from the search that built the set): while each node
     moves less than half its clearance, no unlisted pair can close.
+    ``body_clearance`` (N, bodies) float or None: the same bound for the pairs with each
+    body's obstacles (its minimum over bodies is in ``clearance``), so that a carried set
+    can be moved with the bodies (:func:`fibrewrap.solve.ipm.carry_candidates`).
     ``seg``: the candidate segment rows (:class:`~fibrewrap.contact.capsules.SegmentSet`),
     which keep obstacles and other fibres' nodes off the fibre between its nodes; their
     rows follow the node rows in every stacked array (gaps, multipliers). ``len`` counts the
@@ -99,6 +102,7 @@ class ContactSet:
     n_body: int
     clearance: np.ndarray | None = None
     seg: SegmentSet = field(default_factory=SegmentSet.empty)
+    body_clearance: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.a)
@@ -115,7 +119,8 @@ class ContactSet:
 
     @staticmethod
     def build(a_body, k_body, a_pair, b_pair, n_nodes: int, n_obstacles: int,
-              clearance=None, seg: SegmentSet | None = None) -> ContactSet:  # fmt: skip
+              clearance=None, seg: SegmentSet | None = None,
+              body_clearance=None) -> ContactSet:  # fmt: skip
         """Stack body rows (node, obstacle) and fibre rows (node a, node b), each sorted by key."""
         # fibre-fibre keys lie above every body key (fibrewrap.contact.keys)
         kb = body_keys(a_body, k_body, n_obstacles)
@@ -129,6 +134,7 @@ class ContactSet:
             n_body=len(ob),
             clearance=clearance,
             seg=SegmentSet.empty() if seg is None else seg,
+            body_clearance=body_clearance,
         )
 
     def union(self, other: ContactSet) -> ContactSet:

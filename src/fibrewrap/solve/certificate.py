@@ -138,11 +138,14 @@ def inside_bones(X, meshes, poses, exempt_end=None, end_body=None) -> np.ndarray
         if mesh is None or len(mesh.faces) == 0:
             continue
         R, t = poses[b][:3, :3], poses[b][:3, 3]
-        check = out < 0
+        local = (X - t) @ R
+        # only points within the mesh's bounding box can be inside it
+        lo, hi = mesh.bounds
+        check = (out < 0) & np.all((local >= lo) & (local <= hi), axis=1)
         if exempt_end is not None:
             check &= ~np.any(exempt_end & (end_body == b), axis=1)
         idx = np.flatnonzero(check)
         if len(idx):
-            w = fast_winding_number(mesh, (X[idx] - t) @ R)
+            w = fast_winding_number(mesh, local[idx])
             out[idx[w > INSIDE_WINDING]] = b
     return out

@@ -331,7 +331,7 @@ def _feasible_start(S: ChainSystem, x0, warm, warm_contacts, via, candidates, ou
     """
     X = _start(S, x0)
     margin = candidate_margin(S, warm=x0 is not None)
-    carried = carry_candidates(S, candidates, margin) if x0 is not None else None
+    carried = carry_candidates(S, candidates, margin, X) if x0 is not None else None
     lift_to = (1e-2 if x0 is not None else 0.1) * float(S.radii.min())
     shell = candidate_shell(S, warm=x0 is not None)
     if x0 is None:

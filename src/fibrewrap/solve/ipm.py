@@ -79,6 +79,10 @@ _RHO_TAUT, _RHO_SLACK, _SLACK = 1e-8, 1e-2, 1e-3
 # 1 / MOVE_FRACTION (rounded up)
 _SHELL_GROWTH = 2.3
 _MARGIN_GROWTH, _MARGIN_CAP = 1.5, 4.0  # the margin grows by this a wider refresh, up to this
+# a carried set searched with a margin up to this times the solve's own serves (one grown
+# by a refresh or two); a cold start's (1.2 / 0.5 = 2.4 times) has too many rows
+_CARRY_MARGIN = 2.0
+_FIT_POINTS = 64  # obstacle points a body's rigid motion is fitted to (its miss is over all)
 
 
 @dataclass(frozen=True)
@@ -135,6 +139,8 @@ class CandidateState:
         """A flat dict of arrays (names ``cs_a ...``, ``seg_a ...``), without the caches and
         the obstacle centres (the caller knows them: see :meth:`from_arrays`)."""
         out = {f"cs_{k}": np.asarray(getattr(self.cs, k)) for k in self._CS}
+        if self.cs.body_clearance is not None:
+            out["cs_body_clearance"] = np.asarray(self.cs.body_clearance)
         out.update({f"seg_{k}": np.asarray(getattr(self.cs.seg, k)) for k in self._SEG})
         out.update(cs_n_body=np.array(self.cs.n_body), seg_n_body=np.array(self.cs.seg.n_body),
                    X_ref=self.X_ref, free=self.free, pos=self.pos, ends=self.ends,
@@ -148,46 +154,138 @@ class CandidateState:
         of its solve."""
         seg = SegmentSet(*(np.asarray(arr[f"seg_{k}"]) for k in cls._SEG),
                          int(arr["seg_n_body"]))  # fmt: skip
+        body = arr["cs_body_clearance"] if "cs_body_clearance" in arr else None
         cs = ContactSet(*(np.asarray(arr[f"cs_{k}"]) for k in cls._CS[:4]),
-                        int(arr["cs_n_body"]), np.asarray(arr["cs_clearance"]), seg)  # fmt: skip
+                        int(arr["cs_n_body"]), np.asarray(arr["cs_clearance"]), seg,
+                        None if body is None else np.asarray(body))  # fmt: skip
         return cls(cs, *(np.asarray(arr[k]) for k in ("X_ref", "free", "pos")),
                    np.asarray(centers, float), np.asarray(arr["ends"]), str(arr["signature"]),
                    float(arr["margin"]), np.asarray(arr["lam"]))  # fmt: skip
 
 
-def carry_candidates(S: ChainSystem, state: CandidateState | None,
-                     margin: float) -> CandidateState | None:  # fmt: skip
+def carry_candidates(S: ChainSystem, state: CandidateState | None, margin: float,
+                     X0=None) -> CandidateState | None:  # fmt: skip
     """The candidates of a previous solve of the same fibres, for the obstacles and
-    attachment points of ``S`` now.
+    attachment points of ``S`` now and the start nodes ``X0`` (N, 3).
 
-    The clearance of every node drops by the largest move of an obstacle or of an
-    attachment point since, whichever is larger (an unlisted pair of a free node is with an
-    obstacle, with another free node, whose move is budgeted like its own, or with another
-    fibre's end node), which keeps it a lower bound on the gap of every unlisted pair.
+    With ``X0`` and per-body clearances (:meth:`ChainSystem.candidates`), the set is moved
+    with the bodies: each body's motion since is fitted as a rigid one (:func:`_rigid_motion`),
+    and a node's clearance from that body drops by how far the node moved relative to
+    it (:func:`_body_clearance`); the fibre-fibre pairs are searched again at ``X0``
+    (:meth:`ChainSystem.fibre_clearance`, cheap: nodes only), and the set is kept only if
+    it lists every one within the margin. The set's reference nodes are then ``X0``: a
+    node riding on a moving bone keeps its clearance from that bone. Without ``X0`` (or
+    per-body clearances), every clearance drops by the largest move of an obstacle or of
+    an attachment point since, and the reference nodes are the old ones.
     Returns None when the state cannot be carried (another system signature or obstacle
-    count), or when it was searched with a wider ``margin`` than this solve's (a cold
-    start's many candidates would slow every iteration); a node whose clearance is used up
-    makes the lift or the Newton loop search again. The rows and matrix scatter are built
-    for the state's node order unless cached; ``S``'s own order is left as it is (the
-    solve takes the carried one only if the lift does not search again).
+    count, a margin more than _CARRY_MARGIN times this solve's: a cold start's many
+    candidates would slow every iteration); a node whose clearance
+    is used up makes the lift or the Newton loop search again. The rows and matrix
+    scatter are built for the state's node order unless cached; ``S``'s own order is left
+    as it is (the solve takes the carried one only if the lift does not search again).
     """
     points = S.contact_points()
-    if (state is None or state.margin > margin or state.signature != S.carry_signature()
+    if (state is None or state.margin > _CARRY_MARGIN * margin
+            or state.signature != S.carry_signature()
             or state.centers.shape != points.shape):  # fmt: skip
         return None
-    drift = max(_largest_move(points, state.centers),
-                _largest_move(S._ends.reshape(-1, 3), state.ends.reshape(-1, 3)))  # fmt: skip
-    cs = copy.copy(state.cs)
-    object.__setattr__(cs, "clearance", state.cs.clearance - drift)
-    if state.rows is None or state.scatter is None:
+    cs, X_ref, lam = copy.copy(state.cs), state.X_ref, state.lam
+    rows, scatter = state.rows, state.scatter
+    if X0 is not None and state.cs.body_clearance is not None:
+        body = _body_clearance(S, state, X0)
+        if body is None:
+            return None
+        fibre, added = S.fibre_clearance(X0, state.cs, margin, candidate_shell(S, warm=True))
+        if added is not None:
+            # fibre rows that came within the margin join the set (new rows, scatter and
+            # order of multipliers; the obstacle rows, the costly part, are kept)
+            cs = cs.union(added)
+            lam = _carry(state.cs.keys, state.lam, cs.keys, np.full(cs.n_rows, -1.0))
+            rows = scatter = None
+        object.__setattr__(cs, "body_clearance", body)
+        clearance = np.minimum(body.min(axis=1), fibre) if body.shape[1] else fibre
+        X_ref = np.array(X0, dtype=float)
+    else:
+        drift = max(_largest_move(points, state.centers),
+                    _largest_move(S._ends.reshape(-1, 3), state.ends.reshape(-1, 3)))  # fmt: skip
+        clearance = state.cs.clearance - drift
+    object.__setattr__(cs, "clearance", clearance)
+    if rows is None or scatter is None:
         own = S.free, S.pos
         S.free, S.pos = state.free, state.pos
         rows, scatter = ContactRows(S, cs), S.newton_scatter(cs)
         S.free, S.pos = own
     else:
-        rows, scatter = state.rows.moved(S), state.scatter
-    return CandidateState(cs, state.X_ref, state.free, state.pos, points, S._ends.copy(),
-                          state.signature, state.margin, state.lam, rows, scatter)  # fmt: skip
+        rows = rows.moved(S)
+    return CandidateState(cs, X_ref, state.free, state.pos, points, S._ends.copy(),
+                          state.signature, state.margin, lam, rows, scatter)  # fmt: skip
+
+
+def _rigid_motion(P, Q):
+    """A rigid motion x -> R x + t that takes P (k, 3) to Q (k, 3): (R (3, 3), t (3,), the
+    largest distance by which it misses a point, |R - I|).
+
+    The Kabsch (1976) fit by SVD (to at most _FIT_POINTS of the points; the miss is over
+    all), or the pure translation of the means where that is the tighter bound: a few
+    points, or points on a line, leave rotations about them free, which the SVD may take.
+    Only the points' motion matters, so of two motions the one with the smaller miss +
+    |R - I| times the points' extent serves.
+    """
+    step = max(1, len(P) // _FIT_POINTS)
+    Pf, Qf = P[::step], Q[::step]
+    cp, cq = Pf.mean(axis=0), Qf.mean(axis=0)
+    U, _, Vt = np.linalg.svd((Pf - cp).T @ (Qf - cq))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    t = cq - R @ cp
+    # |R - I| = 2 sin(theta / 2), theta from the trace
+    spin = 2.0 * np.sqrt(max(0.0, (3.0 - float(np.trace(R))) / 4.0))
+    miss = _largest_move(P @ R.T + t, Q)
+    shift = _largest_move(P + (cq - cp), Q)
+    extent = float(np.abs(P - cp).max()) if len(P) else 0.0
+    if shift <= miss + spin * extent:
+        return np.eye(3), cq - cp, shift, 0.0
+    return R, t, miss, spin
+
+
+def _body_clearance(S: ChainSystem, state: CandidateState, X0):
+    """(N, bodies) per-body clearances of ``state``'s candidates moved to the obstacles of
+    ``S`` and the nodes ``X0``, or None when the bodies do not match.
+
+    For an unlisted pair of node i and an obstacle point c of body b with gap g (>= the
+    clearance C_ib), and the body's rigid motion R, t (missing the obstacles by at most
+    e_b): c moves by Delta(c) = (R - I) c + t (+ up to e_b), which differs from its motion
+    at x_i by at most |R - I| |c - x_i| = |R - I| (g + r_i + R_c). With m_i the node's own
+    move, the gap after is at least g (1 - |R - I|) - |m_i - Delta(x_i)| - |R - I| (r_i +
+    R_max) - e_b, so C_ib drops by D_ib = |m_i - Delta(x_i)| + |R - I| (C_ib + r_i + R_max)
+    + e_b (|R - I| = 2 sin(theta / 2), theta the rotation angle). A segment row's gap
+    moves with the worse of its two nodes, so each node is charged the largest D of
+    itself and its neighbours on the fibre.
+    """
+    old = state.cs.body_clearance
+    bodies = S.contact_point_bodies()
+    if old.shape != (S.n_nodes, S.n_bodies) or len(bodies) != len(state.centers):
+        return None
+    new_points, radii = S.contact_points(), S.contact_point_radii()
+    X_ref = state.X_ref
+    move = X0 - X_ref
+    charge = np.zeros_like(old)
+    for b in range(old.shape[1]):
+        sel = np.flatnonzero(bodies == b)
+        if len(sel) == 0:
+            continue
+        R, t, miss, spin = _rigid_motion(state.centers[sel], new_points[sel])
+        rel = move - (X_ref @ R.T + t - X_ref)
+        reach = old[:, b] + S.radii + float(radii[sel].max())
+        charge[:, b] = np.sqrt(np.einsum("ij,ij->i", rel, rel)) + spin * reach + miss
+    # a node and its neighbours on the same fibre (the segments' other nodes)
+    prev = np.maximum(np.arange(S.n_nodes) - 1, 0)
+    nxt = np.minimum(np.arange(S.n_nodes) + 1, S.n_nodes - 1)
+    same_prev = (S.fibre_of[prev] == S.fibre_of)[:, None]
+    same_next = (S.fibre_of[nxt] == S.fibre_of)[:, None]
+    worst = np.maximum(charge, np.maximum(np.where(same_prev, charge[prev], 0.0),
+                                          np.where(same_next, charge[nxt], 0.0)))  # fmt: skip
+    return old - worst
 
 
 def _largest_move(a, b) -> float:

@@ -23,6 +23,7 @@ from ..contact.capsules import (
     segment_geometry,
     segment_weights,
 )
+from ..contact.keys import pair_keys
 from ..contact.pairs import MOVE_FRACTION, ContactSet, ObstacleIndex, gaps_and_normals
 from ..contact.rows import ContactRows
 from ..contact.triangles import (
@@ -346,6 +347,20 @@ class ChainSystem:
             return len(self.centers)
         return max(len(self.mesh.faces), self.mesh.n_features)
 
+    @property
+    def n_bodies(self) -> int:
+        """The number of bodies the obstacles belong to (ids 0 ... n_bodies - 1)."""
+        ids = [self.body] if self.mesh is None else [self.body, self.mesh.vertex_body]
+        return max((int(b.max()) + 1 for b in ids if len(b)), default=0)
+
+    def contact_point_bodies(self) -> np.ndarray:
+        """(M,) the body of each of :meth:`contact_points`."""
+        return self.body if self.mesh is None else self.mesh.vertex_body
+
+    def contact_point_radii(self) -> np.ndarray:
+        """(M,) the radius each of :meth:`contact_points` adds to a gap (0 for mesh vertices)."""
+        return self.obst_radii if self.mesh is None else np.zeros(len(self.mesh.vertices))
+
     def contact_points(self) -> np.ndarray:
         """(M, 3) what the constraints' obstacles move with: the obstacle centres, or the
         mesh's vertices (a carried candidate set's clearance drops by their largest move)."""
@@ -440,18 +455,36 @@ class ChainSystem:
         The search reaches ``shell`` (>= margin, default margin): the returned set's
         ``clearance`` (N,) is, per node, min(shell, the smallest gap of its pairs that are
         not listed), so that no unlisted pair can close while every node moves less than
-        half its clearance.
+        half its clearance; ``body_clearance`` (N, bodies) is the same per body, for the
+        pairs with that body's obstacles (:func:`fibrewrap.solve.ipm.carry_candidates`
+        moves it with the bodies).
         """
         shell = margin if shell is None else max(float(shell), margin)
-        r_max = float(self.radii.max())
-        reach = r_max + shell
+        reach = float(self.radii.max()) + shell
         if (self.index is None or reach > self.index.reach
                 or not self.index.covers(X.take(self.free, axis=0))):  # fmt: skip
             self.build_index(X, pad=4.0 * reach, reach=reach)
-        # one KD-tree over all nodes serves both searches
+        # one KD-tree over all nodes serves every search
         tree = cKDTree(X)
-        # fibre-body: free nodes against obstacle spheres within reach of their surfaces
-        # (with a mesh: against the triangles those spheres meet)
+        a, k, g_body = self._body_pairs(X, tree, reach)
+        pa, pb, g_pair = self._fibre_pairs(X, tree, reach)
+        # list the pairs within the margin; the others bound each node's clearance
+        lb, lp = g_body < margin, g_pair < margin
+        clearance = np.full(self.n_nodes, shell)
+        body_clear = np.full((self.n_nodes, self.n_bodies), shell)
+        np.minimum.at(body_clear, (a[~lb], self.row_body(k[~lb])), g_body[~lb])
+        np.minimum.at(clearance, pa[~lp], g_pair[~lp])
+        np.minimum.at(clearance, pb[~lp], g_pair[~lp])
+        seg = self._segment_candidates(X, tree, reach, margin, clearance, body_clear)
+        if self.n_bodies:
+            np.minimum(clearance, body_clear.min(axis=1), out=clearance)
+        return ContactSet.build(a[lb], k[lb], pa[lp], pb[lp], self.n_nodes, self.n_key,
+                                clearance, seg, body_clear)  # fmt: skip
+
+    def _body_pairs(self, X, tree, reach: float):
+        """Free nodes against the obstacle spheres within ``reach`` of their surfaces (with a
+        mesh: against the triangles those spheres meet), exemptions applied: nodes (q,),
+        obstacles (q,) and gaps (q,)."""
         a, k = self.index.near_tree(tree, reach)
         keep = self.is_free[a]
         a, k = a[keep], k[keep]
@@ -460,12 +493,15 @@ class ChainSystem:
         keep = ~self.exempt_from(a, k)
         a, k = a[keep], k[keep]
         if self.mesh is not None:
-            g_body = node_mesh_gaps(X, self.radii, a, k, self.mesh)[0]
-        else:
-            d = X.take(a, axis=0) - self.centers.take(k, axis=0)
-            g_body = np.sqrt(np.einsum("ij,ij->i", d, d)) - self.radii[a] - self.obst_radii[k]
-        # fibre-fibre: nodes of different fibres, at least one free
-        pairs = tree.query_pairs(r_max + reach, output_type="ndarray")
+            return a, k, node_mesh_gaps(X, self.radii, a, k, self.mesh)[0]
+        d = X.take(a, axis=0) - self.centers.take(k, axis=0)
+        return a, k, np.sqrt(np.einsum("ij,ij->i", d, d)) - self.radii[a] - self.obst_radii[k]
+
+    def _fibre_pairs(self, X, tree, reach: float):
+        """Nodes of different fibres within ``reach`` of each other's surface, at least one
+        free (node a), not both next to attachments within their clearances: (q,) nodes a
+        and b and gaps."""
+        pairs = tree.query_pairs(float(self.radii.max()) + reach, output_type="ndarray")
         pa, pb = pairs[:, 0], pairs[:, 1]
         keep = (self.fibre_of[pa] != self.fibre_of[pb]) & (self.is_free[pa] | self.is_free[pb])
         pa, pb = pa[keep], pb[keep]
@@ -475,79 +511,115 @@ class ChainSystem:
         swap = ~self.is_free[pa]
         pa, pb = np.where(swap, pb, pa), np.where(swap, pa, pb)
         d = X.take(pa, axis=0) - X.take(pb, axis=0)
-        g_pair = np.sqrt(np.einsum("ij,ij->i", d, d)) - self.radii[pa] - self.radii[pb]
-        # list the pairs within the margin; the others bound each node's clearance
-        lb, lp = g_body < margin, g_pair < margin
-        clearance = np.full(self.n_nodes, shell)
-        np.minimum.at(clearance, a[~lb], g_body[~lb])
-        np.minimum.at(clearance, pa[~lp], g_pair[~lp])
-        np.minimum.at(clearance, pb[~lp], g_pair[~lp])
-        seg = self._segment_candidates(X, tree, reach, margin, clearance)
-        return ContactSet.build(
-            a[lb], k[lb], pa[lp], pb[lp], self.n_nodes, self.n_key, clearance, seg
-        )
+        return pa, pb, np.sqrt(np.einsum("ij,ij->i", d, d)) - self.radii[pa] - self.radii[pb]
 
-    def _segment_candidates(self, X, tree, reach: float, margin: float, clearance):
-        """Segment rows (see :mod:`fibrewrap.contact.capsules`) with gap < ``margin`` at X.
-
-        Inner segments only (both nodes free). Searched from the segments' midpoints out to
-        ``reach`` plus half the longest segment;
-        the gaps of the rows found but not listed lower ``clearance`` (N,) in place, for all
-        three nodes of a row (a node moving by delta moves the segment or point by at most
-        delta).
-        """
-        # the inner segments: an end segment starts at a fixed attachment point, which may
-        # lie on another body's surface; its free node's rows cover it
+    def _inner_segments(self, X):
+        """The inner segments (both nodes free; an end segment starts at a fixed attachment,
+        which may lie on another body's surface, and its free node's rows cover it): first
+        nodes (s,), midpoints (s, 3), their KD-tree, half the longest spring, radii (s,)."""
         sa = self.seg_a[self.is_free[self.seg_a] & self.is_free[self.seg_b]]
-        if len(sa) == 0:
-            return SegmentSet.empty()
         mid = 0.5 * (X.take(sa, axis=0) + X.take(sa + 1, axis=0))
-        half = 0.5 * float(self.spring_geometry(X)[1].max())
-        mtree = cKDTree(mid)
+        half = 0.5 * float(self.spring_geometry(X)[1].max()) if len(sa) else 0.0
         r_seg = np.minimum(self.radii[sa], self.radii[sa + 1])
-        # segment-body: every segment against the obstacles near its midpoint
-        j, k = self.index.near_tree(mtree, reach + half)
+        return sa, cKDTree(mid) if len(sa) else None, half, r_seg
+
+    def _segment_body_pairs(self, X, sa, mtree, reach: float, r_seg):
+        """Inner segments against the obstacles near their midpoints (with a mesh: the
+        vertices and convex edges those spheres meet, edges numbered after vertices),
+        exempt where either end node is: rows (q,) into ``sa``, obstacles (q,), gaps (q,)."""
+        j, k = self.index.near_tree(mtree, reach)
         if self.mesh is not None:
-            # the vertices and convex edges those spheres meet (edges numbered after vertices)
             mesh = self.mesh
             jv, kv = expand_pairs(j, k, mesh.leaf_vertices, len(mesh.vertices))
             je, ke = expand_pairs(j, k, mesh.leaf_edges, len(mesh.edges))
             j, k = np.concatenate((jv, je)), np.concatenate((kv, len(mesh.vertices) + ke))
         if len(j):
-            # exempt where either end node is exempt from that body (near an attachment)
             keep = ~(self.exempt_from(sa[j], k, True) | self.exempt_from(sa[j] + 1, k, True))
             j, k = j[keep], k[keep]
         a = sa[j]
         if self.mesh is not None:
-            g_body = segment_mesh_gaps(X, r_seg[j], a, k, self.mesh)[0]
-        else:
-            g_body = (
-                point_segment_distance(
-                    self.centers.take(k, axis=0), X.take(a, axis=0), X.take(a + 1, axis=0)
-                )
-                - self.obst_radii[k]
-                - r_seg[j]
-            )
-        # node-segment: nodes of other fibres near a segment's midpoint
-        r_max = float(self.radii.max())
-        pairs = tree.sparse_distance_matrix(mtree, r_max + reach + half, output_type="ndarray")
+            return j, k, segment_mesh_gaps(X, r_seg[j], a, k, self.mesh)[0]
+        d = point_segment_distance(self.centers.take(k, axis=0), X.take(a, axis=0),
+                                   X.take(a + 1, axis=0))  # fmt: skip
+        return j, k, d - self.obst_radii[k] - r_seg[j]
+
+    def _node_segment_pairs(self, X, tree, sa, mtree, reach: float, r_seg):
+        """Nodes of other fibres near the inner segments' midpoints, not both next to shared
+        attachments: nodes (q,), rows into ``sa`` (q,), the segments' first nodes, gaps."""
+        pairs = tree.sparse_distance_matrix(mtree, reach, output_type="ndarray")
         p, js = pairs["i"].astype(np.intp), pairs["j"].astype(np.intp)
         an = sa[js]
         keep = self.fibre_of[p] != self.fibre_of[an]
         p, js, an = p[keep], js[keep], an[keep]
         keep = ~(self._shared_attachment(p, an) | self._shared_attachment(p, an + 1))
         p, js, an = p[keep], js[keep], an[keep]
-        g_node = (
-            point_segment_distance(X.take(p, axis=0), X.take(an, axis=0), X.take(an + 1, axis=0))
-            - self.radii[p]
-            - r_seg[js]
-        )
+        d = point_segment_distance(X.take(p, axis=0), X.take(an, axis=0),
+                                   X.take(an + 1, axis=0))  # fmt: skip
+        return p, js, an, d - self.radii[p] - r_seg[js]
+
+    def _segment_candidates(self, X, tree, reach: float, margin: float, clearance,
+                            body_clear):  # fmt: skip
+        """Segment rows (see :mod:`fibrewrap.contact.capsules`) with gap < ``margin`` at X.
+
+        Searched from the inner segments' midpoints out to ``reach`` plus half the longest
+        segment; the gaps of the rows found but not listed lower ``clearance`` (N,) (fibre
+        rows) and ``body_clear`` (N, bodies) (body rows) in place, for all the nodes of a
+        row (a node moving by delta moves the segment or point by at most delta).
+        """
+        sa, mtree, half, r_seg = self._inner_segments(X)
+        if len(sa) == 0:
+            return SegmentSet.empty()
+        j, k, g_body = self._segment_body_pairs(X, sa, mtree, reach + half, r_seg)
+        a = sa[j]
+        r_max = float(self.radii.max())
+        p, _, an, g_node = self._node_segment_pairs(X, tree, sa, mtree, r_max + reach + half,
+                                                    r_seg)  # fmt: skip
         lb, ln = g_body < margin, g_node < margin
+        body = self.row_body(k[~lb], True)
         for node in (a[~lb], a[~lb] + 1):
-            np.minimum.at(clearance, node, g_body[~lb])
+            np.minimum.at(body_clear, (node, body), g_body[~lb])
         for node in (p[~ln], an[~ln], an[~ln] + 1):
             np.minimum.at(clearance, node, g_node[~ln])
         return SegmentSet.build(a[lb], k[lb], an[ln], p[ln], self.n_nodes, self.n_key)
+
+    def fibre_clearance(self, X, cs: ContactSet, margin: float, shell: float):
+        """The fibre part of :meth:`candidates` for a carried set ``cs``, at X.
+
+        The nodes of every fibre move, so the fibre-fibre pairs (node and node-segment) are
+        searched again (nodes only: it costs little). Returns (clearance (N,): per node,
+        min(shell, the smallest gap of its pairs that are neither listed nor added), the
+        pairs to add: a :class:`ContactSet` of the fibre rows with gap < ``margin`` that
+        ``cs`` does not list, or None).
+        """
+        reach = float(self.radii.max()) + shell
+        tree = cKDTree(X)
+        pa, pb, g = self._fibre_pairs(X, tree, reach)
+        out = np.full(self.n_nodes, shell)
+        unlisted = ~np.isin(pair_keys(pa, pb, self.n_nodes, self.n_key), cs.key[cs.n_body:])
+        add = unlisted & (g < margin)
+        far = unlisted & ~add
+        for node in (pa[far], pb[far]):
+            np.minimum.at(out, node, g[far])
+        new_a, new_b = pa[add], pb[add]
+        seg_a = seg_p = np.zeros(0, np.intp)
+        sa, mtree, half, r_seg = self._inner_segments(X)
+        if len(sa):
+            reach += float(self.radii.max()) + half
+            p, _, an, g = self._node_segment_pairs(X, tree, sa, mtree, reach, r_seg)
+            seg = cs.seg
+            unlisted = ~np.isin(pair_keys(an, p, self.n_nodes, self.n_key),
+                                seg.key[seg.n_body:])  # fmt: skip
+            add = unlisted & (g < margin)
+            far = unlisted & ~add
+            for node in (p[far], an[far], an[far] + 1):
+                np.minimum.at(out, node, g[far])
+            seg_a, seg_p = an[add], p[add]
+        if len(new_a) == 0 and len(seg_a) == 0:
+            return out, None
+        none = np.zeros(0, np.intp)
+        seg = SegmentSet.build(none, none, seg_a, seg_p, self.n_nodes, self.n_key)
+        return out, ContactSet.build(none, none, new_a, new_b, self.n_nodes, self.n_key,
+                                     seg=seg)  # fmt: skip
 
     def exempt_from(self, nodes, k, segment: bool = False, spheres: bool = False) -> np.ndarray:
         """(q,) bool: node ``nodes[i]`` is exempt from the body of obstacle ``k[i]`` (of a
