@@ -86,6 +86,21 @@ def test_attachment_inside_an_exact_sphere(tmp_path):
             'law = "polynomial", coefficients = [-1.0, 0.0, 5.0]',
             "fibre[0].material.coefficients",
         ),  # fmt: skip
+        (
+            'law = "funk", A = 1.0, B = 10.0',
+            'law = "spline", x = [0.5, 2.0], y = [0.1, 1.0], force_scale = 10.0',
+            "fibre[0].material.y",
+        ),  # fmt: skip
+        (
+            'law = "funk", A = 1.0, B = 10.0',
+            'law = "spline", x = [1.0, 0.5], y = [0.0, 1.0], force_scale = 10.0',
+            "fibre[0].material.x[1]",
+        ),  # fmt: skip
+        (
+            'law = "funk", A = 1.0, B = 10.0',
+            'law = "spline", x = [1.0, 2.0], y = [0.0, 1.0], force_scale = 10.0, degree = 2',
+            "fibre[0].material.degree",
+        ),  # fmt: skip
         ("[solver]", "[solver]", "solver"),  # placeholder, replaced below
     ][:-1],
 )
@@ -109,6 +124,25 @@ def test_a_polynomial_that_stiffens_is_accepted(tmp_path):
         -1.0,
         1.0,
     )
+
+
+def test_a_spline_law_is_read_and_solved(tmp_path):
+    """OpenSim's default Ligament curve as a spline law: read, run, and tension-only."""
+    spline = (
+        'law = "spline", x = [-5.0, 0.998, 0.999, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5, 1.6, 1.601, '
+        "1.602, 5.0], y = [0.0, 0.0, 0.0, 0.0, 0.035, 0.12, 0.26, 0.55, 1.17, 2.0, 2.0, 2.0, "
+        "2.0], force_scale = 300.0"
+    )
+    text = TINY.replace('law = "funk", A = 1.0, B = 10.0', spline)
+    material = load_scene(scene_file(tmp_path, text)).fibres[0].material
+    assert material.x[3] == 1.0 and material.force_scale == 300.0 and material.degree == 3
+    assert material.force(-0.01) == 0.0 and material.force(0.05) > 0.0
+    code, _, err = run_cli(scene_file(tmp_path, text, MOTION), tmp_path / "out")
+    assert code == 0, err
+    (tmp_path / "bad").mkdir()
+    bad = text.replace("force_scale = 300.0", "force_scale = 300.0, tension_only = false")
+    line = refused(tmp_path / "bad", bad, "fibre[0].material.tension_only")
+    assert "no such field for law = 'spline'" in line
 
 
 def test_rotation_of_1e308_in_a_motion_row(tmp_path):

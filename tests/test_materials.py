@@ -3,7 +3,20 @@
 import numpy as np
 import pytest
 
-from fibrewrap import Blankevoort, Funk, InputError, Polynomial
+from fibrewrap import Blankevoort, Funk, InputError, Polynomial, Spline
+
+# OpenSim's default force-length curve of a Ligament (a SimmSpline), 300 N pcsa_force
+OPENSIM_CURVE = (
+    (-5.0, 0.998, 0.999, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5, 1.6, 1.601, 1.602, 5.0),
+    (0.0, 0.0, 0.0, 0.0, 0.035, 0.12, 0.26, 0.55, 1.17, 2.0, 2.0, 2.0, 2.0),
+)
+SPLINES = [
+    Spline(*OPENSIM_CURVE, force_scale=300.0),
+    Spline((0.9, 1.0, 1.3), (-0.1, 0.0, 0.5), force_scale=20.0),  # three points: a parabola
+    Spline((1.0, 1.5), (0.0, 2.0), force_scale=10.0),
+    # piecewise linear: its kinks (strains 0.03, 0.08, 0.2) away from STRAINS
+    Spline((1.0, 1.03, 1.08, 1.2), (0.0, 0.1, 0.5, 1.5), force_scale=50.0, degree=1),
+]
 
 MATERIALS = [
     Polynomial(coefficients=(120.0, 900.0, -300.0)),
@@ -12,6 +25,7 @@ MATERIALS = [
     Funk(A=2.0, B=10.0, tension_only=False),
     Blankevoort(stiffness=800.0),
     Blankevoort(stiffness=800.0, transition_strain=0.03, tension_only=False),
+    *SPLINES,
 ]
 # strains away from the kinks at 0 and at the Blankevoort transition, where F' jumps
 STRAINS = np.array([-0.05, -0.011, 0.004, 0.02, 0.045, 0.09, 0.15])
@@ -82,6 +96,17 @@ def test_closed_forms():
         lambda: Polynomial(coefficients=()),
         lambda: Polynomial(coefficients=(0.0, 0.0)),
         lambda: Polynomial(coefficients=("a",)),
+        lambda: Spline((1.0, 2.0), (0.0, 1.0, 2.0), force_scale=1.0),
+        lambda: Spline((1.0, 1.0 + 1e-8), (0.0, 1.0), force_scale=1.0),
+        lambda: Spline((2.0, 1.0), (1.0, 0.0), force_scale=1.0),
+        lambda: Spline((1.0,), (0.0,), force_scale=1.0),
+        lambda: Spline((0.5, 2.0), (0.1, 1.0), force_scale=1.0),  # f(1) = 0.4
+        lambda: Spline((1.0, 2.0, 3.0), (0.0, 1.0, -3.0), force_scale=1.0),  # f < 0 at 3
+        lambda: Spline((1.0, 2.0), (0.0, -1.0), force_scale=1.0),
+        lambda: Spline((1.0, 2.0), (0.0, 0.0), force_scale=1.0),
+        lambda: Spline((1.0, 2.0), (0.0, 1.0), force_scale=0.0),
+        lambda: Spline((1.0, 2.0), (0.0, 1.0), force_scale=1.0, degree=2),
+        lambda: Spline((1.0, 2.0), (0.0, float("inf")), force_scale=1.0),
     ],
 )
 def test_invalid_parameters_raise(make):
@@ -99,3 +124,53 @@ def test_funk_force_and_evaluate_agree_at_any_strain(tension_only):
     np.testing.assert_allclose(dF, mat.stiffness(e), rtol=1e-14, atol=1e-12)
     np.testing.assert_allclose(W, mat.energy_density(e), rtol=1e-14, atol=1e-300)
     assert np.all(np.isfinite(F)) and np.all(np.isfinite(W))
+
+
+def _divided_difference(x, y):
+    """f[x_0, ..., x_k] of the points."""
+    table = list(y)
+    for level in range(1, len(x)):
+        table = [(table[i + 1] - table[i]) / (x[i + level] - x[i]) for i in range(len(table) - 1)]
+    return table[0]
+
+
+@pytest.mark.parametrize(
+    "points", [OPENSIM_CURVE, ((0.9, 1.0, 1.1, 1.25, 1.4, 1.6), (-0.02, 0.0, 0.05, 0.2, 0.5, 1.0))]
+)
+def test_spline_is_the_simm_spline_of_its_points(points):
+    """The cubic through every point, C2 at the knots, its third derivative at each end that
+    of the cubic through the four end points, straight lines outside (OpenSim's SimmSpline)."""
+    x, y = map(np.array, points)
+    s = Spline(x, y, force_scale=1.0)
+    np.testing.assert_allclose(s.curve(x), y, atol=1e-15)
+    # each cubic piece at its right end against the next one at its left end
+    pieces = [np.polynomial.Polynomial(c) for c in s._coef[1:-1]]
+    for k, h in enumerate(np.diff(x)[:-1]):
+        for order in (0, 1, 2):
+            end, start = pieces[k].deriv(order)(h), pieces[k + 1].deriv(order)(0.0)
+            assert end == pytest.approx(start, rel=1e-9, abs=1e-9), (k, order)
+    for four, piece in ((slice(0, 4), 0), (slice(-4, None), -1)):
+        third = 6.0 * _divided_difference(x[four], y[four])
+        assert pieces[piece].deriv(3)(0.0) == pytest.approx(third, rel=1e-9, abs=1e-9)
+    # outside: the end slopes, and no curvature
+    for end, step in ((x[0], -1.0), (x[-1], 2.0)):
+        slope = s.curve(end, 1)
+        assert s.curve(end + step) == pytest.approx(s.curve(end) + step * slope, rel=1e-12)
+        assert s.curve(end + step, 2) == 0.0
+
+
+def test_spline_energy_is_the_integral_of_its_force():
+    from scipy.integrate import quad
+
+    for s in SPLINES:
+        breaks = [v - 1.0 for v in s.x if v > 1.0]
+        for e in (0.004, 0.05, 0.1, 0.35, 0.61, 1.2, 4.5, 6.0):
+            ref, _ = quad(lambda t, s=s: float(s.force(t)), 0.0, e, points=breaks, limit=200)
+            assert s.energy(e, 2.0) == pytest.approx(2.0 * ref, rel=1e-9, abs=1e-12)
+
+
+def test_spline_degree_one_is_the_chords():
+    s = Spline((1.0, 1.03, 1.08, 1.2), (0.0, 0.1, 0.5, 1.5), force_scale=50.0, degree=1)
+    chords = 50.0 * np.array([0.05, 0.3, 1.0, 1.5 + 0.1 / 0.12])  # the last one continued
+    np.testing.assert_allclose(s.force([0.015, 0.055, 0.14, 0.3]), chords, rtol=1e-12)
+    assert s.linear_stiffness() == pytest.approx(50.0 * 1.0 / 0.12)

@@ -279,3 +279,64 @@ def test_old_ligament_polynomial_equals_opensims_tension(tmp_path):
         m.realizeDynamics(state)
         got = float(fibre.material.force(e))
         assert got == pytest.approx(lig.getTension(state), rel=1e-9, abs=1e-9)
+
+
+def _old_ligament_model(folder, curves):
+    """two.osim with Ligaments {name: force_length_curve or None (OpenSim's default)}."""
+    model_path = build_model(folder)
+    m = osim.Model(str(model_path))
+    up, lo = m.getBodySet().get("upper"), m.getBodySet().get("lower")
+    for name, curve in curves.items():
+        lig = osim.Ligament()
+        lig.setName(name)
+        lig.set_pcsa_force(300.0)
+        if curve is not None:
+            lig.set_force_length_curve(curve)
+        lig.updGeometryPath().appendNewPathPoint("a", up, osim.Vec3(0.03, -0.005, 0.01))
+        lig.updGeometryPath().appendNewPathPoint("b", lo, osim.Vec3(0.03, -0.01, 0.0))
+        lig.set_resting_length(0.05)
+        m.addForce(lig)
+    m.finalizeConnections()
+    m.printToXML(str(folder / "old.osim"))
+    return m, folder / "old.osim"
+
+
+def _spline_curve(kind, x, y):
+    f = kind()
+    if kind is osim.GCVSpline:
+        f.setDegree(5)
+    for a, b in zip(x, y, strict=True):
+        f.addPoint(a, b)
+    return f
+
+
+def test_old_ligament_splines_equal_opensims_tension(tmp_path):
+    """OpenSim's Ligament with its default SimmSpline (which OpenSim leaves out of the file),
+    a SimmSpline and a PiecewiseLinearFunction of its own: the imported spline laws equal
+    OpenSim's tension at ten strains; a GCVSpline is named as not imported."""
+    x, y = (0.95, 1.0, 1.04, 1.1, 1.25, 1.4), (0.0, 0.0, 0.05, 0.3, 1.0, 1.8)
+    curves = {
+        "default": None,
+        "simm": _spline_curve(osim.SimmSpline, x, y),
+        "linear": _spline_curve(osim.PiecewiseLinearFunction, x, y),
+        "gcv": _spline_curve(osim.GCVSpline, x, y),
+    }
+    m, path = _old_ligament_model(tmp_path, curves)
+    assert "force_length_curve" not in path.read_text().split('<Ligament name="default">')[1][:400]
+    result = import_opensim(path, tmp_path / "scene", ligaments=list(curves))
+    assert [ln for ln in result.skipped if "'gcv'" in ln and "GCVSpline" in ln]
+    fibres = {f.name: f for f in load_scene(result.scene).fibres}
+    assert sorted(fibres) == ["default", "linear", "simm"]
+    assert fibres["linear"].material.degree == 1 and fibres["simm"].material.degree == 3
+    state = m.initSystem()
+    for name in ("default", "simm", "linear"):
+        lig = osim.Ligament.safeDownCast(m.getForceSet().get(name))
+        material = fibres[name].material
+        assert fibres[name].rest_length == 0.05 and material.force_scale == 300.0
+        length = lig.getLength(state)
+        for e in (-0.02, 0.0, 0.01, 0.03, 0.05, 0.08, 0.15, 0.3, 0.5, 0.75):
+            lig.set_resting_length(length / (1.0 + e))
+            state = m.initSystem()
+            m.realizeDynamics(state)
+            got = float(material.force(length / lig.get_resting_length() - 1.0))
+            assert got == pytest.approx(lig.getTension(state), rel=1e-12, abs=1e-9), (name, e)

@@ -22,6 +22,7 @@ _LAZY = {
     "Funk": ".fibre",
     "Blankevoort": ".fibre",
     "Polynomial": ".fibre",
+    "Spline": ".fibre",
     "apply_transform": ".mesh",
     "contains": ".mesh",
     "kabsch": ".mesh",

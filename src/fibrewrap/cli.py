@@ -237,10 +237,11 @@ def _add_from_opensim(sub, raw) -> None:
         help="write a scene and motion from an OpenSim model (.osim) and motion (.mot/.sto)",
         description=(
             "Write DIR/scene.toml and DIR/motion.csv from an OpenSim model: every Mesh\n"
-            "becomes a body, every Blankevoort1991Ligament (and Ligament with a polynomial\n"
-            "force-length curve) a fibre; the motion's rows become steps, with the poses\n"
-            "computed by OpenSim's own kinematics (the opensim package: pip install\n"
-            "'fibrewrap[opensim]').  What is not imported is printed, one line each.\n"
+            "becomes a body, every Blankevoort1991Ligament (and Ligament whose force-length\n"
+            "curve is a SimmSpline, PiecewiseLinearFunction or polynomial) a fibre; the\n"
+            "motion's rows become steps, with the poses computed by OpenSim's own\n"
+            "kinematics (the opensim package: pip install 'fibrewrap[opensim]').  What is\n"
+            "not imported is printed, one line each.\n"
             "See docs/opensim.md."
         ),
         epilog=(

@@ -40,6 +40,82 @@ def check_coefficients(coefficients: Any, name: str) -> tuple:
     return tuple(float(a) for a in c)
 
 
+def spline_points_problem(x: Any, y: Any, force_scale: Any, degree: Any):
+    """(field, expected, got) of the first problem of a spline law's parameters, or None.
+
+    ``x`` and ``y``: as many finite numbers each (at least 2, at most MAX_CURVE_POINTS, of
+    magnitude <= MAX_CURVE_VALUE), ``x`` increasing by more than CURVE_MIN_SPACING;
+    ``force_scale`` a number from MIN_FORCE to MAX_FORCE N; ``degree`` 3 or 1.
+    """
+    from .limits import CURVE_MIN_SPACING, MAX_CURVE_POINTS, MAX_CURVE_VALUE  # noqa: PLC0415
+
+    for field, values in (("x", x), ("y", y)):
+        if not isinstance(values, list | tuple | np.ndarray) or np.ndim(values) != 1:
+            return field, "a list of numbers", values
+        if not 2 <= len(values) <= MAX_CURVE_POINTS:
+            return field, f"2 to {MAX_CURVE_POINTS} numbers", values
+        for k, v in enumerate(values):
+            if not _is_real(v) or not (np.isfinite(v) and abs(float(v)) <= MAX_CURVE_VALUE):
+                return f"{field}[{k}]", f"a finite number of magnitude <= {MAX_CURVE_VALUE:g}", v
+    if len(y) != len(x):
+        return "y", f"{len(x)} numbers, one for each x", y
+    steps = np.diff(np.asarray(x, dtype=float))
+    if np.any(steps <= CURVE_MIN_SPACING):
+        k = int(np.argmax(steps <= CURVE_MIN_SPACING)) + 1
+        return (f"x[{k}]", f"a number more than {CURVE_MIN_SPACING:g} above x[{k - 1}] = "
+                f"{float(x[k - 1])!r} (x increasing)", x[k])  # fmt: skip
+    if not _is_real(force_scale) or not (
+        np.isfinite(force_scale) and MIN_FORCE <= float(force_scale) <= MAX_FORCE
+    ):
+        return "force_scale", f"a number from {MIN_FORCE:g} to {MAX_FORCE:g} N", force_scale
+    if not _is_int(degree) or int(degree) not in (1, 3):
+        return "degree", "3 (OpenSim's SimmSpline) or 1 (its PiecewiseLinearFunction)", degree
+    return None
+
+
+def check_spline(x: Any, y: Any, force_scale: Any, degree: Any, name: str):
+    """A spline law's parameters as (x tuple, y tuple, force_scale, degree), else InputError."""
+    problem = spline_points_problem(x, y, force_scale, degree)
+    if problem:
+        field, expected, got = problem
+        raise InputError(f"{name}.{field}: expected {expected}, got {show(got)}")
+    xs = tuple(float(v) for v in x)
+    return xs, tuple(float(v) for v in y), float(force_scale), int(degree)
+
+
+def spline_curve_problem(material) -> str | None:
+    """Why a spline law's curve f is refused, or None.
+
+    Refused: f(1) != 0 (a force at the rest length: OpenSim's ``Ligament`` jumps there
+    from 0, a fibrewrap law does not), f < 0 somewhere from x = 1 to the last point (or to
+    CURVE_CHECKED_UP_TO, if further: a spring that pushes when stretched), or f = 0 there
+    throughout.  Relative to the largest |y|, with a tolerance of 1e-12.
+    """
+    from .limits import CURVE_CHECKED_UP_TO  # noqa: PLC0415
+
+    scale = max(abs(v) for v in material.y)
+    at_one = float(material.curve(1.0))
+    if not abs(at_one) <= 1e-12 * scale:
+        return (f"a curve that is 0 at x = 1 (the rest length, where a fibrewrap law has no "
+                f"force), got f(1) = {at_one:.6g}")  # fmt: skip
+    hi = max(material.x[-1], CURVE_CHECKED_UP_TO)
+    u = material.extremes(1.0, hi)
+    f = material.curve(u)
+    if f.min() < -1e-12 * scale:
+        k = int(np.argmin(f))
+        return f"a curve >= 0 from x = 1 to x = {hi:g}, got f({u[k]:.6g}) = {f[k]:.3g}"
+    if not f.max() > 1e-12 * scale:
+        return f"a curve that rises above 0 between x = 1 and x = {hi:g}, got 0 throughout"
+    return None
+
+
+def check_spline_curve(material, name: str) -> None:
+    """Raise InputError ``NAME.y: expected ...`` where :func:`spline_curve_problem` finds one."""
+    problem = spline_curve_problem(material)
+    if problem:
+        raise InputError(f"{name}.y: expected {problem}")
+
+
 def check_bool(value: Any, name: str) -> bool:
     """``value`` when it is a real bool (Python or numpy), else InputError naming ``name``."""
     if not isinstance(value, bool | np.bool_):
@@ -106,7 +182,8 @@ def check_fibre_arguments(label: str, origin, insertion, n_spheres, radius, mate
         raise InputError(f"{label}.radius: expected numbers > 0 and <= {MAX_LENGTH:g}, got {bad!r}")
     if not isinstance(material, Material):
         raise InputError(
-            f"{label}.material: expected Funk, Blankevoort or Polynomial, got {show(material)}"
+            f"{label}.material: expected Funk, Blankevoort, Polynomial or Spline, got "
+            f"{show(material)}"
         )
     if np.linalg.norm(i - o) == 0.0:
         raise InputError(f"{label}.insertion: expected a point different from the origin, "

@@ -38,6 +38,20 @@ MAX_STRAIN = 1e3
 MAX_TRANSITION_STRAIN = 1.0
 """Largest Blankevoort transition strain e_t."""
 
+CURVE_MIN_SPACING = 1e-7
+"""Smallest step between the x of a spline law's points (OpenSim's ``SimmSpline`` and
+``PiecewiseLinearFunction`` treat closer points as this far apart: TINY_NUMBER)."""
+
+MAX_CURVE_POINTS = 10_000
+"""Most points of a spline law's force-length curve."""
+
+MAX_CURVE_VALUE = 1e6
+"""Largest magnitude of a spline law's normalised length or normalised force."""
+
+CURVE_CHECKED_UP_TO = 2.0
+"""A spline law's curve must be >= 0 from x = 1 up to its last point, and at least up to
+this normalised length (strain 1)."""
+
 TOL_MAX = 1e-2
 """Loosest solver tolerance that still certifies an equilibrium."""
 

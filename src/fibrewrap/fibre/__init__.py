@@ -1,7 +1,7 @@
 """Fibres: materials (force laws) and the sphere-chain energy, gradient and Hessian."""
 
 from .chain import Fibre, chain_energy, chain_gradient, chain_hessian, spring_terms
-from .materials import Blankevoort, Funk, Material, Polynomial
+from .materials import Blankevoort, Funk, Material, Polynomial, Spline
 
 __all__ = [
     "Fibre",
@@ -9,6 +9,7 @@ __all__ = [
     "Polynomial",
     "Funk",
     "Blankevoort",
+    "Spline",
     "spring_terms",
     "chain_energy",
     "chain_gradient",

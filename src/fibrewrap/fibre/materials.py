@@ -20,7 +20,7 @@ import numpy as np
 from .._validation.api import check_bool, check_coefficients, check_positive
 from .._validation.limits import MIN_FUNK_B
 
-__all__ = ["Material", "Polynomial", "Funk", "Blankevoort"]
+__all__ = ["Material", "Polynomial", "Funk", "Blankevoort", "Spline"]
 
 
 _MAX_EXPONENT = 700.0  # Funk: exp(B e) with B e capped here, exp(700) ~ 1e304 (no overflow)
@@ -276,3 +276,210 @@ class Blankevoort(Material):
         toe = k * np.minimum(e, et) ** 3 / (6 * et)
         lin = k * et**2 / 6 + 0.5 * k * ((e - et / 2) ** 2 - (et / 2) ** 2)
         return np.where(e <= et, toe, lin)
+
+
+DEFAULT_SPLINE_DEGREE = 3
+"""``Spline.degree`` unless given: 3, OpenSim's ``SimmSpline`` (1: ``PiecewiseLinearFunction``)."""
+
+
+def simm_spline_slopes(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Coefficients of OpenSim's ``SimmSpline`` through the points (x_k, y_k).
+
+    The cubic spline of Forsythe, Malcolm and Moler (1977), which OpenSim's ``SimmSpline``
+    computes: it interpolates every point, is twice continuously differentiable, and its
+    third derivative at each end equals that of the cubic through the four points nearest
+    that end.  Three points give the parabola through them, two the straight line.
+
+    Parameters
+    ----------
+    x : (n,) float
+        Strictly increasing abscissae, n >= 2.
+    y : (n,) float
+        Ordinates.
+
+    Returns
+    -------
+    b, c, d : (n,) float each
+        On [x_k, x_k+1] the spline is y_k + b_k t + c_k t^2 + d_k t^3 with t = x - x_k;
+        ``b[-1]`` is the slope at the last point (``c[-1]``, ``d[-1]`` are not used).
+    """
+    n = len(x)
+    h = np.diff(x)
+    delta = np.diff(y) / h
+    if n == 2:
+        return np.full(2, delta[0]), np.zeros(2), np.zeros(2)
+    # tridiagonal system for sigma (a third of the second derivative at each point):
+    # diagonal `diag`, off-diagonal h, right-hand side `rhs`; its first and last rows set
+    # the third derivatives at the ends from the divided differences of four points
+    diag = np.empty(n)
+    rhs = np.zeros(n)
+    diag[0], diag[-1] = -h[0], -h[-1]
+    diag[1:-1] = 2.0 * (h[:-1] + h[1:])
+    rhs[1:-1] = np.diff(delta)
+    if n > 3:
+        first = rhs[2] / (x[3] - x[1]) - rhs[1] / (x[2] - x[0])
+        last = rhs[-2] / (x[-1] - x[-3]) - rhs[-3] / (x[-2] - x[-4])
+        rhs[0] = first * h[0] ** 2 / (x[3] - x[0])
+        rhs[-1] = -last * h[-1] ** 2 / (x[-1] - x[-4])
+    sigma = _tridiagonal(diag, h, rhs)
+    b = np.empty(n)
+    b[:-1] = delta - h * (sigma[1:] + 2.0 * sigma[:-1])
+    b[-1] = delta[-1] + h[-1] * (sigma[-2] + 2.0 * sigma[-1])
+    d = np.append(np.diff(sigma) / h, 0.0)
+    return b, 3.0 * sigma, d
+
+
+def _tridiagonal(diag: np.ndarray, off: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve the symmetric tridiagonal system (diagonal ``diag``, off-diagonal ``off``)."""
+    diag, rhs = diag.copy(), rhs.copy()
+    for i in range(1, len(diag)):  # forward elimination, no pivoting (as OpenSim)
+        t = off[i - 1] / diag[i - 1]
+        diag[i] -= t * off[i - 1]
+        rhs[i] -= t * rhs[i - 1]
+    out = np.empty_like(rhs)
+    out[-1] = rhs[-1] / diag[-1]
+    for i in range(len(diag) - 2, -1, -1):
+        out[i] = (rhs[i] - off[i] * out[i + 1]) / diag[i]
+    return out
+
+
+def _pieces(x: np.ndarray, y: np.ndarray, degree: int) -> tuple[np.ndarray, np.ndarray]:
+    """(anchors (n+1,), coefficients (n+1, 4)) of the curve on the whole line.
+
+    Region 0 is u < x_0 (the straight line with the first slope, as OpenSim extrapolates),
+    region k (1 <= k <= n-1) is [x_k-1, x_k), region n is u >= x_n-1 (the straight line
+    with the last slope); in region r the curve is sum_j P[r, j] (u - A[r])^j.
+    """
+    n = len(x)
+    if degree == 3:
+        b, c, d = simm_spline_slopes(x, y)
+    else:  # PiecewiseLinearFunction: the chords, the last one continued
+        b = np.append(np.diff(y) / np.diff(x), 0.0)
+        b[-1] = b[-2]
+        c = d = np.zeros(n)
+    anchors = np.concatenate(([x[0]], x))
+    coef = np.zeros((n + 1, 4))
+    coef[0, :2] = y[0], b[0]
+    coef[1:n, 0], coef[1:n, 1], coef[1:n, 2], coef[1:n, 3] = y[:-1], b[:-1], c[:-1], d[:-1]
+    coef[n, :2] = y[-1], b[-1]
+    return anchors, coef
+
+
+@dataclass(frozen=True, init=False)
+class Spline(Material):
+    """OpenSim's ``Ligament`` law: F(e) = force_scale * f(1 + e) for e > 0, else 0.
+
+    ``f`` is the force-length curve of the normalised length x = L / l0 = 1 + e through
+    the points (x_k, y_k), exactly as OpenSim evaluates it: with ``degree = 3`` the cubic
+    spline of OpenSim's ``SimmSpline`` (:func:`simm_spline_slopes`), with ``degree = 1``
+    the straight segments of its ``PiecewiseLinearFunction``.  Outside the points the
+    curve goes on as a straight line with the slope at the first or last point (OpenSim's
+    extrapolation).  The law is tension-only, as OpenSim's ``Ligament``: no force at or
+    below the rest length.  The energy density is the closed-form integral of the
+    piecewise cubic, W(e) = force_scale * integral_1^(1+e) f(x) dx (a piecewise quartic).
+
+    Parameters
+    ----------
+    x : sequence of float
+        Normalised lengths x_k (dimensionless), at least 2, strictly increasing by more
+        than 1e-7 (OpenSim's ``SimmSpline`` treats closer points as 1e-7 apart).
+    y : sequence of float
+        Normalised forces f(x_k) (dimensionless), as many as ``x``.  The curve must be 0 at
+        x = 1 and >= 0 from there up to the last point (and at least up to x = 2).
+    force_scale : float
+        N, > 0: OpenSim's ``pcsa_force``.
+    degree : {3, 1}
+        3: ``SimmSpline`` (default); 1: ``PiecewiseLinearFunction``.
+    """
+
+    x: tuple
+    y: tuple
+    force_scale: float
+    degree: int = DEFAULT_SPLINE_DEGREE
+    tension_only = True
+
+    def __init__(self, x, y, force_scale: float, degree: int = DEFAULT_SPLINE_DEGREE):
+        from .._validation.api import check_spline, check_spline_curve  # noqa: PLC0415
+
+        self._setup(*check_spline(x, y, force_scale, degree, "Spline"))
+        check_spline_curve(self, "Spline")
+
+    def _setup(self, xs: tuple, ys: tuple, scale: float, deg: int) -> None:
+        """Set the fields (already checked) and the pieces of the curve and its integral."""
+        for name, value in (("x", xs), ("y", ys), ("force_scale", scale), ("degree", deg)):
+            object.__setattr__(self, name, value)
+        anchors, coef = _pieces(np.array(xs), np.array(ys), deg)
+        object.__setattr__(self, "_xs", np.array(xs))
+        object.__setattr__(self, "_anchors", anchors)
+        object.__setattr__(self, "_coef", coef)
+        # the integral of the curve from x_0 to each region's anchor, then from 1
+        q = [self._integral(r, anchors[r + 1] - anchors[r]) for r in range(len(xs))]
+        object.__setattr__(self, "_cumulative", np.concatenate(([0.0], np.cumsum(q))))
+        object.__setattr__(self, "_at_one", 0.0)
+        object.__setattr__(self, "_at_one", float(self._antiderivative(np.array(1.0))))
+
+    def _integral(self, r, t):
+        """Integral of region r's polynomial from its anchor to anchor + t."""
+        c = self._coef[r]
+        return t * (c[0] + t * (c[1] / 2 + t * (c[2] / 3 + t * c[3] / 4)))
+
+    def _region(self, u):
+        """(region index, distance from its anchor) of normalised lengths ``u``."""
+        r = np.searchsorted(self._xs, u, side="right")
+        return r, u - self._anchors[r]
+
+    def curve(self, u, derivative: int = 0):
+        """f(u) (``derivative`` 0), f'(u) (1) or f''(u) (2) of normalised lengths ``u``."""
+        u = np.asarray(u, dtype=float)
+        r, t = self._region(u)
+        c = self._coef[r]
+        if derivative == 0:
+            return c[..., 0] + t * (c[..., 1] + t * (c[..., 2] + t * c[..., 3]))
+        if derivative == 1:
+            return c[..., 1] + t * (2 * c[..., 2] + 3 * t * c[..., 3])
+        return 2 * c[..., 2] + 6 * t * c[..., 3]
+
+    def _antiderivative(self, u):
+        """integral_1^u f(x) dx for normalised lengths ``u`` (any shape)."""
+        r, t = self._region(u)
+        c = self._coef[r]
+        part = t * (c[..., 0] + t * (c[..., 1] / 2 + t * (c[..., 2] / 3 + t * c[..., 3] / 4)))
+        return self._cumulative[r] + part - self._at_one
+
+    def extremes(self, lo: float, hi: float) -> np.ndarray:
+        """The normalised lengths in [lo, hi] where f can take its least or largest value.
+
+        The ends, the points inside, and where f' = 0 within a cubic piece.
+        """
+        xs = np.asarray(self.x)
+        out = [lo, hi, *xs[(xs > lo) & (xs < hi)]]
+        for r in range(1, len(xs)):
+            c, a = self._coef[r], self._anchors[r]
+            # f' = c1 + 2 c2 t + 3 c3 t^2 on [0, x_r - x_r-1)
+            roots = np.roots([3 * c[3], 2 * c[2], c[1]]) if np.any(c[2:]) else []
+            for t in np.real(np.asarray(roots)[np.abs(np.imag(roots)) < 1e-12]):
+                if 0 <= t <= xs[r] - a and lo <= a + t <= hi:
+                    out.append(a + t)
+        return np.array(out, dtype=float)
+
+    def linear_stiffness(self) -> float | None:
+        """The largest slope of F between the rest length and the last point, N (a stand-in
+        for a stiffening curve); None where the curve does not rise there."""
+        hi = max(self.x[-1], 1.0)
+        cands = [1.0, hi, *self.x]
+        for r in range(1, len(self.x)):
+            c, a = self._coef[r], self._anchors[r]
+            if c[3] != 0:
+                cands.append(a - c[2] / (3 * c[3]))  # f'' = 0: where f' is extreme
+        u = np.array([v for v in cands if 1.0 <= v <= hi])
+        k = float(np.max(self.curve(u, 1))) * self.force_scale if len(u) else 0.0
+        return k if k > 0 else None
+
+    def _f(self, e):
+        return self.force_scale * self.curve(1.0 + e)
+
+    def _df(self, e):
+        return self.force_scale * self.curve(1.0 + e, 1)
+
+    def _w(self, e):
+        return self.force_scale * self._antiderivative(1.0 + e)

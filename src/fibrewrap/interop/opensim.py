@@ -234,7 +234,9 @@ def _scene_text(model, bodies, fibre_lines, skipped, times, out: Path, motion) -
             else " (the model's default coordinates)."
         ),
         "# Ligament laws: Blankevoort1991Ligament as in OpenSim, F = k e^2 / (2 e_t) below e_t,",
-        "# k (e - e_t / 2) above, tension only; rest length = slack_length.",
+        "# k (e - e_t / 2) above, tension only; rest length = slack_length. Ligament as in",
+        "# OpenSim, F = pcsa_force f(1 + e) above the resting length (its force_length_curve f,",
+        "# OpenSim's default SimmSpline where the file has none), tension only.",
     ]
     if model.wrap_objects:
         lines.append("#\n# Wrap objects of the model (not imported: fibrewrap wraps the bones):")

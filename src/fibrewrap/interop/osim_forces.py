@@ -56,25 +56,30 @@ def _polynomial_in_strain(coefficients: np.ndarray) -> list[float]:
     return [float(c) for c in q.coef]
 
 
-def _old_ligament(model: OsimModel, force: ET.Element) -> tuple[float, dict] | None:
-    """(rest length, material) of an OpenSim ``Ligament``, or None where it cannot be expressed."""
-    name = force.get("name")
-    where = f"Ligament {name!r}"
-    rest = osim_float(force.find("resting_length"), model.path, f"{where}: resting_length")
-    pcsa = osim_float(force.find("pcsa_force"), model.path, f"{where}: pcsa_force")
+# OpenSim's Ligament::constructProperties: the force_length_curve of a Ligament whose file
+# leaves it out (OpenSim writes no default value), a SimmSpline through these points
+DEFAULT_LIGAMENT_CURVE = (
+    (-5.0, 0.998, 0.999, 1.0, 1.1, 1.2, 1.3, 1.4, 1.5, 1.6, 1.601, 1.602, 5.0),
+    (0.0, 0.0, 0.0, 0.0, 0.035, 0.12, 0.26, 0.55, 1.17, 2.0, 2.0, 2.0, 2.0),
+)
+# curve types that are OpenSim's SimmSpline (the two older names are renamed to it on load)
+SIMM_SPLINES = ("SimmSpline", "NaturalCubicSpline", "natCubicSpline")
+EXPRESSIBLE = (*SIMM_SPLINES, "PiecewiseLinearFunction", "PolynomialFunction", "LinearFunction")
+
+
+def _curve(force: ET.Element) -> ET.Element | None:
+    """The force_length_curve element of a Ligament, or None where the file leaves it out."""
     # OpenSim 4 writes an object property as <Type name="force_length_curve">; older
     # files as <force_length_curve><Type/></force_length_curve>
     fn = next((c for c in force if c.get("name") == "force_length_curve"), None)
     if fn is None:
-        curve = force.find("force_length_curve")
-        fn = None if curve is None else next(iter(curve), None)
-    if fn is None or fn.tag != "PolynomialFunction":
-        kind = "none" if fn is None else fn.tag
-        model.skipped.append(
-            f"{where}: force_length_curve is {kind}; only a PolynomialFunction of the "
-            "normalised length can be expressed as a fibrewrap law"
-        )
-        return None
+        holder = force.find("force_length_curve")
+        fn = None if holder is None else next(iter(holder), None)
+    return fn
+
+
+def _polynomial_law(model, where: str, fn: ET.Element, pcsa: float) -> dict | None:
+    """A PolynomialFunction or LinearFunction (a x + b) curve as a polynomial law in strain."""
     coeffs = osim_floats(fn.find("coefficients"), model.path, f"{where}: coefficients", None)
     in_strain = _polynomial_in_strain(coeffs)
     scale = max(1.0, max(abs(c) for c in in_strain))
@@ -85,7 +90,72 @@ def _old_ligament(model: OsimModel, force: ET.Element) -> tuple[float, dict] | N
         )
         return None
     coefficients = [pcsa * c for c in in_strain[1:]] or [0.0]
-    return rest, {"law": "polynomial", "coefficients": coefficients, "tension_only": True}
+    return {"law": "polynomial", "coefficients": coefficients, "tension_only": True}
+
+
+def _spline_law(model, where: str, points, pcsa: float, degree: int) -> dict | None:
+    """A SimmSpline (degree 3) or PiecewiseLinearFunction (1) curve as a spline law."""
+    from .._validation.api import spline_curve_problem, spline_points_problem  # noqa: PLC0415
+    from ..fibre.materials import Spline  # noqa: PLC0415
+
+    x, y = (tuple(float(v) for v in p) for p in points)
+    problem = spline_points_problem(x, y, pcsa, degree)
+    if problem is None:
+        spline = Spline.__new__(Spline)
+        spline._setup(x, y, pcsa, degree)
+        curve = spline_curve_problem(spline)
+        problem = None if curve is None else ("force_length_curve", curve, None)
+    if problem:
+        field, expected, _got = problem
+        part = "" if field == "force_length_curve" else f" ({field})"
+        model.skipped.append(
+            f"{where}: force_length_curve{part} cannot be expressed: expected {expected}"
+        )
+        return None
+    law = {"law": "spline", "x": list(x), "y": list(y), "force_scale": pcsa}
+    return law if degree == Spline.degree else {**law, "degree": degree}
+
+
+def _number(model: OsimModel, force: ET.Element, key: str, where: str) -> float:
+    """A number property of a force, 0 where the file leaves it out (OpenSim's default)."""
+    el = force.find(key)
+    return 0.0 if el is None else osim_float(el, model.path, f"{where}: {key}")
+
+
+def _old_ligament(model: OsimModel, force: ET.Element) -> tuple[float, dict] | None:
+    """(rest length, material) of an OpenSim ``Ligament``, or None where it cannot be expressed.
+
+    Its force is pcsa_force * f(L / resting_length) above the resting length, else 0, with
+    f its force_length_curve; resting_length and pcsa_force default to 0, the curve to
+    OpenSim's default SimmSpline (:data:`DEFAULT_LIGAMENT_CURVE`), as OpenSim reads them.
+    """
+    where = f"Ligament {force.get('name')!r}"
+    rest, pcsa = (_number(model, force, k, where) for k in ("resting_length", "pcsa_force"))
+    if not pcsa > 0:
+        model.skipped.append(f"{where}: pcsa_force is {pcsa!r}: it carries no tension")
+        return None
+    fn = _curve(force)
+    if fn is None:
+        material = _spline_law(model, where, DEFAULT_LIGAMENT_CURVE, pcsa, 3)
+    elif fn.tag in ("PolynomialFunction", "LinearFunction"):
+        material = _polynomial_law(model, where, fn, pcsa)
+    elif fn.tag in EXPRESSIBLE and not all((fn.findtext(k) or "").strip() for k in "xy"):
+        model.skipped.append(f"{where}: force_length_curve {fn.tag} has no points")
+        return None
+    elif fn.tag in EXPRESSIBLE:
+        points = [
+            osim_floats(fn.find(k), model.path, f"{where}: force_length_curve {k}", None)
+            for k in ("x", "y")
+        ]
+        degree = 1 if fn.tag == "PiecewiseLinearFunction" else 3
+        material = _spline_law(model, where, points, pcsa, degree)
+    else:
+        model.skipped.append(
+            f"{where}: force_length_curve is a {fn.tag}, which a fibrewrap law cannot express "
+            f"(only {', '.join(EXPRESSIBLE)} can be)"
+        )
+        return None
+    return None if material is None else (rest, material)
 
 
 def read_forces(model: OsimModel, el: ET.Element) -> None:

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from .._validation import Checker, check_scene, read_text
+from .._validation.api import spline_curve_problem, spline_points_problem
 from .._validation.limits import (
     MAX_FORCE,
     MAX_FUNK_B,
@@ -40,10 +41,12 @@ LENGTH_UNITS = {"mm": 1.0e-3, "m": 1.0}
 """Length units a scene or a mesh may be in, with their size in metres."""
 
 TREE_METHODS = ("burst", "hubbard", "octree")
-MATERIAL_LAWS = ("funk", "polynomial", "blankevoort")
+MATERIAL_LAWS = ("funk", "polynomial", "blankevoort", "spline")
 MYO_SIM_PREFIX = "myo-sim:"
 REPAIRS = ("refuse", "close")
 """``body.repair``: refuse an open mesh (default), or close its holes."""
+SPLINE_FIELDS = {"law", "x", "y", "force_scale", "degree"}
+"""Fields of ``law = "spline"`` (always tension-only, as OpenSim's Ligament)."""
 CONTACTS = ("leaves", "mesh")
 """``solver.contact``: the leaf spheres (default) or the meshes themselves."""
 
@@ -116,7 +119,7 @@ class FibreSpec:
         Number of nodes (spheres), at least 3.
     radius : float
         Sphere radius, scene unit.
-    material : Polynomial, Funk or Blankevoort
+    material : Polynomial, Funk, Blankevoort or Spline
         Force law F(strain) in N.
     reference_strain : float or None
         Strain of the straight fibre at the first step (sets the rest length), or
@@ -318,13 +321,14 @@ def _read_body(table: dict, i: int, base: Path, chk: Checker, units: str) -> Bod
 
 
 def _read_material(table: Any, chk: Checker, where: str):
-    """A material table -> a Polynomial, Funk or Blankevoort instance."""
+    """A material table -> a Polynomial, Funk, Blankevoort or Spline instance."""
     import fibrewrap as materials  # the public Funk, Polynomial, Blankevoort
 
     chk.keys(
         table,
         where,
-        {"law", "A", "B", "coefficients", "stiffness", "transition_strain", "tension_only"},
+        {"law", "A", "B", "coefficients", "stiffness", "transition_strain", "tension_only"}
+        | SPLINE_FIELDS,
         {"law"},
     )
     law = chk.string(table["law"], f"{where}.law", MATERIAL_LAWS)
@@ -332,10 +336,13 @@ def _read_material(table: Any, chk: Checker, where: str):
         "funk": {"law", "A", "B", "tension_only"},
         "polynomial": {"law", "coefficients", "tension_only"},
         "blankevoort": {"law", "stiffness", "transition_strain", "tension_only"},
+        "spline": SPLINE_FIELDS,
     }[law]
     for key in table:
         if key not in allowed:
             chk.fail(f"{where}.{key}", f"no such field for law = {law!r}", table[key])
+    if law == "spline":
+        return _read_spline(table, chk, where)
     kw: dict[str, Any] = {}
     if "tension_only" in table:
         kw["tension_only"] = chk.boolean(table["tension_only"], f"{where}.tension_only")
@@ -372,6 +379,29 @@ def _read_material(table: Any, chk: Checker, where: str):
         ),
         **kw,
     )
+
+
+def _read_spline(table: dict, chk: Checker, where: str):
+    """A ``law = "spline"`` table -> a Spline (OpenSim's Ligament force-length curve)."""
+    from ..fibre.materials import Spline  # noqa: PLC0415
+
+    chk.keys(table, where, SPLINE_FIELDS, {"law", "x", "y", "force_scale"})
+    degree = table.get("degree", Spline.degree)
+    problem = spline_points_problem(table["x"], table["y"], table["force_scale"], degree)
+    if problem:
+        field, expected, got = problem
+        chk.fail(f"{where}.{field}", expected, got)
+    spline = Spline.__new__(Spline)
+    spline._setup(
+        tuple(float(v) for v in table["x"]),
+        tuple(float(v) for v in table["y"]),
+        float(table["force_scale"]),
+        int(degree),
+    )
+    problem = spline_curve_problem(spline)
+    if problem:
+        chk.fail(f"{where}.y", problem, show_got=False)
+    return spline
 
 
 def _read_attachment(value: Any, chk: Checker, where: str, bodies: dict[str, int]):
