@@ -11,6 +11,7 @@ import math
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -340,3 +341,148 @@ def test_old_ligament_splines_equal_opensims_tension(tmp_path):
             m.realizeDynamics(state)
             got = float(material.force(length / lig.get_resting_length() - 1.0))
             assert got == pytest.approx(lig.getTension(state), rel=1e-12, abs=1e-9), (name, e)
+
+
+# ---- motions as body poses: BodyKinematics and tables of frame outputs -------------------
+
+FLEX = np.linspace(0.0, 90.0, 11)  # degrees; the Analyze tool splines at least 6 rows
+
+
+@pytest.fixture(scope="module")
+def posed(tmp_path_factory):
+    """A model with rotations about all three axes and mass centres off the origins, its
+    11-row .mot, and the motion.csv from-opensim computes from it with OpenSim's kinematics."""
+    folder = tmp_path_factory.mktemp("poses")
+    m = osim.Model(str(build_model(folder)))
+    weld = m.getJointSet().get("weld")
+    weld.upd_frames(0).set_orientation(osim.Vec3(0.3, -0.4, 0.5))
+    m.getBodySet().get("upper").setMassCenter(osim.Vec3(0.01, 0.02, -0.005))
+    m.printToXML(str(folder / "posed.osim"))
+    rows = "".join(f"{0.1 * i:.1f}\t{float(a)!r}\n" for i, a in enumerate(FLEX))
+    (folder / "flex11.mot").write_text(
+        f"flex\nversion=1\nnRows={len(FLEX)}\nnColumns=2\ninDegrees=yes\nendheader\n"
+        f"time\tflex\n{rows}"
+    )
+    result = import_opensim(folder / "posed.osim", folder / "coords", motion=folder / "flex11.mot")
+    return folder, read_table(result.motion)
+
+
+def _poses(table) -> np.ndarray:
+    """(rows of the motion.csv, 16) matrices."""
+    return np.stack([table[f"m{i}{j}"] for i in range(4) for j in range(4)], axis=1)
+
+
+def _body_kinematics(folder) -> Path:
+    """Run OpenSim's Analyze tool with a BodyKinematics analysis over flex11.mot."""
+    tool = osim.AnalyzeTool()
+    tool.setName("posed")
+    tool.setModelFilename(str(folder / "posed.osim"))
+    tool.setCoordinatesFileName(str(folder / "flex11.mot"))
+    tool.setInitialTime(0.0)
+    tool.setFinalTime(1.0)
+    tool.setResultsDir(str(folder / "analyze"))
+    tool.setLowpassCutoffFrequency(-1)
+    tool.setOutputPrecision(17)  # the default 8 decimals would round the poses to 1e-8
+    analysis = osim.BodyKinematics()
+    analysis.setInDegrees(True)
+    tool.updAnalysisSet().cloneAndAppend(analysis)
+    tool.printToXML(str(folder / "analyze.xml"))
+    osim.AnalyzeTool(str(folder / "analyze.xml")).run()
+    return folder / "analyze" / "posed_BodyKinematics_pos_global.sto"
+
+
+def test_body_kinematics_file_gives_the_poses_of_the_kinematics(posed, monkeypatch):
+    folder, reference = posed
+    path = _body_kinematics(folder)
+    assert "upper_Ox" in path.read_text()
+    monkeypatch.setitem(sys.modules, "opensim", None)  # read without the opensim package
+    result = import_opensim(folder / "posed.osim", folder / "bk", motion=path)
+    got = read_table(result.motion)
+    assert list(got["body"]) == list(reference["body"])
+    np.testing.assert_allclose(_poses(got), _poses(reference), rtol=0, atol=1e-9)
+    text = result.scene.read_text()
+    assert "BodyKinematics file posed_BodyKinematics_pos_global.sto" in text
+    assert any("center_of_mass_X" in s for s in result.skipped)
+    np.testing.assert_allclose(load_scene(result.scene).coordinate.values, 0.1 * np.arange(11))
+
+
+def test_table_of_frame_outputs_gives_the_poses_of_the_kinematics(posed, monkeypatch):
+    """analyzeVec3/analyzeRotation of the states, flattened: the upper body's own frame,
+    and the lower body's mesh frame (an offset frame) instead of the body."""
+    folder, reference = posed
+    m = osim.Model(str(folder / "posed.osim"))
+    state = m.initSystem()
+    trajectory = osim.StatesTrajectory()
+    for i, a in enumerate(FLEX):
+        state.setTime(0.1 * i)
+        m.getCoordinateSet().get("flex").setValue(state, math.radians(a))
+        trajectory.append(state)
+    states = trajectory.exportToTable(m)
+    states.addTableMetaDataString("inDegrees", "no")
+    controls = osim.TimeSeriesTable(states.getIndependentColumn())
+    frames = "(/bodyset/upper|/bodyset/lower/lower_geom_frame)"
+    vec = osim.StdVectorString
+    table = osim.analyzeRotation(m, states, controls, vec([frames + r"\|rotation"])).flatten()
+    position = osim.analyzeVec3(m, states, controls, vec([frames + r"\|position"])).flatten()
+    for label in position.getColumnLabels():
+        table.appendColumn(label, position.getDependentColumn(label))
+    osim.STOFileAdapter.write(table, str(folder / "frames.sto"))
+    monkeypatch.setitem(sys.modules, "opensim", None)
+    result = import_opensim(folder / "posed.osim", folder / "fr", motion=folder / "frames.sto")
+    np.testing.assert_allclose(_poses(read_table(result.motion)), _poses(reference), atol=1e-12)
+    assert result.skipped == []
+
+
+def _edit_bk(path, edit):
+    lines = path.read_text().splitlines()
+    return "\n".join(edit(lines)) + "\n"
+
+
+def _drop_columns(lines, prefix):
+    start = lines.index("endheader") + 1
+    keep = [j for j, lab in enumerate(lines[start].split("\t")) if not lab.startswith(prefix)]
+    return lines[:start] + ["\t".join(ln.split("\t")[j] for j in keep) for ln in lines[start:]]
+
+
+@pytest.mark.parametrize(
+    "edit, expected",
+    [
+        (lambda ls: _drop_columns(ls, "lower_O"), "expected the columns lower_X, lower_Y"),
+        (lambda ls: [ln for ln in ls if not ln.startswith("inDegrees")], "inDegrees=yes or"),
+        (lambda ls: ["Velocities", *ls[1:]], "got its Velocities"),
+        (lambda ls: [*ls[:-1], ls[-1].rsplit("\t", 1)[0]], "expected 16 numbers"),
+        (
+            lambda ls: [*ls[:-1], ls[-1].replace("\t", "\tnan\t", 1).rsplit("\t", 1)[0]],
+            "expected finite numbers",
+        ),  # fmt: skip
+        (lambda ls: ["DataType=Vec3", *ls], "expected a table of numbers (DataType=double)"),
+    ],
+)
+def test_bad_pose_file_one_line_exit_2_nothing_written(posed, tmp_path, edit, expected):
+    folder, _reference = posed
+    path = folder / "analyze" / "posed_BodyKinematics_pos_global.sto"
+    if not path.exists():
+        _body_kinematics(folder)
+    bad = tmp_path / "bad.sto"
+    bad.write_text(_edit_bk(path, edit))
+    r = _cli("from-opensim", folder / "posed.osim", "--motion", bad, "-o", tmp_path / "s")
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and str(bad) in r.stderr
+    assert expected in r.stderr, r.stderr
+    assert not (tmp_path / "s").exists()
+
+
+def test_frame_outputs_without_rotations_or_orthonormal_matrices_refused(posed, tmp_path):
+    folder, _reference = posed
+    head = "DataType=double\nversion=3\nendheader\ntime\t"
+    cols = [f"/bodyset/{b}|position_{k}" for b in ("upper", "lower") for k in (1, 2, 3)]
+    bad = tmp_path / "pos.sto"
+    bad.write_text(head + "\t".join(cols) + "\n0\t" + "\t".join(["0.1"] * 6) + "\n")
+    r = _cli("from-opensim", folder / "posed.osim", "--motion", bad, "-o", tmp_path / "s")
+    assert r.returncode == 2 and "/bodyset/upper|rotation_1 to _9" in r.stderr, r.stderr
+    cols += [f"/bodyset/{b}|rotation_{k}" for b in ("upper", "lower") for k in range(1, 10)]
+    rot = ["2", "0", "0", "0", "1", "0", "0", "0", "1"]
+    bad.write_text(head + "\t".join(cols) + "\n0\t" + "\t".join(["0.1"] * 6 + rot * 2) + "\n")
+    r = _cli("from-opensim", folder / "posed.osim", "--motion", bad, "-o", tmp_path / "s")
+    assert r.returncode == 2 and "expected a rotation matrix" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "s").exists()

@@ -240,8 +240,9 @@ def _add_from_opensim(sub, raw) -> None:
             "becomes a body, every Blankevoort1991Ligament (and Ligament whose force-length\n"
             "curve is a SimmSpline, PiecewiseLinearFunction or polynomial) a fibre; the\n"
             "motion's rows become steps, with the poses computed by OpenSim's own\n"
-            "kinematics (the opensim package: pip install 'fibrewrap[opensim]').  What is\n"
-            "not imported is printed, one line each.\n"
+            "kinematics (the opensim package: pip install 'fibrewrap[opensim]'), or read\n"
+            "from a file of body poses (BodyKinematics, frame outputs).  What is not\n"
+            "imported is printed, one line each.\n"
             "See docs/opensim.md."
         ),
         epilog=(
@@ -251,7 +252,9 @@ def _add_from_opensim(sub, raw) -> None:
         formatter_class=raw,
     )
     p.add_argument("model", help="OpenSim model file (.osim)")
-    p.add_argument("--motion", default=None, help="coordinates or states file (.mot, .sto)")
+    p.add_argument("--motion", default=None,
+                   help="coordinates or states file (.mot, .sto), or a file of body poses (a "
+                   "BodyKinematics _pos_global.sto, a table of frame outputs)")  # fmt: skip
     p.add_argument("--ligaments", nargs="+", default=None, metavar="GLOB",
                    help="ligaments to import, by name pattern (default all)")  # fmt: skip
     p.add_argument("--spheres", type=int, default=40, help="spheres a fibre (default 40)")

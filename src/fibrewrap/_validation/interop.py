@@ -58,12 +58,18 @@ def osim_float(el, path: Path, where: str) -> float:
     return float(osim_floats(el, path, where, 1)[0])
 
 
+STORAGE_NAME = "<name>"
+"""Key of a Storage file's first line (its name, e.g. ``Positions``) in :func:`read_storage`'s
+header dict, where that line is not ``key=value``."""
+
+
 def read_storage(path: Path) -> tuple[dict, list[str], np.ndarray]:
     """An OpenSim Storage file (.mot, .sto): (header dict, column labels, (rows, cols) data).
 
     The header runs up to ``endheader``; then a line of tab- or space-separated labels,
     then rows of numbers, one per line.  ``inDegrees`` and the other ``key=value`` lines
-    are returned in the header dict.
+    are returned in the header dict, the first line under :data:`STORAGE_NAME` where it is
+    not ``key=value`` (the name a Storage object writes).
 
     Raises
     ------
@@ -77,11 +83,17 @@ def read_storage(path: Path) -> tuple[dict, list[str], np.ndarray]:
         if line.strip().lower() == "endheader":
             start = n
             break
-        if "=" in line:
+        if n == 1 and "=" not in line:
+            header[STORAGE_NAME] = line.strip()  # a Storage file's name: "Positions", ...
+        elif "=" in line:
             key, _, value = line.partition("=")
             header[key.strip()] = value.strip()
     else:
         raise InputError(f"{path}: expected a header ending in a line 'endheader', got none")
+    kind = header.get("DataType", "double")
+    if kind != "double":
+        raise InputError(f"{path}: expected a table of numbers (DataType=double), got "
+                         f"DataType={kind} (flatten it first: table.flatten())")  # fmt: skip
     rows = [(n, ln) for n, ln in enumerate(lines[start:], start=start + 1) if ln.strip()]
     if not rows:
         raise InputError(f"{path}: expected a line of column labels after endheader, got none")
@@ -104,6 +116,98 @@ def read_storage(path: Path) -> tuple[dict, list[str], np.ndarray]:
     if not data:
         raise InputError(f"{path}: expected at least one row of numbers, got none")
     return header, labels, np.array(data)
+
+
+BODY_KINEMATICS = ("X", "Y", "Z", "Ox", "Oy", "Oz")
+"""The column suffixes of a body in a BodyKinematics file: its mass centre's position in
+ground, then the body-fixed X-Y-Z angles of its frame in ground."""
+
+
+def body_kinematics_columns(path: Path, header: dict, labels: list[str], bodies: dict) -> dict:
+    """{body path: the indices of its six columns} in a BodyKinematics positions file.
+
+    Parameters
+    ----------
+    path : Path
+        The file, named in the messages.
+    header, labels : dict, list of str
+        As :func:`read_storage` returns them.
+    bodies : dict
+        {body path: body name} of the bodies whose poses are needed (those with meshes).
+
+    Raises
+    ------
+    InputError
+        The file is a BodyKinematics velocities or accelerations file, its header has no
+        ``inDegrees``, or a body's columns are missing or repeated.
+    """
+    name = header.get(STORAGE_NAME, "")
+    if name in ("Velocities", "Accelerations"):
+        raise InputError(f"{path}: expected the positions file of a BodyKinematics analysis "
+                         f"(*_BodyKinematics_pos_global.sto), got its {name}")  # fmt: skip
+    unit = header.get("inDegrees", "none")
+    if unit.strip().lower() not in ("yes", "no"):
+        raise InputError(f"{path}: expected a header line inDegrees=yes or inDegrees=no (the "
+                         f"unit of the angles), got {unit!r}")  # fmt: skip
+    out = {}
+    for body, short in bodies.items():
+        want = [f"{short}_{s}" for s in BODY_KINEMATICS]
+        found = [[j for j, lab in enumerate(labels) if lab == w] for w in want]
+        twice = [(w, len(f)) for w, f in zip(want, found, strict=True) if len(f) > 1]
+        if twice:
+            raise InputError(f"{path}: expected one column {twice[0][0]}, got {twice[0][1]}")
+        if not all(found):
+            have = ", ".join(w for w, f in zip(want, found, strict=True) if f) or "none of them"
+            raise InputError(f"{path}: expected the columns {', '.join(want)} (body {short!r} "
+                             f"has a mesh), got {have}")  # fmt: skip
+        out[body] = [f[0] for f in found]
+    return out
+
+
+FRAME_OUTPUTS = {"position": 3, "rotation": 9}
+"""Flattened outputs of a frame in a table of outputs (OpenSim's analyze(), a TableReporter):
+``PATH|position_1`` to ``_3`` (its origin in ground), ``PATH|rotation_1`` to ``_9`` (its
+rotation matrix in ground, row by row)."""
+
+
+def frame_output_columns(path: Path, labels: list[str]) -> dict:
+    """{frame path: {"position": (3,) indices, "rotation": (9,) indices}} of a table of outputs.
+
+    A frame may have one output or both; each output must have all its columns, once.
+
+    Raises
+    ------
+    InputError
+        A frame output with columns missing or repeated.
+    """
+    groups: dict = {}
+    for j, label in enumerate(labels):
+        frame, bar, rest = label.rpartition("|")
+        output, _, k = rest.rpartition("_")
+        if bar and output in FRAME_OUTPUTS and k.isdigit():
+            groups.setdefault(frame, {}).setdefault(output, []).append((int(k), j))
+    out: dict = {}
+    for frame, outputs in groups.items():
+        for output, cols in outputs.items():
+            n = FRAME_OUTPUTS[output]
+            if sorted(k for k, _ in cols) != list(range(1, n + 1)):
+                got = ", ".join(f"_{k}" for k, _ in sorted(cols))
+                raise InputError(f"{path}: expected the columns {frame}|{output}_1 to _{n}, got "
+                                 f"{got}")  # fmt: skip
+            out.setdefault(frame, {})[output] = np.array([j for _, j in sorted(cols)])
+    return out
+
+
+def check_rotations(path: Path, rotations: np.ndarray, label: str, times: np.ndarray) -> None:
+    """Refuse a (rows, 3, 3) stack that is not rotation matrices (to 1e-6), naming the time."""
+    eye = np.eye(3)
+    err = np.abs(np.einsum("rji,rjk->rik", rotations, rotations) - eye).max(axis=(1, 2))
+    bad = (err > 1e-6) | (np.linalg.det(rotations) <= 0) | ~np.isfinite(err)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise InputError(f"{path}: {label}: expected a rotation matrix (orthonormal, "
+                         f"determinant 1) at every row, got {rotations[i].ravel().tolist()} at "
+                         f"time {times[i]:g}")  # fmt: skip
 
 
 def _is_float(text: str) -> bool:

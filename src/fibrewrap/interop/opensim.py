@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import fnmatch
 import os
+import textwrap
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -131,14 +132,24 @@ def _fibre_lines(model, bodies, lig, spheres: int, radius: float, skipped: list)
     return lines
 
 
-def _motion(model_path, motion_path, bodies: list[_Body]):
-    """(times or None, poses (rows, bodies, 4, 4), notes) for the scene bodies' frames."""
+def _motion(model, motion_path, bodies: list[_Body]):
+    """(times or None, poses (rows, bodies, 4, 4), notes, source) for the scene bodies' frames.
+
+    A file of body poses (a BodyKinematics positions file, a table of frame outputs) is
+    read as it is; any other motion file is coordinates, posed with OpenSim's kinematics.
+    """
+    from .._validation.interop import read_storage  # noqa: PLC0415
     from .osim_kinematics import default_poses, motion_poses  # noqa: PLC0415
+    from .osim_poses import pose_file_kind, pose_file_poses  # noqa: PLC0415
 
     frames = [b.mesh.frame for b in bodies]
     if motion_path is None:
-        return (None, *default_poses(model_path, frames))
-    return motion_poses(model_path, motion_path, frames)
+        return (None, *default_poses(model.path, frames), "the model's default coordinates")
+    storage = read_storage(motion_path)
+    if pose_file_kind(model, storage[1]) is not None:
+        return pose_file_poses(model, motion_path, storage, frames)
+    times, poses, notes = motion_poses(model.path, motion_path, frames)
+    return times, poses, notes, f"OpenSim's kinematics over {motion_path.name}"
 
 
 def _write_motion(path: Path, names: list[str], poses: np.ndarray) -> None:
@@ -167,8 +178,10 @@ def import_opensim(
     out_dir : str or Path
         Where the scene and motion are written (created).
     motion : str or Path or None
-        A ``.mot``/``.sto`` of coordinate values (or a states file); None: one step at
-        the model's default coordinates.
+        A ``.mot``/``.sto`` of coordinate values (or a states file), posed with OpenSim's
+        kinematics; or a file of body poses, read as it is: a BodyKinematics positions
+        file or a table of frame outputs (:mod:`.osim_poses`).  None: one step at the
+        model's default coordinates.
     ligaments : list of str or None
         Glob patterns of the ligaments to import (default all).
     spheres : int
@@ -204,10 +217,10 @@ def import_opensim(
             f"{model_path}: expected ligaments ({', '.join(patterns)}) that can be "
             f"imported, got none ({'; '.join(skipped[-3:]) or 'no ligaments'})"
         )
-    times, poses, notes = _motion(model_path, None if motion is None else Path(motion), bodies)
+    times, poses, notes, source = _motion(model, None if motion is None else Path(motion), bodies)
     skipped += notes
     out.mkdir(parents=True, exist_ok=True)
-    text = _scene_text(model, bodies, fibre_lines, skipped, times, out, motion)
+    text = _scene_text(model, bodies, fibre_lines, skipped, times, out, source)
     (out / "scene.toml").write_text(text)
     _write_motion(out / "motion.csv", [b.name for b in bodies], poses)
     return ImportResult(
@@ -220,24 +233,19 @@ def import_opensim(
     )
 
 
-def _scene_text(model, bodies, fibre_lines, skipped, times, out: Path, motion) -> str:
+def _scene_text(model, bodies, fibre_lines, skipped, times, out: Path, source: str) -> str:
     """The scene file: header comments, bodies, fibres, motion."""
-    lines = [
-        f"# Imported from the OpenSim model {model.path.name} ({model.name!r}) by fibrewrap "
-        "from-opensim.",
-        f"# Lengths in {model.units} as in the model; forces in N. Each body's frame is the",
-        "# frame its mesh is attached to in the model; motion.csv gives that frame's pose in",
-        "# ground at each step"
-        + (
-            f", from OpenSim's kinematics over {Path(motion).name}."
-            if motion
-            else " (the model's default coordinates)."
-        ),
-        "# Ligament laws: Blankevoort1991Ligament as in OpenSim, F = k e^2 / (2 e_t) below e_t,",
-        "# k (e - e_t / 2) above, tension only; rest length = slack_length. Ligament as in",
-        "# OpenSim, F = pcsa_force f(1 + e) above the resting length (its force_length_curve f,",
-        "# OpenSim's default SimmSpline where the file has none), tension only.",
-    ]
+    about = (
+        f"Imported from the OpenSim model {model.path.name} ({model.name!r}) by fibrewrap "
+        f"from-opensim. Lengths in {model.units} as in the model; forces in N. Each body's "
+        "frame is the frame its mesh is attached to in the model; motion.csv gives that "
+        f"frame's pose in ground at each step, from {source}. Ligament laws: "
+        "Blankevoort1991Ligament as in OpenSim, F = k e^2 / (2 e_t) below e_t, k (e - e_t / 2) "
+        "above, tension only; rest length = slack_length. Ligament as in OpenSim, F = "
+        "pcsa_force f(1 + e) above the resting length (its force_length_curve f, OpenSim's "
+        "default SimmSpline where the file has none), tension only."
+    )
+    lines = [f"# {line}" for line in textwrap.wrap(about, 88)]
     if model.wrap_objects:
         lines.append("#\n# Wrap objects of the model (not imported: fibrewrap wraps the bones):")
         lines += [f"#   {w}" for w in model.wrap_objects]

@@ -93,6 +93,19 @@ class OsimModel:
     wrap_objects: list = field(default_factory=list)
     coordinates: dict = field(default_factory=dict)
     skipped: list = field(default_factory=list)
+    mass_centers: dict = field(default_factory=dict)  # body path -> <mass_center> or None
+
+    def mass_center(self, body: str) -> np.ndarray:
+        """(3,) a body's ``mass_center`` in its frame (OpenSim's default: the origin).
+
+        Raises
+        ------
+        InputError
+            The element is there and is not three finite numbers.
+        """
+        name = body.rsplit("/", 1)[-1]
+        el = self.mass_centers.get(body)
+        return osim_floats(el, self.path, f"Body {name!r}: mass_center", 3, default=0.0)
 
     def point_in_body(self, frame: str, location) -> tuple[str, np.ndarray]:
         """(body path, (3,) point in the body frame) of a point given in ``frame``."""
@@ -246,6 +259,7 @@ def read_osim(path: str | Path) -> OsimModel:
     walker.body("/ground", ground if ground is not None else ET.Element("Ground"))
     for b in el.findall("./BodySet/objects/Body"):
         walker.body(f"/bodyset/{b.get('name')}", b)
+        model.mass_centers[f"/bodyset/{b.get('name')}"] = b.find("mass_center")
     for j in el.findall("./JointSet/objects/*"):
         jpath = f"/jointset/{j.get('name')}"
         for f in j.findall("./frames/PhysicalOffsetFrame"):
