@@ -26,6 +26,7 @@ trimesh = pytest.importorskip("trimesh")
 
 from fibrewrap import Blankevoort, load_scene, run_scene  # noqa: E402
 from fibrewrap.interop import import_opensim  # noqa: E402
+from fibrewrap.interop.osim_forces import DEFAULT_LIGAMENT_CURVE  # noqa: E402
 from fibrewrap.results.tables import read_table  # noqa: E402
 
 ANGLES = (0.0, 20.0, 40.0)  # the .mot rows, degrees
@@ -321,19 +322,22 @@ def test_old_ligament_splines_equal_opensims_tension(tmp_path):
         "simm": _spline_curve(osim.SimmSpline, x, y),
         "linear": _spline_curve(osim.PiecewiseLinearFunction, x, y),
         "gcv": _spline_curve(osim.GCVSpline, x, y),
+        "line": osim.LinearFunction(2.0, -2.0),  # f(x) = 2 x - 2: a polynomial law
     }
     m, path = _old_ligament_model(tmp_path, curves)
     assert "force_length_curve" not in path.read_text().split('<Ligament name="default">')[1][:400]
     result = import_opensim(path, tmp_path / "scene", ligaments=list(curves))
     assert [ln for ln in result.skipped if "'gcv'" in ln and "GCVSpline" in ln]
     fibres = {f.name: f for f in load_scene(result.scene).fibres}
-    assert sorted(fibres) == ["default", "linear", "simm"]
+    assert sorted(fibres) == ["default", "line", "linear", "simm"]
     assert fibres["linear"].material.degree == 1 and fibres["simm"].material.degree == 3
+    assert fibres["default"].material.x == DEFAULT_LIGAMENT_CURVE[0]
+    assert fibres["line"].material.coefficients == (600.0,)
     state = m.initSystem()
-    for name in ("default", "simm", "linear"):
+    for name in ("default", "simm", "linear", "line"):
         lig = osim.Ligament.safeDownCast(m.getForceSet().get(name))
         material = fibres[name].material
-        assert fibres[name].rest_length == 0.05 and material.force_scale == 300.0
+        assert fibres[name].rest_length == 0.05
         length = lig.getLength(state)
         for e in (-0.02, 0.0, 0.01, 0.03, 0.05, 0.08, 0.15, 0.3, 0.5, 0.75):
             lig.set_resting_length(length / (1.0 + e))

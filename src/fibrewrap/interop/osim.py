@@ -1,10 +1,10 @@
 """An OpenSim model file (.osim) read as XML: frames, mesh geometry, ligaments, wrap objects.
 
 The reader needs neither the ``opensim`` package nor the model's plugins: it walks the
-XML for what fibrewrap imports (bodies, their offset frames and ``Mesh`` geometry, the
-path points and parameters of ``Blankevoort1991Ligament`` and ``Ligament`` forces) and
-records everything it does not import (other forces, moving or conditional path points,
-missing meshes, wrap objects) as one line each in :attr:`OsimModel.skipped`.
+XML for what fibrewrap imports (bodies, their mass centres, offset frames and ``Mesh``
+geometry, the path points and parameters of ``Blankevoort1991Ligament`` and ``Ligament``
+forces) and records everything it does not import (other forces, moving or conditional
+path points, missing meshes, wrap objects) as one line each in :attr:`OsimModel.skipped`.
 Lengths are in the model's ``length_units`` (OpenSim models are in metres).
 """
 
