@@ -590,3 +590,55 @@ def test_clearances_moved_with_the_bodies_bound_every_unlisted_gap():
                               x0=np.split(X0, S.offsets[1:-1]), warm=res.contacts)  # fmt: skip
     assert warm.converged and fresh.converged
     assert warm.energy == pytest.approx(fresh.energy, rel=1e-8)
+
+
+def test_sparse_storage_assembles_factors_and_solves_like_the_dense_one(monkeypatch):
+    # crossing fibres with segment rows, in their interleaved order (a wide band): the
+    # sparse storage (CSC, SuperLU with minimum degree) holds the dense matrix entry for
+    # entry, factors it, refuses an indefinite one, and solves like Cholesky
+    from fibrewrap.solve import linalg
+
+    kw = dict(n_spheres=25, radius=1.0, material=Funk(A=5.0, B=40.0), reference_strain=0.02)
+    a = Fibre(origin=(-10, 0, -0.6), insertion=(10, 0, -0.6), **kw)
+    b = Fibre(origin=(0, -10, 0.6), insertion=(0, 10, 0.6), **kw)
+    S = ChainSystem([a, b], np.array([[0.0, 0.0, -3.0]]), np.array([2.0]), np.zeros(1, int))
+    X, cs, _ = S.lift(S.straight(), 0.0, 1e-3, 1.2)
+    assert len(cs.seg) > 0
+    from fibrewrap.contact.rows import ContactRows
+
+    rows = ContactRows(S, cs)
+    gap, geo = rows.gaps(X)
+    lam = np.linspace(0.05, 0.3, len(gap))
+    m = rows.m
+    B = S.newton_stack(S.springs(X), geo.normal[:m], geo.dist[:m], lam[:m], lam[:m] / gap[:m],
+                       curvature=geo.curvature)  # fmt: skip
+    seg = rows.segment_terms(geo, lam[m:], lam[m:] / gap[m:], 0.0)
+    shift = np.full(S.n_free, 1e-3)
+    dense = S.newton_scatter(cs)
+    assert dense.mode == linalg.DENSE
+    monkeypatch.setattr(linalg, "SPARSE_FLOPS", 0.0)
+    sparse = S.newton_scatter(cs)
+    assert sparse.mode == linalg.SPARSE
+    M, Ms = dense.assemble(B, shift, segments=seg), sparse.assemble(B, shift, segments=seg)
+    np.testing.assert_allclose(Ms.csc().toarray(), M.A, rtol=1e-14, atol=1e-14)
+    rhs = np.linspace(-1.0, 1.0, dense.n)
+    w = np.linalg.eigvalsh(M.A)
+    delta = max(0.0, -w[0]) + 1e-3 * abs(w).max()
+    assert M.factor(delta) and Ms.factor(delta)
+    np.testing.assert_allclose(Ms.solve(rhs), M.solve(rhs), rtol=1e-8, atol=1e-10)
+    if w[0] < 0:  # an indefinite matrix is refused, as by Cholesky
+        assert not Ms.factor(0.0) and not M.factor(0.0)
+    assert not Ms.factor(-2.0 * abs(w).max())
+
+
+def test_a_solve_in_sparse_storage_finds_the_same_equilibrium(monkeypatch):
+    from fibrewrap.solve import linalg
+
+    fibres, obstacles = _scene()
+    ref = solve_equilibrium(fibres, obstacles=obstacles)
+    monkeypatch.setattr(linalg, "SPARSE_FLOPS", 0.0)
+    monkeypatch.setattr(linalg, "_BAND_FRACTION", 0.0)
+    res = solve_equilibrium(fibres, obstacles=obstacles)
+    assert res.converged and ref.converged and res.min_curvature >= 0.0
+    assert res.energy == pytest.approx(ref.energy, rel=1e-9)
+    np.testing.assert_allclose(res.x, ref.x, atol=1e-6)

@@ -15,6 +15,7 @@ import numpy as np
 
 from ..contact.rows import ContactRows
 from ..errors import InputError
+from .linalg import SPARSE
 from .result import EquilibriumResult, make_result
 from .second_order import second_order
 from .system import ChainSystem
@@ -48,6 +49,12 @@ class _Formulation:
             keep = i >= 0
             self._sel = np.flatnonzero(keep)
             self.h_rows, self.h_cols = j[keep], i[keep]
+        elif self.st.mode == SPARSE:
+            # CSC storage of both triangles: the lower entries (row >= column)
+            indptr, indices = self.st.indptr, self.st.indices
+            col = np.repeat(np.arange(n), np.diff(indptr))
+            self._sel = np.flatnonzero(indices >= col)
+            self.h_rows, self.h_cols = indices[self._sel], col[self._sel]
         else:
             r, c = np.tril_indices(n)
             self._sel = r * n + c
@@ -90,7 +97,8 @@ class _Formulation:
                            geo.curvature)  # fmt: skip
         seg = rows.segment_terms(geo, lam[m:], zero[m:]) if rows.q else None
         M = self.st.assemble(B, np.zeros(S.n_free), segments=seg)
-        flat = M.ab.ravel(order="F") if M.banded else M.A.ravel()
+        flat = (M.ab.ravel(order="F") if M.banded else M.data if M.mode == SPARSE
+                else M.A.ravel())  # fmt: skip
         return flat[self._sel]
 
 

@@ -3,9 +3,13 @@
 The Newton matrix of the chain problem is a sum of 3x3 blocks coupling two nodes. With the
 unknowns ordered along the fibres it is banded, and LAPACK's banded Cholesky (dpbtrf, as in
 ``scipy.linalg.cholesky_banded``, called directly) factors it in O(n b^2). When contacts
-couple far-apart unknowns the band is too wide and a dense Cholesky is used instead. A failed
-factorisation means the matrix is not positive definite: the caller adds delta * I and
-retries (inertia correction, Waechter & Biegler 2006, sec. 3.1).
+couple far-apart unknowns (bundles of fibres crossing each other) the band is wide: a
+small matrix is then factored dense, a large one as a sparse matrix with a fill-reducing
+ordering (SuperLU through ``scipy.sparse.linalg.splu``, minimum degree on A + A^T,
+symmetric mode, no pivoting off the diagonal: an LDU factorisation whose D, the diagonal
+of U, has the inertia of the matrix, Sylvester's law). A failed factorisation means the
+matrix is not positive definite: the caller adds delta * I and retries (inertia
+correction, Waechter & Biegler 2006, sec. 3.1).
 """
 
 from __future__ import annotations
@@ -14,6 +18,8 @@ import numpy as np
 from numba import njit
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from scipy.linalg.lapack import dpbtrf, dpbtrs
+from scipy.sparse import csc_matrix
+from scipy.sparse.linalg import splu
 
 from ..contact.capsules import segment_blocks
 
@@ -27,6 +33,10 @@ _FULL_I, _FULL_J = np.divmod(np.arange(9), 3)  # (row, col) of the nine, row-maj
 
 # use the banded factorisation while the band holds less than this fraction of the columns
 _BAND_FRACTION = 0.25
+# the sparse factorisation once n u^2 (the banded Cholesky's flops, about 5 ms here) passes
+# this: SuperLU with a minimum degree ordering took 21 ms where the band (455) took 1.3 s
+SPARSE_FLOPS = 5e7
+BANDED, DENSE, SPARSE = 0, 1, 2  # the storage modes
 
 
 class BlockMatrix:
@@ -36,22 +46,32 @@ class BlockMatrix:
     ----------
     n : int
         Number of unknowns (3 per free node).
-    banded : bool
-        ``storage`` is LAPACK upper banded storage with ``u`` superdiagonals, else dense.
+    banded : bool or int
+        The storage mode: BANDED (True) is LAPACK upper banded storage with ``u``
+        superdiagonals, DENSE (False) the full matrix, SPARSE the values of the CSC
+        ``pattern`` (both triangles).
     u : int
-    storage : ((u + 1) * n,) or (n * n,) float
+    storage : ((u + 1) * n,), (n * n,) or (nnz,) float
+    pattern : (indptr, indices, diagonal positions) or None
+        The CSC structure of a SPARSE matrix.
     """
 
-    def __init__(self, n: int, banded: bool, u: int, storage: np.ndarray):
-        self.n, self.banded, self.u = n, banded, u
-        if banded:
+    def __init__(self, n: int, banded, u: int, storage: np.ndarray, pattern=None):
+        self.n, self.u = n, u
+        self.mode = BANDED if banded is True else DENSE if banded is False else int(banded)
+        self.banded = self.mode == BANDED
+        self.pattern = pattern
+        if self.mode == BANDED:
             # upper banded storage: ab[u + i - j, j] = a[i, j], column-major as LAPACK keeps
             # it (so dpbtrf works in place, without a copy)
             self.ab = storage.reshape((u + 1, n), order="F")
             self.diag = self.ab[u]
-        else:
+        elif self.mode == DENSE:
             self.A = storage.reshape(n, n)
             self.diag = np.diag(self.A)
+        else:
+            self.data = storage
+            self.diag = storage[pattern[2]]
         self._fac = None
 
     @classmethod
@@ -63,13 +83,20 @@ class BlockMatrix:
         """Mean of the diagonal (a scale for the regularisation)."""
         return float(np.mean(np.abs(self.diag))) if self.n else 1.0
 
+    def csc(self, delta: float = 0.0) -> csc_matrix:
+        """A SPARSE matrix + delta * I as a scipy CSC matrix (both triangles)."""
+        data = self.data.copy()
+        if delta:
+            data[self.pattern[2]] += delta
+        return csc_matrix((data, self.pattern[1], self.pattern[0]), shape=(self.n, self.n))
+
     def factor(self, delta: float, overwrite: bool = False) -> bool:
         """Cholesky factor of the matrix + delta * I; False when it is not positive definite.
 
         ``overwrite``: factor the banded storage in place (no copy); the matrix is then lost,
         also when the factorisation fails (assemble it again for a retry).
         """
-        if self.banded:
+        if self.mode == BANDED:
             # LAPACK dpbtrf, on a copy unless told otherwise (a retry needs the matrix)
             ab = self.ab if overwrite else self.ab.copy(order="F")
             if delta:
@@ -77,6 +104,9 @@ class BlockMatrix:
             c, info = dpbtrf(ab, lower=0, overwrite_ab=1)
             self._fac = c if info == 0 else None
             return info == 0
+        if self.mode == SPARSE:
+            self._fac = sparse_ldu(self.csc(delta))
+            return self._fac is not None
         try:
             self._fac = cho_factor(self.A + delta * np.eye(self.n), check_finite=False)
         except LinAlgError:
@@ -86,12 +116,33 @@ class BlockMatrix:
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """Solve with the last successful factorisation."""
-        if self.banded:
+        if self.mode == BANDED:
             x, info = dpbtrs(self._fac, rhs, lower=0)
             if info != 0:  # pragma: no cover - a successful dpbtrf does not fail here
                 raise LinAlgError(f"dpbtrs failed with info {info}")
             return x
+        if self.mode == SPARSE:
+            return self._fac.solve(rhs)
         return cho_solve(self._fac, rhs, check_finite=False)
+
+
+def sparse_ldu(A: csc_matrix):
+    """SuperLU's factorisation of the symmetric A (n, n) if A is positive definite, else None.
+
+    Minimum degree ordering on A^T + A, symmetric mode, and no pivot off the diagonal
+    (``diag_pivot_thresh = 0``): with the row and column permutations equal, A = P^T L D L^T P
+    with D the diagonal of U, whose signs are A's inertia (Sylvester); A is positive
+    definite when every one is positive. A zero pivot, or a permutation SuperLU had to
+    change, also counts as not positive definite (the caller adds delta I).
+    """
+    try:
+        lu = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                  options={"SymmetricMode": True})  # fmt: skip
+    except RuntimeError:  # a singular matrix (an exactly zero pivot)
+        return None
+    if not np.array_equal(lu.perm_r, lu.perm_c) or not np.all(lu.U.diagonal() > 0.0):
+        return None
+    return lu
 
 
 class NewtonStructure:
@@ -227,8 +278,21 @@ class BlockScatter:
             span = span[span >= 0]
             if span.size:
                 self.u = max(self.u, int(3 * span.max() + 2))
-        self.banded = self.u < max(8, _BAND_FRACTION * n)
-        self.size = (self.u + 1) * n if self.banded else n * n
+        # banded while the band is narrow and cheap (n u^2 flops); a wide band of a small
+        # matrix dense; a costly one sparse
+        if n * self.u**2 > SPARSE_FLOPS:
+            self.mode = SPARSE
+        else:
+            self.mode = BANDED if self.u < max(8, _BAND_FRACTION * n) else DENSE
+        self.banded = self.mode == BANDED
+        self.indptr = self.indices = np.zeros(0, np.intp)
+        self.pattern = None
+        if self.mode == SPARSE:
+            self.indptr, self.indices, diag = _csc_pattern(n, self._dp, self._lo, self._hi,
+                                                           self.slots)  # fmt: skip
+            self.pattern = (self.indptr, self.indices, diag)
+        self.size = ((self.u + 1) * n if self.mode == BANDED else n * n if self.mode == DENSE
+                     else len(self.indices))  # fmt: skip
 
     def assemble(self, blocks, shift, slot_blocks=None, segments=None) -> BlockMatrix:
         """The matrix from ``blocks`` (n_src, 6), symmetric 3x3 blocks as their upper triangles
@@ -239,61 +303,108 @@ class BlockScatter:
         geometry (``segments`` = (s, normal, dist, u, lam, sigma, floor), the arguments of
         that function, one row per slot row)."""
         A = np.zeros(self.size)
-        _add_blocks(A, self.banded, self.u, self.n, np.ascontiguousarray(blocks),
+        where = (self.mode, self.u, self.n, self.indptr, self.indices)
+        _add_blocks(A, where, np.ascontiguousarray(blocks),
                     np.ascontiguousarray(shift, dtype=float), self._dp, self._ds, self._lo,
                     self._hi, self._os)  # fmt: skip
         if self.n_slots and segments is not None:
             slot_blocks = segment_blocks(*segments)
         if self.n_slots and slot_blocks is not None and len(slot_blocks[0]):
             near, full = slot_blocks
-            _add_slots(A, self.banded, self.u, self.n, self.slots, np.asarray(near, np.intp),
+            _add_slots(A, where, self.slots, np.asarray(near, np.intp),
                        np.ascontiguousarray(full).reshape(len(near), 9, 9))  # fmt: skip
-        return BlockMatrix(self.n, self.banded, self.u, A)
+        return BlockMatrix(self.n, self.mode, self.u, A, self.pattern)
+
+
+def _csc_pattern(n: int, dp, lo, hi, slots):
+    """The CSC structure (indptr (n + 1,), row indices, positions of the diagonal (n,)) of
+    the symmetric matrix the contributions fill: every node's diagonal block, the blocks
+    between ``lo`` and ``hi``, and between any two free slots of a segment row."""
+    nodes = [np.arange(n // 3)[:, None].repeat(2, axis=1), np.stack((lo, hi), axis=1)]
+    for i in range(3):
+        for j in range(3):
+            if i != j and len(slots):
+                pair = slots[:, [i, j]]
+                nodes.append(pair[(pair >= 0).all(axis=1)])
+    pairs = np.concatenate(nodes).astype(np.intp)
+    # each node pair's 3 x 3 entries, both ways, once
+    a = np.arange(3)
+    r = (3 * pairs[:, :1, None] + a[None, :, None] + 0 * a[None, None, :]).reshape(len(pairs), 9)
+    c = (3 * pairs[:, 1:, None] + 0 * a[None, :, None] + a[None, None, :]).reshape(len(pairs), 9)
+    r, c = np.concatenate((r.ravel(), c.ravel())), np.concatenate((c.ravel(), r.ravel()))
+    key = np.unique(c.astype(np.int64) * n + r)
+    col, row = np.divmod(key, n)
+    indptr = np.zeros(n + 1, np.intp)
+    np.add.at(indptr, col + 1, 1)
+    indptr = np.cumsum(indptr)
+    diag = np.flatnonzero(row == col)
+    return indptr, np.ascontiguousarray(row, np.intp), diag
 
 
 @njit(cache=True, inline="always")
-def _add(A, banded, u, n, r, c, v):  # pragma: no cover - compiled
-    """A[r, c] += v for an entry on or above the diagonal (r <= c); dense: its mirror too."""
-    if banded:
+def _at(indptr, indices, r, c):  # pragma: no cover - compiled
+    """The position of entry (r, c) in CSC storage (binary search in column c)."""
+    lo, hi = indptr[c], indptr[c + 1]
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if indices[mid] < r:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True, inline="always")
+def _add(A, where, r, c, v):  # pragma: no cover - compiled
+    """A[r, c] += v for an entry on or above the diagonal (r <= c); dense and sparse: its
+    mirror too (sparse: at once; dense: by the caller, after all upper entries)."""
+    mode, u, n, indptr, indices = where
+    if mode == 0:
         A[(u + r - c) + c * (u + 1)] += v
-    else:
+    elif mode == 1:
         A[r * n + c] += v
+    else:
+        A[_at(indptr, indices, r, c)] += v
+        if r != c:
+            A[_at(indptr, indices, c, r)] += v
 
 
 @njit(cache=True)
-def _add_blocks(A, banded, u, n, blocks, shift, dp, ds, lo, hi, os_):  # pragma: no cover
+def _add_blocks(A, where, blocks, shift, dp, ds, lo, hi, os_):  # pragma: no cover
     """The diagonal contributions, the shifts and minus the off-diagonal blocks, in this order.
 
     Dense: the strictly upper entries are mirrored (after the upper ones, as each lower
     entry only ever receives mirrors, the order per entry is that of the upper ones).
     """
+    mode, n = where[0], where[2]
     sym = ((0, 1, 2), (1, 3, 4), (2, 4, 5))
     for e in range(dp.shape[0]):
         p, src = 3 * dp[e], ds[e]
         for a in range(3):
             for b in range(a, 3):
-                _add(A, banded, u, n, p + a, p + b, blocks[src, sym[a][b]])
+                _add(A, where, p + a, p + b, blocks[src, sym[a][b]])
     for i in range(n):
-        _add(A, banded, u, n, i, i, shift[i // 3])
+        _add(A, where, i, i, shift[i // 3])
     for e in range(lo.shape[0]):
         p, q, src = 3 * lo[e], 3 * hi[e], os_[e]
         for a in range(3):
             for b in range(3):
-                _add(A, banded, u, n, p + a, q + b, -blocks[src, sym[a][b]])
-    if not banded:
+                _add(A, where, p + a, q + b, -blocks[src, sym[a][b]])
+    if mode == 1:
         for r in range(n):
             for c in range(r + 1, n):
                 A[c * n + r] = A[r * n + c]
 
 
 @njit(cache=True, inline="always")
-def _add_full(A, banded, u, n, slot, full, R):  # pragma: no cover - compiled
+def _add_full(A, where, slot, full, R):  # pragma: no cover - compiled
     """Add a full symmetric 9 x 9 block over the node slots ``slot`` (3,) (-1: left out);
     ``R`` (9,) is a work array (the unknowns of the nine entries)."""
+    mode, u, n, indptr, indices = where
     for i in range(9):
         si = slot[i // 3]
         R[i] = 3 * si + i % 3 if si >= 0 else -1
-    if banded:
+    if mode == 0:
         for j in range(9):
             C = R[j]
             if C < 0:
@@ -302,7 +413,7 @@ def _add_full(A, banded, u, n, slot, full, R):  # pragma: no cover - compiled
             for i in range(9):
                 if 0 <= R[i] <= C:
                     A[col + R[i]] += full[i, j]
-    else:
+    elif mode == 1:
         for i in range(9):
             if R[i] < 0:
                 continue
@@ -310,11 +421,18 @@ def _add_full(A, banded, u, n, slot, full, R):  # pragma: no cover - compiled
             for j in range(9):
                 if R[j] >= 0:
                     A[row + R[j]] += full[i, j]
+    else:
+        for j in range(9):
+            if R[j] < 0:
+                continue
+            for i in range(9):
+                if R[i] >= 0:
+                    A[_at(indptr, indices, R[i], R[j])] += full[i, j]
 
 
 @njit(cache=True)
-def _add_slots(A, banded, u, n, slots, near, full):  # pragma: no cover - compiled
+def _add_slots(A, where, slots, near, full):  # pragma: no cover - compiled
     """The given full blocks ``full`` (r, 9, 9) of the slot rows ``near`` (r,)."""
     R = np.empty(9, np.intp)
     for o in range(near.shape[0]):
-        _add_full(A, banded, u, n, slots[near[o]], full[o], R)
+        _add_full(A, where, slots[near[o]], full[o], R)

@@ -21,6 +21,7 @@ from scipy.linalg.lapack import dpbtrf, dpbtrs
 from scipy.sparse.linalg import ArpackError, LinearOperator, eigsh
 
 from ..contact.rows import ContactRows
+from .linalg import SPARSE, sparse_ldu
 from .system import ChainSystem
 
 __all__ = ["second_order", "PENALTY", "CURVATURE_TOL", "ACTIVE"]
@@ -92,6 +93,9 @@ def second_order(S: ChainSystem, X, cs, lam, rows: ContactRows | None = None,
     scale = max(float(np.abs(H.diag).max()), S.k_ref)
     K = assemble(PENALTY * scale)
     shift = CURVATURE_TOL * scale
+    if K.mode == SPARSE:
+        value, v = _sparse_smallest(K, shift)
+        return (value, scale, v) if vector else (value, scale)
     if K.banded:
         value = _inverse_iteration(K, shift)
         if value is not None:
@@ -103,6 +107,24 @@ def second_order(S: ChainSystem, X, cs, lam, rows: ContactRows | None = None,
     if not vector:
         return value, scale
     return value, scale, (v[:, 0] if value < -shift else None)
+
+
+def _sparse_smallest(K, shift: float):
+    """(value, vector or None) of :func:`second_order` for a sparse K: shift-invert Lanczos
+    with the factor of K + shift I where that is positive definite (no vector needed),
+    else Lanczos for the smallest algebraic eigenvalue and its vector."""
+    A = K.csc()
+    lu = sparse_ldu(K.csc(shift))
+    if lu is not None:
+        op = LinearOperator(A.shape, matvec=lu.solve, dtype=float)
+        try:
+            w = eigsh(A, k=1, sigma=-shift, which="LM", OPinv=op, return_eigenvectors=False,
+                      v0=np.ones(K.n), tol=1e-10)  # fmt: skip
+            return float(w[0]), None
+        except ArpackError:
+            pass
+    w, v = eigsh(A, k=1, which="SA", v0=np.ones(K.n), tol=1e-10, maxiter=100 * K.n)
+    return float(w[0]), (v[:, 0] if float(w[0]) < -shift else None)
 
 
 def _inverse_iteration(K, shift: float):
