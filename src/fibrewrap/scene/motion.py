@@ -6,6 +6,9 @@ and a rotation vector in radians, the rotation applied first).  Steps are number
 0, 1, 2, ... without gaps; a body that appears in the file must appear in every step,
 and a body that never appears stays where its placement puts it.  A first row whose
 first field is ``step`` is a header and is skipped; ``#`` starts a comment line.
+One more column after the pose numbers (9 or 19 fields a row) is the motion's own
+coordinate at that step (e.g. the drawer in mm), the same on every row of a step; a
+header names it.
 """
 
 from __future__ import annotations
@@ -23,6 +26,9 @@ from .._validation.limits import BYTES_PER_POSE, fits_in_memory
 from .._validation.scene import POSE_COLUMNS, check_pose_numbers
 from ..errors import InputError
 
+MAX_COORDINATE = 1e6
+"""Largest magnitude of a motion coordinate value."""
+
 
 @dataclass(frozen=True, eq=False)
 class Motion:
@@ -32,9 +38,17 @@ class Motion:
     ----------
     poses : (steps, bodies, 4, 4) float
         ``poses[s, b]`` moves body ``b`` (after its placement) at step ``s``.
+    coordinate : (steps,) float or None
+        The motion's own coordinate at each step (the file's extra column), or None.
+    coordinate_name, coordinate_unit : str
+        What the coordinate is and its unit (``[motion] coordinate``, ``unit``; the
+        name defaults to the column's header), "" when not given.
     """
 
     poses: np.ndarray
+    coordinate: np.ndarray | None = None
+    coordinate_name: str = ""
+    coordinate_unit: str = ""
 
     @property
     def n_steps(self) -> int:
@@ -97,6 +111,9 @@ def read_motion(path: Path, body_names: list[str]) -> Motion:
     """
     index = {n: i for i, n in enumerate(body_names)}
     rows: dict[tuple[int, int], np.ndarray] = {}
+    coordinate: dict[int, float] = {}
+    with_column: set[bool] = set()
+    column_name = ""
     text = read_text(path, "a motion file (CSV)")
     lines = list(enumerate(csv.reader(io.StringIO(text, newline="")), start=1))
     for n, row in lines:
@@ -104,12 +121,17 @@ def read_motion(path: Path, body_names: list[str]) -> Motion:
         if not row or not any(row) or row[0].startswith("#"):
             continue
         if row[0].lower() == "step":
+            column_name = row[-1] if len(row) in (9, 19) else ""
             continue
         where = f"{path}: line {n}"
-        if len(row) not in (8, 18):
+        if len(row) not in (8, 9, 18, 19):
             raise InputError(
-                f"{where}: expected step, body and 6 or 16 numbers, got {len(row)} fields"
+                f"{where}: expected step, body, 6 or 16 numbers and an optional coordinate, "
+                f"got {len(row)} fields"
             )
+        with_column.add(len(row) in (9, 19))
+        if len(with_column) > 1:
+            raise InputError(f"{where}: expected the coordinate column on every row or none")
         step = parse_int(row[0], f"{where}: step")
         if step < 0:
             raise InputError(f"{where}: step: expected an integer >= 0, got {step}")
@@ -121,10 +143,13 @@ def read_motion(path: Path, body_names: list[str]) -> Motion:
             raise InputError(
                 f"{where}: body: expected one of {', '.join(body_names)}, got {row[1]!r}"
             )
-        names = POSE_COLUMNS[len(row) - 2]
+        names = POSE_COLUMNS[(len(row) - 2) // 2 * 2]
         numbers = np.array(
-            [parse_number(c, f"{where}: {name}") for c, name in zip(row[2:], names, strict=True)]
+            [parse_number(c, f"{where}: {name}") for c, name in zip(row[2:], names, strict=False)]
         )
+        if len(row) % 2:
+            value = parse_number(row[-1], f"{where}: coordinate")
+            _coordinate_value(coordinate, step, value, where)
         check_pose_numbers(numbers, where, names)
         key = (step, index[row[1]])
         if key in rows:
@@ -149,4 +174,17 @@ def read_motion(path: Path, body_names: list[str]) -> Motion:
             )
         for s in range(n_steps):
             poses[s, b] = rows[(s, b)]
-    return Motion(poses=poses)
+    if not coordinate:
+        return Motion(poses=poses)
+    values = np.array([coordinate[s] for s in range(n_steps)])
+    return Motion(poses=poses, coordinate=values, coordinate_name=column_name)
+
+
+def _coordinate_value(values: dict, step: int, value: float, where: str) -> None:
+    """Record the coordinate of ``step``; refuse a value that differs from its other rows'."""
+    if not np.isfinite(value) or abs(value) > MAX_COORDINATE:
+        raise InputError(f"{where}: coordinate: expected a number of magnitude <= 1e+06, "
+                         f"got {value!r}")  # fmt: skip
+    if values.setdefault(step, value) != value:
+        raise InputError(f"{where}: coordinate: expected the same value on every row of step "
+                         f"{step} ({values[step]!r}), got {value!r}")  # fmt: skip

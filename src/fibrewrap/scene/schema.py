@@ -11,6 +11,7 @@ The schema, field by field, is in ``docs/scene.md``.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import tomllib
 from dataclasses import dataclass, field
@@ -409,6 +410,22 @@ def _read_fibre(table: dict, i: int, chk: Checker, bodies: dict[str, int]) -> Fi
     )
 
 
+MAX_LABEL = 80
+"""Longest name or unit of a motion coordinate, characters."""
+
+
+def _name_coordinate(motion: Motion, table: dict, chk: Checker) -> Motion:
+    """The motion with ``[motion] coordinate`` and ``unit`` (names for its plots' x axis)."""
+    name, unit = motion.coordinate_name, ""
+    for key in ("coordinate", "unit"):
+        if key in table:
+            value = chk.string(table[key], f"motion.{key}").strip()
+            if not 0 < len(value) <= MAX_LABEL or not value.isprintable():
+                chk.fail(f"motion.{key}", f"1 to {MAX_LABEL} printable characters", value)
+            name, unit = (value, unit) if key == "coordinate" else (name, value)
+    return dataclasses.replace(motion, coordinate_name=name, coordinate_unit=unit)
+
+
 def load_scene(path: str | Path) -> Scene:
     """Read and validate a scene file.
 
@@ -464,12 +481,12 @@ def load_scene(path: str | Path) -> Scene:
 
     digest = hashlib.sha256(raw)
     if "motion" in data:
-        chk.keys(data["motion"], "motion", {"file"}, {"file"})
+        chk.keys(data["motion"], "motion", {"file", "coordinate", "unit"}, {"file"})
         ref = chk.string(data["motion"]["file"], "motion.file")
         mpath = (base / ref).resolve()
         if not mpath.is_file():
             chk.fail("motion.file", "an existing motion file (CSV)", ref)
-        motion = read_motion(mpath, list(index))
+        motion = _name_coordinate(read_motion(mpath, list(index)), data["motion"], chk)
         digest.update(mpath.read_bytes())
     else:
         motion = Motion(poses=np.broadcast_to(np.eye(4), (1, len(bodies), 4, 4)).copy())

@@ -11,7 +11,9 @@ and the calcaneus move together, rigidly, relative to the fixed tibia and fibula
   ``--rotation`` degrees (default 0: a pure translation, the classic test).
 
 Poses are written as ``step, body, tx, ty, tz, rx, ry, rz`` (mm; rotation vector in
-radians), applied on top of each body's placement in ``scene.toml``.
+radians), applied on top of each body's placement in ``scene.toml``, followed by the
+motion's own coordinate, ``drawer``: the anterior translation in mm (the x axis of the
+report's plots; ``scene.toml`` names it and its unit).
 
 Run ``python make_drawer.py`` in this folder to regenerate the file.
 """
@@ -57,10 +59,11 @@ def main() -> None:
             f"# ankle anterior drawer: {args.drawer:g} mm along +x, {args.rotation:g} deg "
             "about the ankle axis; written by make_drawer.py\n"
         )
-        w.writerow(["step", "body", "tx", "ty", "tz", "rx", "ry", "rz"])
+        w.writerow(["step", "body", "tx", "ty", "tz", "rx", "ry", "rz", "drawer"])
+        drawer = np.linspace(0.0, args.drawer, args.steps)
         for s, p in enumerate(poses):
             for body in ("talus", "calcaneus"):
-                w.writerow([s, body, *(f"{v:.9g}" for v in p)])
+                w.writerow([s, body, *(f"{v:.9g}" for v in p), f"{drawer[s]:.9g}"])
 
 
 if __name__ == "__main__":
