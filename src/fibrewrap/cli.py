@@ -60,6 +60,14 @@ def _print_steps(summary) -> None:
     print(f"results in {summary.out_dir}; open report.html or vtk/steps.pvd")
 
 
+def _print_timings(summary) -> None:
+    """One line: where the run's time went (solve, pictures, animation, report)."""
+    parts = [f"{k} {v:.1f} s" for k, v in summary.timings.items()]
+    if "animation" not in summary.timings:
+        parts.append("no animation")
+    print(f"time: {', '.join(parts)}")
+
+
 def _run(scene: Path, args: argparse.Namespace, title: str | None = None) -> int:
     from .run import run_scene  # noqa: PLC0415
 
@@ -71,9 +79,11 @@ def _run(scene: Path, args: argparse.Namespace, title: str | None = None) -> int
         force=args.force,
         figure_step=args.figure_step,
         title=title,
+        animation=not args.no_animation,
     )
     if not args.quiet:
         _print_steps(summary)
+        _print_timings(summary)
     return summary.exit_code
 
 
@@ -106,7 +116,15 @@ def _add_run_arguments(p: argparse.ArgumentParser, required: bool) -> None:
     p.add_argument(
         "--force", action="store_true", help="replace whatever --out holds (once the run is done)"
     )
-    p.add_argument("--figure-step", type=int, default=None, help="step drawn in figure.png")
+    p.add_argument(
+        "--figure-step",
+        type=int,
+        default=None,
+        help="the middle column of figure.png (default: the middle step)",
+    )
+    p.add_argument(
+        "--no-animation", action="store_true", help="skip animation.mp4 and animation.gif"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars, no table")
 
 

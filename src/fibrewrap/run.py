@@ -26,7 +26,7 @@ from ._validation import check_bodies
 from ._version import __version__
 from .errors import InputError
 from .results import store
-from .results.tables import StepTables, fibres_columns, steps_columns
+from .results.tables import StepTables, steps_columns
 from .scene.bodies import Body, build_bodies, load_bodies
 from .scene.schema import Scene, load_scene
 from .simulate import StepResult, attachments, body_poses, iter_steps, to_world
@@ -88,6 +88,8 @@ class RunSummary:
         The first step this run solved (> 0 for a resume).
     steps : tuple of StepResult
         Every step, in order (not in ``result.json``).
+    timings : dict of str to float
+        Seconds spent on ``pictures``, ``animation`` and ``report`` (and ``solve``).
     """
 
     out_dir: Path
@@ -102,6 +104,7 @@ class RunSummary:
     command: str
     first_step: int = 0
     steps: tuple = field(default=(), repr=False, compare=False)
+    timings: dict = field(default_factory=dict)
 
     @property
     def exit_code(self) -> int:
@@ -121,6 +124,7 @@ class RunSummary:
             "first_step": self.first_step,
             "files": dict(self.files),
             "command": self.command,
+            "timings": dict(self.timings),
         }
 
     def to_json(self) -> str:
@@ -139,14 +143,6 @@ def _meshes_world(bodies: list[Body], poses: np.ndarray):
         (to_world(p, np.asarray(b.mesh.vertices)), np.asarray(b.mesh.faces))
         for b, p in zip(bodies, poses, strict=True)
     ]
-
-
-def _pick_figure_step(steps: dict) -> int:
-    """The step drawn by default: the most contacts, preferring steps with both kinds."""
-    ff, fb = steps["contacts_fibre_fibre"], steps["contacts_fibre_body"]
-    score = (ff > 0) * (fb > 0) * 1e6 + ff + fb
-    score = np.where(steps["converged"] > 0, score, -1)
-    return int(steps["step"][int(np.argmax(score))])
 
 
 def _straight(scene: Scene, step: int) -> np.ndarray:
@@ -227,15 +223,16 @@ def run_scene(
     title: str | None = None,
     cache_dir=None,
     workers: int | None = None,
+    animation: bool = True,
 ) -> RunSummary:
     """Run a scene file and write every result into ``out_dir``.
 
     Validates the scene and reads its meshes before anything is written, takes the
     folder's lock, builds (or reads from the cache) the sphere trees, solves every step,
     writing each as it finishes (``state/step_NNNN.npz``, ``vtk/step_NNNN.vtp``, then the
-    CSV rows), then writes ``vtk/steps.pvd``, ``figure.png``, ``report.html`` and, last,
-    ``result.json``.  A folder with earlier results is replaced only once the new run is
-    complete (:mod:`fibrewrap.results.store`).
+    CSV rows), then writes ``vtk/steps.pvd``, ``figure.png``, ``pictures/``, the
+    animation, ``report.html`` and, last, ``result.json``.  A folder with earlier results
+    is replaced only once the new run is complete (:mod:`fibrewrap.results.store`).
 
     Parameters
     ----------
@@ -244,20 +241,23 @@ def run_scene(
         The results folder: missing, empty, or holding results of this scene (replaced);
         anything else needs ``force``.
     quiet : bool
-        No progress bars (messages are still printed).
+        No progress bars, no timings (messages are still printed).
     resume : bool
         Continue a run in ``out_dir`` that was cut short (same scene), after the last
         step that is complete in every file; the steps already there are read once.
     force : bool
         Replace whatever ``out_dir`` holds.
     figure_step : int or None
-        The step drawn in ``figure.png``; default: the step with the most contacts.
+        The middle column of ``figure.png`` (with the first and the last step);
+        default: the middle step.
     title : str or None
         Title of the report.
     cache_dir : str or Path or None
         Where the sphere trees are cached; default ``out_dir/cache``.
     workers : int or None
         Processes for building trees (default: the number of cores).
+    animation : bool
+        Write ``animation.mp4`` and ``animation.gif`` (``--no-animation``: False).
 
     Returns
     -------
@@ -299,7 +299,7 @@ def run_scene(
         try:
             summary = _run_into(
                 scene, loaded, out, folder, mode, Path(cache_dir), quiet, figure_step, title,
-                workers,
+                workers, animation,
             )  # fmt: skip
             if mode == "replace":
                 old_cache, new_cache = out / "cache", folder / "cache"
@@ -316,7 +316,7 @@ def run_scene(
 
 
 def _run_into(scene, loaded, out, folder, mode, cache_dir, quiet, figure_step, title,
-              workers) -> RunSummary:  # fmt: skip
+              workers, animation=True) -> RunSummary:  # fmt: skip
     """Solve and write the run into ``folder`` (``out`` itself or its staging folder)."""
     fibre_sizes = [(f.name, f.spheres) for f in scene.fibres]
     body_names = [b.name for b in scene.bodies]
@@ -388,7 +388,8 @@ def _run_into(scene, loaded, out, folder, mode, cache_dir, quiet, figure_step, t
             steps_bar.close()
         store.fsync_dir(folder / "vtk")
         store.fsync_dir(folder / "state")
-        return _finish(scene, bodies, out, folder, results, figure_step, title, start_step)
+        return _finish(scene, bodies, out, folder, results, figure_step, title, start_step,
+                       quiet, animation)  # fmt: skip
 
 
 def _write_vtp(tmp: Path, r, bodies, poses) -> None:
@@ -397,40 +398,28 @@ def _write_vtp(tmp: Path, r, bodies, poses) -> None:
     write_step_vtp(tmp, r, _meshes_world(bodies, poses))
 
 
-def _finish(scene, bodies, out, folder, results, figure_step, title, first_step) -> RunSummary:
-    """Series, figure, report and result.json, from the step results in memory."""
+def _finish(scene, bodies, out, folder, results, figure_step, title, first_step, quiet=True,
+            animation=True) -> RunSummary:  # fmt: skip
+    """Series, pictures, animation, report and result.json, from the step results in memory."""
     import scipy  # noqa: PLC0415
     import trimesh  # noqa: PLC0415
 
-    from .results.figure import draw_step  # noqa: PLC0415
-    from .results.report import write_report  # noqa: PLC0415
+    from .results.outputs import Run, write_outputs  # noqa: PLC0415
     from .results.vtk import write_pvd  # noqa: PLC0415
 
     steps = steps_columns(results)
-    straight = [_straight(scene, r.step) for r in results]
-    fibres = fibres_columns(results, [f.name for f in scene.fibres], straight)
     vtk_files = [(r.step, store.vtp_path(folder, r.step)) for r in results]
     pvd = folder / "vtk" / "steps.pvd"
     store.atomic_save(pvd, lambda tmp: write_pvd(tmp, vtk_files))
-    fig_step = figure_step if figure_step is not None else _pick_figure_step(steps)
-    shown = results[fig_step]
-    figure = store.atomic_save(
-        folder / "figure.png",
-        lambda tmp: draw_step(
-            tmp,
-            list(shown.nodes),
-            list(shown.radii),
-            list(shown.node_contact_fibre),
-            list(shown.node_contact_body),
-            _meshes_world(bodies, body_poses(scene, fig_step)),
-            title=f"{scene_label(scene)}: step {fig_step} (lengths in {scene.units})",
-        ),
-    )
+    fig_step = figure_step if figure_step is not None else (len(results) - 1) // 2
     t = _totals(steps)
-    write_report(
-        folder,
-        title or f"fibrewrap: {scene_label(scene)}",
-        {
+    made = write_outputs(
+        Run(scene, bodies, results, folder),
+        title=title or f"fibrewrap: {scene_label(scene)}",
+        figure_step=figure_step,
+        quiet=quiet,
+        animation=animation,
+        totals={
             "scene": scene.path.name,
             "steps converged": f"{t.steps_converged} of {t.steps}",
             "solve time": f"{t.solve_time_s:.3f} s (median {t.median_step_ms:.2f} ms a step)",
@@ -440,9 +429,6 @@ def _finish(scene, bodies, out, folder, results, figure_step, title, first_step)
             "smallest curvature (>= 0: minima)": f"{t.min_curvature:.3g} N/{scene.units}",
             "machine": f"{os.cpu_count()} cores",
         },
-        figure,
-        steps,
-        fibres,
     )
     summary = RunSummary(
         out_dir=out,
@@ -475,6 +461,7 @@ def _finish(scene, bodies, out, folder, results, figure_step, title, first_step)
         files={
             **{f: str(out / f) for f in TABLES},
             "vtk": str(out / "vtk" / pvd.name),
+            **{k: str(out / Path(p).relative_to(folder)) for k, p in made.files.items()},
             "figure": str(out / "figure.png"),
             "report": str(out / "report.html"),
             "result": str(out / "result.json"),
@@ -482,6 +469,7 @@ def _finish(scene, bodies, out, folder, results, figure_step, title, first_step)
         command=" ".join(sys.argv),
         first_step=first_step,
         steps=tuple(results),
+        timings={"solve": t.solve_time_s, **made.timings},
     )
     store.atomic_write_text(folder / "result.json", summary.to_json())  # last: the run is done
     store.fsync_dir(folder)

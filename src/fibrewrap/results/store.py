@@ -12,8 +12,9 @@
   ``steps.csv`` last).  :func:`recover` finds the last step that is complete in all of
   these files after a crash (a torn last line, rows missing, a truncated file) and drops
   everything after it.
-- ``result.json``, ``report.html``, ``figure.png`` and ``vtk/steps.pvd`` are written last,
-  each beside and renamed; a resume deletes them before it changes anything.
+- ``result.json``, ``report.html``, ``figure.png``, ``pictures/``, the animation,
+  ``vtk/steps.pvd`` and its ParaView script are written last, each beside and renamed;
+  a resume deletes them before it changes anything.
 """
 
 from __future__ import annotations
@@ -36,7 +37,17 @@ from ..errors import EnvError, InputError
 from .tables import COLUMNS, ORDER, TEXT_COLUMNS, read_table, rows_per_step
 
 MARKER = "run.json"
-SUMMARY_FILES = ("result.json", "report.html", "figure.png", "vtk/steps.pvd")
+SUMMARY_FILES = (
+    "result.json",
+    "report.html",
+    "figure.png",
+    "vtk/steps.pvd",
+    "vtk/open_in_paraview.py",
+    "animation.mp4",
+    "animation.gif",
+)
+SUMMARY_FOLDERS = ("pictures",)
+"""Written at the end of a run (a resume deletes them first), with the files above."""
 
 
 # --- atomic files ---------------------------------------------------------------------
@@ -62,6 +73,18 @@ def fsync_file(path: Path) -> None:
 
 def _tmp_path(path: Path) -> Path:
     return path.with_name(f"{path.stem}.tmp{path.suffix}")
+
+
+def tmp_path(path: Path) -> Path:
+    """Where :func:`atomic_save` writes ``path`` first: ``NAME.tmp.SUFFIX`` beside it."""
+    return _tmp_path(Path(path))
+
+
+def commit_tmp(tmp: Path, path: Path) -> Path:
+    """Flush ``tmp`` (written beside ``path``) to disk and rename it into place."""
+    fsync_file(tmp)
+    os.replace(tmp, path)
+    return Path(path)
 
 
 def atomic_save(path: Path, write: Callable[[Path], object]) -> Path:
@@ -231,6 +254,8 @@ def remove_summary(folder: Path) -> None:
     for name in SUMMARY_FILES:
         with contextlib.suppress(FileNotFoundError):
             (Path(folder) / name).unlink()
+    for name in SUMMARY_FOLDERS:
+        shutil.rmtree(Path(folder) / name, ignore_errors=True)
     fsync_dir(folder)
 
 

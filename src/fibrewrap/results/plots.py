@@ -1,0 +1,189 @@
+"""Plots against the motion's own coordinate: forces, strains, lengths, loads on bones, contacts."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.colors import ListedColormap  # noqa: E402
+
+from .render import FIBRE_COLOURS  # noqa: E402
+from .series import MOMENT_UNITS, Axis, ContactMap, FibreSeries, Jump  # noqa: E402
+
+FIGSIZE = (6.4, 3.6)
+DPI = 100
+JUMP_STYLE = {"marker": "o", "ms": 11, "mfc": "none", "mec": "red", "mew": 1.6, "ls": ""}
+"""How a discontinuity is marked: a red ring round the point after the jump."""
+CONTACT_BODY_COLOURS = ("#8c6d31", "#393b79", "#637939", "#843c39", "#7b4173")
+"""The contact map's colour of each body touched (free nodes white)."""
+
+
+def _colour(f: int) -> str:
+    return FIBRE_COLOURS[f % len(FIBRE_COLOURS)]
+
+
+def drawn(fig) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """{line label: (x, y)} of every labelled line drawn in ``fig`` (what a plot shows)."""
+    out = {}
+    for ax in fig.axes:
+        for line in ax.get_lines():
+            label = line.get_label()
+            if not label.startswith("_"):
+                xy = np.asarray(line.get_xydata(), float)
+                out[f"{ax.get_title()}|{label}" if ax.get_title() else label] = (xy[:, 0], xy[:, 1])
+    return out
+
+
+def _save(fig, path: Path) -> dict:
+    data = drawn(fig)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return data
+
+
+def _mark_jumps(ax, x, values, steps, jumps, fibre: str, quantity: str) -> None:
+    """Red rings on the points after this fibre's jumps in ``quantity``."""
+    at = [int(np.searchsorted(steps, j.step)) for j in jumps
+          if j.fibre == fibre and j.quantity == quantity]  # fmt: skip
+    if at:
+        ax.plot(np.asarray(x)[at], np.asarray(values)[at], **JUMP_STYLE, label="_jump")
+
+
+def _jump_legend(ax, jumps) -> None:
+    if jumps:
+        ax.plot([], [], **JUMP_STYLE, label="discontinuity")
+
+
+def force_plot(path: Path, axis: Axis, series: FibreSeries, names, jumps) -> dict:
+    """Each fibre's force and the total against the motion's coordinate (N)."""
+    fig, ax = plt.subplots(figsize=FIGSIZE)
+    x = axis.values[series.steps]
+    for f, name in enumerate(names):
+        ax.plot(x, series.force[f], ".-", color=_colour(f), lw=1.2, label=name)
+        _mark_jumps(ax, x, series.force[f], series.steps, jumps, name, "force")
+    ax.plot(x, series.total_force, "--", color="black", lw=1.2, label="total")
+    _jump_legend(ax, [j for j in jumps if j.quantity == "force"])
+    ax.set(xlabel=axis.label, ylabel="force (N)", title="Fibre force")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, ncol=2)
+    return _save(fig, path)
+
+
+def strain_plot(path: Path, axis: Axis, series: FibreSeries, names, jumps) -> dict:
+    """Each fibre's strain (length over rest length, minus one) in percent."""
+    fig, ax = plt.subplots(figsize=FIGSIZE)
+    x = axis.values[series.steps]
+    for f, name in enumerate(names):
+        ax.plot(x, 100.0 * series.strain[f], ".-", color=_colour(f), lw=1.2, label=name)
+        _mark_jumps(ax, x, 100.0 * series.strain[f], series.steps, jumps, name, "length")
+    _jump_legend(ax, [j for j in jumps if j.quantity == "length"])
+    ax.set(xlabel=axis.label, ylabel="strain (%)", title="Fibre strain (wrapped length / rest - 1)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, ncol=2)
+    return _save(fig, path)
+
+
+def length_plot(path: Path, series: FibreSeries, names, units: str, jumps) -> dict:
+    """Each fibre's wrapped length against its straight length; the diagonal: no wrapping."""
+    fig, ax = plt.subplots(figsize=FIGSIZE)
+    for f, name in enumerate(names):
+        ax.plot(series.straight[f], series.length[f], ".-", color=_colour(f), lw=1.2, label=name)
+        _mark_jumps(ax, series.straight[f], series.length[f], series.steps, jumps, name, "length")
+    lo = np.nanmin(series.straight)
+    hi = np.nanmax(np.r_[series.straight.ravel(), series.length.ravel()])
+    ax.plot([lo, hi], [lo, hi], ":", color="0.4", label="_diagonal")
+    ax.text(hi, hi, " straight", fontsize=7, color="0.4", va="top", ha="right")
+    _jump_legend(ax, [j for j in jumps if j.quantity == "length"])
+    ax.set(xlabel=f"straight length, origin to insertion ({units})",
+           ylabel=f"wrapped length ({units})", title="Wrapped against straight length")  # fmt: skip
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, ncol=2)
+    return _save(fig, path)
+
+
+def load_plot(path: Path, axis: Axis, steps, loads: np.ndarray, body: str, units: str) -> dict:
+    """The fibres' force (N) and moment on one body, in the body's own frame.
+
+    Parameters
+    ----------
+    loads : (steps, 6) float
+        ``fx, fy, fz, mx, my, mz`` along the body's axes (moments about its origin).
+    """
+    fig, (top, bottom) = plt.subplots(1, 2, figsize=(2 * FIGSIZE[0] * 0.8, FIGSIZE[1]))
+    x = axis.values[np.asarray(steps)]
+    moment = MOMENT_UNITS.get(units, f"N·{units}")
+    for k, c in enumerate("xyz"):
+        top.plot(x, loads[:, k], ".-", lw=1.1, label=f"F{c}")
+        bottom.plot(x, loads[:, 3 + k], ".-", lw=1.1, label=f"M{c}")
+    top.plot(x, np.linalg.norm(loads[:, :3], axis=1), "--", color="black", lw=1.1, label="|F|")
+    bottom.plot(x, np.linalg.norm(loads[:, 3:], axis=1), "--", color="black", lw=1.1, label="|M|")
+    top.set(xlabel=axis.label, ylabel="force (N)", title=f"Force on the {body} (its frame)")
+    bottom.set(xlabel=axis.label, ylabel=f"moment ({moment})",
+               title=f"Moment on the {body} about its origin")  # fmt: skip
+    for ax in (top, bottom):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, ncol=4)
+    return _save(fig, path)
+
+
+def contact_map_plot(path: Path, contacts: ContactMap, steps, fibre_names, body_names) -> dict:
+    """Per fibre an image: node along x, step along y, coloured by the bone touched.
+
+    A dot marks a node pressed by another fibre, in that fibre's colour.
+
+    Returns
+    -------
+    dict
+        ``{fibre name: (body (steps, n) int, fibre (steps, n) int)}``: the images drawn.
+    """
+    n = len(fibre_names)
+    fig, axes = plt.subplots(1, n, figsize=(max(3.0 * n, 6.0), 4.6), squeeze=False, sharey=True)
+    colours = ["white"] + [CONTACT_BODY_COLOURS[b % len(CONTACT_BODY_COLOURS)]
+                           for b in range(len(body_names))]  # fmt: skip
+    cmap = ListedColormap(colours)
+    steps = np.asarray(steps)
+    out = {}
+    for f, (ax, name) in enumerate(zip(axes[0], fibre_names, strict=True)):
+        body, fibre = contacts.body[f], contacts.fibre[f]
+        extent = (-0.5, body.shape[1] - 0.5, steps[-1] + 0.5, steps[0] - 0.5)
+        ax.imshow(body + 1, cmap=cmap, vmin=-0.5, vmax=len(body_names) + 0.5, aspect="auto",
+                  interpolation="nearest", extent=extent)  # fmt: skip
+        for g in range(n):
+            s, k = np.nonzero(fibre == g)
+            if len(s):
+                ax.plot(k, steps[s], "o", ms=2.2, color=_colour(g), label="_dots")
+        ax.set(title=name, xlabel="node")
+        out[name] = (body.copy(), fibre.copy())
+    axes[0][0].set_ylabel("step")
+    handles = [plt.Rectangle((0, 0), 1, 1, fc=colours[b + 1], label=f"touches {nm}")
+               for b, nm in enumerate(body_names)]  # fmt: skip
+    handles += [plt.Line2D([], [], marker="o", ls="", color=_colour(g), label=f"pressed by {nm}")
+                for g, nm in enumerate(fibre_names)]  # fmt: skip
+    fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 5), fontsize=8,
+               frameon=False)  # fmt: skip
+    fig.suptitle("Contact map: what each node touches at each step", fontsize=10)
+    fig.tight_layout(rect=(0, 0.12, 1, 1))
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return out
+
+
+def jump_rows(jumps: list[Jump], axis: Axis, units: str) -> list[tuple[str, ...]]:
+    """The report's table of discontinuities: steps, coordinate, fibre, change, contacts."""
+    rows = []
+    for j in jumps:
+        unit = "N" if j.quantity == "force" else units
+        rows.append((
+            f"{j.step - 1} → {j.step}",
+            f"{axis.values[j.step - 1]:.4g} → {axis.values[j.step]:.4g} {axis.unit}".strip(),
+            j.fibre,
+            f"{j.quantity}: {j.before:.4g} → {j.after:.4g} {unit} "
+            f"({j.ratio:.1f}× the median change)",
+            j.contacts,
+        ))  # fmt: skip
+    return rows
