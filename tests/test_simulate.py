@@ -86,7 +86,9 @@ def test_every_output_is_written(finished_run):
         head = fh.read(2000).decode("latin-1")
     assert 'type="PolyData"' in head and 'NumberOfVerts="50"' in head
     page = (out / "report.html").read_text()
-    assert page.count("data:image/png;base64,") == 5  # the figure and four plots
+    # the figure, force, strain and length, the load on the ball, the contact map and the
+    # solver's two plots
+    assert page.count("data:image/png;base64,") == 8
     assert (out / "figure.png").stat().st_size > 10_000
 
 

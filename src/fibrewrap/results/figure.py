@@ -1,7 +1,7 @@
-"""Figures: bones, fibres and contacts at one step (the seed's Figure 11), and plots over steps.
+"""Matplotlib figures: one step in 3D axes (figure.png without PyVista), and plots over steps.
 
 Spheres touching another fibre are drawn in blue, spheres touching a bone in magenta
-(both: blue edge, magenta face), the others in orange; bones in grey.  Matplotlib, Agg.
+(both: blue edge, magenta face), the others in orange; bones in grey.  Agg backend.
 """
 
 from __future__ import annotations
@@ -126,7 +126,7 @@ def plot_series(path: Path, x, series: dict, xlabel: str, ylabel: str, title: st
     ax.grid(alpha=0.3)
     if len(series) > 1:
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
+    fig.subplots_adjust(left=0.13, right=0.97, bottom=0.15, top=0.9)
+    fig.savefig(path, pil_kwargs={"compress_level": 3})
     plt.close(fig)
     return Path(path)

@@ -38,14 +38,15 @@ def material_text(material) -> str:
     parts = []
     for f in dataclasses.fields(material):
         value = getattr(material, f.name)
-        if f.name == "tension_only":
+        name = f.name.rstrip("_")  # Blankevoort keeps its stiffness as stiffness_
+        if name == "tension_only":
             continue
-        unit = UNIT_OF.get(f.name, "")
+        unit = UNIT_OF.get(name, "")
         if isinstance(value, tuple):
             value = "[" + ", ".join(f"{v:g}" for v in value) + "]"
         elif isinstance(value, float | int):
             value = f"{value:g}"
-        parts.append(f"{f.name} = {value}{' ' + unit if unit else ''}")
+        parts.append(f"{name} = {value}{' ' + unit if unit else ''}")
     only = ", tension only" if getattr(material, "tension_only", False) else ""
     return f"{type(material).__name__}: {', '.join(parts)}{only}"
 

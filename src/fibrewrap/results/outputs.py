@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 import tempfile
 import time
@@ -18,6 +19,9 @@ PICTURES = "pictures"
 ANIMATION_MP4 = "animation.mp4"
 ANIMATION_GIF = "animation.gif"
 PARAVIEW_SCRIPT = "vtk/open_in_paraview.py"
+PICTURES_SWITCH = "FIBREWRAP_PICTURES"
+"""``FIBREWRAP_PICTURES=0``: no rendered pictures nor animation (figure.png by matplotlib),
+for sweeps of many runs and for tests that do not look at them."""
 
 
 @dataclass(frozen=True)
@@ -37,7 +41,6 @@ class Run:
     scene: object
     bodies: list
     results: list
-
     folder: Path
 
     @property
@@ -134,7 +137,7 @@ def _frames(run: Run, d: Derived) -> list:
     return out
 
 
-def step_label(d: Derived, index: int, step: int) -> str:
+def step_label(d: Derived, step: int) -> str:
     """``"step 30, anterior drawer 5.00 mm"`` (the coordinate left out when there is none)."""
     at = d.axis.at(step)
     return at if at.startswith("step") else f"step {step}, {at}"
@@ -155,7 +158,7 @@ def write_pictures(run: Run, d: Derived, frames, shown, title: str, quiet: bool)
     renderer = Renderer((PANEL_PX, PANEL_PX), centre, half)
     clim = tension_range(d)
     chosen = {s: frames[i] for i, s in shown}
-    labels = {s: step_label(d, i, s) for i, s in shown}
+    labels = {s: step_label(d, s) for i, s in shown}
     meta = {"fibres": run.fibre_names, "units": run.scene.units, "size": renderer.size,
             "pixels_per_unit": renderer.pixels_per_unit}  # fmt: skip
     bar = tqdm(total=2 * len(chosen) * len(VIEWS), desc="pictures", unit="view", disable=quiet,
@@ -196,8 +199,8 @@ def write_animation(run: Run, d: Derived, frames, quiet: bool) -> dict:
     renderer = Renderer(ANIMATION_SIZE, centre, half, multi_samples=1)
     total = d.series.total_force
     captions = [
-        f"{step_label(d, i, r.step)}\ntotal force {total[i]:.1f} N"
-        if np.isfinite(total[i]) else f"{step_label(d, i, r.step)}\nnot converged"
+        f"{step_label(d, r.step)}\ntotal force {total[i]:.1f} N"
+        if np.isfinite(total[i]) else f"{step_label(d, r.step)}\nnot converged"
         for i, r in enumerate(run.results)
     ]  # fmt: skip
     bar = tqdm(total=len(frames), desc="animation", unit="frame", disable=quiet, leave=False)
@@ -247,7 +250,9 @@ def write_outputs(run: Run, *, title: str, figure_step: int | None, quiet: bool,
     from .pictures import shown_steps  # noqa: PLC0415
     from .render import rendering_works, start_probe  # noqa: PLC0415
 
-    start_probe()  # meanwhile the series are derived
+    wanted = os.environ.get(PICTURES_SWITCH, "1") != "0"
+    if wanted:
+        start_probe()  # meanwhile the series are derived
     out = Outputs()
     d = derive(run)
     out.jumps = d.jumps
@@ -257,11 +262,12 @@ def write_outputs(run: Run, *, title: str, figure_step: int | None, quiet: bool,
         shown = sorted({shown[0], steps.index(figure_step), shown[-1]})
     shown = [(i, steps[i]) for i in shown]
     t0 = time.perf_counter()
-    problem = rendering_works()
+    problem = rendering_works() if wanted else f"{PICTURES_SWITCH}=0"
     frames = None
     if problem:
         out.notes.append(f"no rendered pictures: {problem}; figure.png drawn with matplotlib")
-        _say(out.notes[-1])
+        if wanted:  # asked for and not to be had: say why
+            _say(out.notes[-1])
         out.files["figure"] = _fallback_figure(run, d, shown[len(shown) // 2][0])
     else:
         frames = _frames(run, d)
@@ -286,7 +292,7 @@ def _fallback_figure(run: Run, d: Derived, index: int) -> Path:
     from .figure import draw_step  # noqa: PLC0415
 
     r = run.results[index]
-    label = step_label(d, index, r.step)
+    label = step_label(d, r.step)
     meshes = [(to_world(q, np.asarray(b.mesh.vertices)), np.asarray(b.mesh.faces))
               for q, b in zip(d.poses[index], run.bodies, strict=True)]  # fmt: skip
     return store.atomic_save(

@@ -18,6 +18,9 @@ FIGSIZE = (6.4, 3.6)
 DPI = 100
 JUMP_STYLE = {"marker": "o", "ms": 11, "mfc": "none", "mec": "red", "mew": 1.6, "ls": ""}
 """How a discontinuity is marked: a red ring round the point after the jump."""
+MARGINS = {"left": 0.12, "right": 0.97, "bottom": 0.15, "top": 0.9}
+"""Where the axes of a plot sit in its figure (fractions)."""
+PNG_COMPRESSION = 3
 CONTACT_BODY_COLOURS = ("#8c6d31", "#393b79", "#637939", "#843c39", "#7b4173")
 """The contact map's colour of each body touched (free nodes white)."""
 
@@ -27,21 +30,30 @@ def _colour(f: int) -> str:
 
 
 def drawn(fig) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-    """{line label: (x, y)} of every labelled line drawn in ``fig`` (what a plot shows)."""
+    """{line label: (x, y)} of every labelled line drawn in ``fig`` (what a plot shows).
+
+    Keyed ``"AXES TITLE|LABEL"`` (``LABEL`` alone for untitled axes); a discontinuity
+    mark's label is ``"jump FIBRE"``.
+    """
     out = {}
     for ax in fig.axes:
         for line in ax.get_lines():
-            label = line.get_label()
+            label = line.get_gid() or line.get_label()
             if not label.startswith("_"):
                 xy = np.asarray(line.get_xydata(), float)
                 out[f"{ax.get_title()}|{label}" if ax.get_title() else label] = (xy[:, 0], xy[:, 1])
     return out
 
 
-def _save(fig, path: Path) -> dict:
+def _save(fig, path: Path, margins=None) -> dict:
+    """Save ``fig`` as the PNG ``path``; return what it shows (:func:`drawn`).
+
+    Fixed margins (``subplots_adjust`` keywords, default :data:`MARGINS`) instead of a
+    tight layout, which costs more than drawing the plot (runs are many in a sweep).
+    """
     data = drawn(fig)
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    fig.subplots_adjust(**(margins or MARGINS))
+    fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESSION})
     plt.close(fig)
     return data
 
@@ -51,7 +63,8 @@ def _mark_jumps(ax, x, values, steps, jumps, fibre: str, quantity: str) -> None:
     at = [int(np.searchsorted(steps, j.step)) for j in jumps
           if j.fibre == fibre and j.quantity == quantity]  # fmt: skip
     if at:
-        ax.plot(np.asarray(x)[at], np.asarray(values)[at], **JUMP_STYLE, label="_jump")
+        ax.plot(np.asarray(x)[at], np.asarray(values)[at], **JUMP_STYLE, label="_jump",
+                gid=f"jump {fibre}")  # fmt: skip
 
 
 def _jump_legend(ax, jumps) -> None:
@@ -128,7 +141,7 @@ def load_plot(path: Path, axis: Axis, steps, loads: np.ndarray, body: str, units
     for ax in (top, bottom):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, ncol=4)
-    return _save(fig, path)
+    return _save(fig, path, {**MARGINS, "left": 0.07, "right": 0.98, "wspace": 0.25})
 
 
 def contact_map_plot(path: Path, contacts: ContactMap, steps, fibre_names, body_names) -> dict:
@@ -167,9 +180,7 @@ def contact_map_plot(path: Path, contacts: ContactMap, steps, fibre_names, body_
     fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 5), fontsize=8,
                frameon=False)  # fmt: skip
     fig.suptitle("Contact map: what each node touches at each step", fontsize=10)
-    fig.tight_layout(rect=(0, 0.12, 1, 1))
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
+    _save(fig, path, {"left": 0.06, "right": 0.98, "bottom": 0.22, "top": 0.88, "wspace": 0.08})
     return out
 
 

@@ -181,7 +181,7 @@ def _viewer_section(run, d, frames) -> str:
     bodies = [(b.name, np.asarray(b.mesh.vertices), np.asarray(b.mesh.faces)) for b in run.bodies]
     steps = list(zip(d.poses, run.results, strict=True))
     labels = [
-        f"{step_label(d, i, r.step)}, total force {d.series.total_force[i]:.1f} N"
+        f"{step_label(d, r.step)}, total force {d.series.total_force[i]:.1f} N"
         for i, r in enumerate(run.results)
     ]
     fibres = [(f.name, f.radius) for f in run.scene.fibres]

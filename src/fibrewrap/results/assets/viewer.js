@@ -179,7 +179,7 @@
   }
 
   var fibres = [];
-  var current = -1;
+  var current = -1, poses = null;
   function setStep(i) {
     fibres.forEach(release);
     fibres = [];
@@ -190,6 +190,7 @@
       fibres.push(tube(nodes, floats(step.tension[k]), f.radius, byFibre ? hex(f.colour) : null));
     });
     current = i;
+    poses = floats(step.poses);
     caption.textContent = step.label;
     draw();
   }
@@ -216,7 +217,6 @@
     gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT);
     var view = viewMatrix();
     var proj = ortho(halfH / zoom, canvas.width / canvas.height, data.view.depth);
-    var poses = data.steps[current].poses;
     bones.forEach(function (m, b) {
       if (m) drawMesh(m, fromRowMajor(poses, 16 * b), view, proj);
     });
