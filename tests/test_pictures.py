@@ -313,6 +313,29 @@ def test_labels_stand_on_the_bones_they_name():
     assert x >= 100 + 12 and not (40 - 12 < y < 80 + 12 and x < 130 + 12)  # clear of the fibre
 
 
+@pytest.mark.pictures
+def test_the_id_picture_holds_each_bone_in_its_flat_colour(pictured):
+    from fibrewrap.results.outputs import _bones, _frames
+    from fibrewrap.results.render import VIEWS, Renderer, framing, id_colour, label_points
+
+    scene, _, summary = pictured
+    run = _run_of(scene, summary)
+    frames = _frames(run, derive(run))
+    centre, half = framing(frames)
+    renderer = Renderer((200, 200), centre, half, _bones(run), multi_samples=1)
+    try:
+        renderer.draw_ids(frames[0])
+        picture = renderer.shot(VIEWS[0])
+        renderer.draw(frames[0])
+        shaded = renderer.shot(VIEWS[0])
+    finally:
+        renderer.close()
+    ball = np.rint(np.array(id_colour(0)) * 255)
+    assert (np.abs(picture - ball).max(axis=2) == 0).sum() > 1000  # exact: unlit, unblended
+    assert [b for b, _ in label_points(picture, 2)] == [0]  # the ball is named; the post far
+    assert not (np.abs(shaded - ball).max(axis=2) == 0).any()  # shaded again afterwards
+
+
 def test_no_animation_skips_it_and_says_so(tmp_path, capsys):
     scene = write_scene(tmp_path, steps=2)
     assert main(["run", str(scene), "--out", str(tmp_path / "out"), "--no-animation"]) == 0

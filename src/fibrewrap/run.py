@@ -25,7 +25,7 @@ from tqdm import tqdm
 from ._validation import check_bodies
 from ._version import __version__
 from .errors import InputError
-from .results import store
+from .results import outputs, store
 from .results.tables import StepTables, steps_columns
 from .scene.bodies import Body, build_bodies, load_bodies
 from .scene.schema import Scene, load_scene
@@ -341,6 +341,7 @@ def _run_into(scene, loaded, out, folder, mode, cache_dir, quiet, figure_step, t
     (folder / "vtk").mkdir(exist_ok=True)
     (folder / "state").mkdir(exist_ok=True)
     start_step = len(earlier)
+    outputs.prepare()  # the rendering probe runs beside the solve
 
     with _messages_above_bars():
         # sphere trees, cached

@@ -83,6 +83,19 @@ class Outputs:
     jumps: list = field(default_factory=list)
 
 
+def pictures_wanted() -> bool:
+    """Whether to render pictures (not ``FIBREWRAP_PICTURES=0``)."""
+    return os.environ.get(PICTURES_SWITCH, "1") != "0"
+
+
+def prepare() -> None:
+    """Start asking whether VTK can render here, in a child process beside the solve."""
+    if pictures_wanted():
+        from .render import start_probe  # noqa: PLC0415
+
+        start_probe()
+
+
 def derive(run: Run) -> Derived:
     """Every series of the run: axis, fibre series, loads on bodies, contacts, discontinuities."""
     from ..simulate import attachments, body_poses, rest_lengths, to_world  # noqa: PLC0415
@@ -126,15 +139,17 @@ def _say(text: str) -> None:
 
 
 def _frames(run: Run, d: Derived) -> list:
-    from ..simulate import to_world  # noqa: PLC0415
     from .pictures import contact_patches, frame_of  # noqa: PLC0415
 
-    out = []
-    for r, p, (body, _) in zip(run.results, d.poses, d.partners, strict=True):
-        bones = [(to_world(q, np.asarray(b.mesh.vertices, float)), np.asarray(b.mesh.faces))
-                 for q, b in zip(p, run.bodies, strict=True)]  # fmt: skip
-        out.append(frame_of(r, bones, contact_patches(r, body, run.bodies, p)))
-    return out
+    return [
+        frame_of(r, p, contact_patches(r, body, run.bodies, p))
+        for r, p, (body, _) in zip(run.results, d.poses, d.partners, strict=True)
+    ]
+
+
+def _bones(run: Run) -> list:
+    """Every body's mesh in its own frame: (vertices (v, 3), faces (f, 3))."""
+    return [(np.asarray(b.mesh.vertices, float), np.asarray(b.mesh.faces)) for b in run.bodies]
 
 
 def step_label(d: Derived, step: int) -> str:
@@ -155,7 +170,7 @@ def write_pictures(run: Run, d: Derived, frames, shown, title: str, quiet: bool)
     from .render import VIEWS, Renderer, framing  # noqa: PLC0415
 
     centre, half = framing(frames)
-    renderer = Renderer((PANEL_PX, PANEL_PX), centre, half)
+    renderer = Renderer((PANEL_PX, PANEL_PX), centre, half, _bones(run))
     clim = tension_range(d)
     chosen = {s: frames[i] for i, s in shown}
     labels = {s: step_label(d, s) for i, s in shown}
@@ -196,7 +211,7 @@ def write_animation(run: Run, d: Derived, frames, quiet: bool) -> dict:
     from .render import Renderer, framing  # noqa: PLC0415
 
     centre, half = framing(frames)
-    renderer = Renderer(ANIMATION_SIZE, centre, half, multi_samples=1)
+    renderer = Renderer(ANIMATION_SIZE, centre, half, _bones(run), multi_samples=1)
     total = d.series.total_force
     captions = [
         f"{step_label(d, r.step)}\ntotal force {total[i]:.1f} N"
@@ -250,9 +265,9 @@ def write_outputs(run: Run, *, title: str, figure_step: int | None, quiet: bool,
     from .pictures import shown_steps  # noqa: PLC0415
     from .render import rendering_works, start_probe  # noqa: PLC0415
 
-    wanted = os.environ.get(PICTURES_SWITCH, "1") != "0"
+    wanted = pictures_wanted()
     if wanted:
-        start_probe()  # meanwhile the series are derived
+        start_probe()  # meanwhile the series are derived (already started by prepare())
     out = Outputs()
     d = derive(run)
     out.jumps = d.jumps

@@ -12,6 +12,7 @@ import numpy as np  # noqa: E402
 
 from .render import (  # noqa: E402
     FIBRE_COLOURS,
+    LABEL_MIN_PX,
     PATCH_COLOUR,
     TENSION_CMAP,
     VIEWS,
@@ -32,6 +33,8 @@ GIF_SCALE = 2
 SCALE_BAR_FRACTION = 0.25
 """The scale bar is at most this fraction of a panel's width."""
 DPI = 100
+ID_SCALE = 2
+"""The pictures that place the bones' names are this many times smaller than the panels."""
 PNG_COMPRESSION = 3
 """zlib level of the pictures' PNGs (6, the default, takes twice as long for 5 % less)."""
 CORNER_UPPER_LEFT = 2
@@ -43,10 +46,10 @@ def shown_steps(n_steps: int) -> list[int]:
     return sorted({0, (n_steps - 1) // 2, n_steps - 1})
 
 
-def frame_of(result, bones, patches) -> Frame:
-    """The :class:`Frame` of one StepResult, its bones' meshes and its contact patches."""
+def frame_of(result, poses, patches) -> Frame:
+    """The :class:`Frame` of one StepResult, its bodies' poses and its contact patches."""
     return Frame(
-        bones=bones,
+        poses=np.asarray(poses, float),
         nodes=[np.asarray(x, float) for x in result.nodes],
         radii=[np.asarray(r, float) for r in result.radii],
         tensions=[np.asarray(t, float) for t in result.tensions],
@@ -111,13 +114,16 @@ def _scale_bar(ax, size, pixels_per_unit: float, units: str) -> None:
             fontsize=8)  # fmt: skip
 
 
-def _bone_labels(renderer: Renderer, views, frame: Frame, names) -> dict:
-    """{view name: [(bone name, (x, y) pixels)]}: where each bone seen is labelled."""
-    renderer.draw_ids(frame)
+def _bone_labels(ids: Renderer, scale: float, views, frame: Frame, names) -> dict:
+    """{view name: [(bone name, (x, y) pixels)]}: where each bone seen is labelled.
+
+    ``ids`` renders the flat-colour pictures, ``scale`` times smaller than the panels.
+    """
+    ids.draw_ids(frame)
     out = {}
     for view in views:
-        seen = label_points(renderer.shot(view), len(frame.bones))
-        out[view.name] = [(names[b], at) for b, at in seen]
+        seen = label_points(ids.shot(view), len(frame.poses), LABEL_MIN_PX / scale)
+        out[view.name] = [(names[b], scale * at) for b, at in seen]
     return out
 
 
@@ -163,12 +169,19 @@ def render_panels(renderer: Renderer, frames: dict, names, views=VIEWS,
         ``{mode: {(step, view name): (picture (h, w, 3) uint8, [(bone name, (x, y))])}}``.
     """
     out = {mode: {} for mode in modes}
+    # the id pictures: smaller and without anti-aliasing (a quarter of the time)
+    w, h = renderer.size
+    ids = Renderer((w // ID_SCALE, h // ID_SCALE), renderer.centre, renderer.half_height,
+                   renderer.meshes, multi_samples=1)  # fmt: skip
+    try:
+        labels = {s: _bone_labels(ids, ID_SCALE, views, f, names) for s, f in frames.items()}
+    finally:
+        ids.close()
     for step, frame in frames.items():
-        labels = _bone_labels(renderer, views, frame, names)
         for mode in modes:
             renderer.draw(frame, mode, clim)
             for view in views:
-                out[mode][(step, view.name)] = (renderer.shot(view), labels[view.name])
+                out[mode][(step, view.name)] = (renderer.shot(view), labels[step][view.name])
                 if progress is not None:
                     progress()
     return out
@@ -235,7 +248,7 @@ def animation_frames(renderer: Renderer, frames, captions, clim, view: View = VI
         renderer.draw(frame, "tension", clim)
         if text is None:
             text = plotter.add_text(caption, position="upper_left", font_size=11, color="black")
-            tubes = [a for a in renderer.actors if a.mapper.scalar_visibility]
+            tubes = [a for (mode, _), a in renderer.fibres.items() if mode == "tension"]
             if tubes:  # the bar keeps the first tubes' colour table: the same for every frame
                 plotter.add_scalar_bar(
                     title="tension (N)", mapper=tubes[0].mapper, n_labels=5, color="black",
@@ -277,7 +290,7 @@ def write_animation(mp4: Path | None, gif: Path | None, pictures, fps: int = ANI
                 writer.send(np.ascontiguousarray(pic))
             if gif is not None:
                 small = Image.fromarray(pic).reduce(GIF_SCALE)
-                gif_frames.append(small.quantize(colors=255, method=Image.Quantize.MEDIANCUT))
+                gif_frames.append(small.quantize(colors=255, method=Image.Quantize.FASTOCTREE))
     finally:
         if writer is not None:
             writer.close()

@@ -15,10 +15,13 @@ FIBRE_COLOURS = (
 """One colour per fibre (matplotlib's tab10, grey last), repeated past ten fibres."""
 BONE_COLOURS = ("#e8dcc0", "#d9cdb8", "#efe3c9", "#ddd2bd", "#e4d6b4")
 """Bone tints, one a body in turn, so that neighbouring bones can be told apart."""
+BONE_AMBIENT = 0.15
+BONE_SPECULAR = 0.15
 PATCH_COLOUR = "#111111"
 """Where a fibre touches a bone: a dark disc on the bone's surface."""
 PATCH_SCALE = 1.7
 """A contact patch's radius over the fibre's sphere radius (it shows round the tube)."""
+PATCH_SIDES = 16
 PATCH_LIFT = 0.02
 """How far a patch is lifted off the surface, over the sphere radius (no z-fighting)."""
 TENSION_CMAP = "plasma"
@@ -62,19 +65,60 @@ class Frame:
 
     Attributes
     ----------
-    bones : list of (vertices (v, 3), faces (f, 3))
-        Every body's full mesh at the step's pose.
+    poses : (bodies, 4, 4) float
+        Where every body's frame is at the step.
     nodes, radii, tensions : list per fibre
         (n_i, 3) nodes, (n_i,) sphere radii, (n_i - 1,) segment forces (N).
     patches : (k, 3) float, (k, 3) float, (k,) float
         Contact points on the bones' surfaces, their outward normals, their radii.
     """
 
-    bones: list
+    poses: np.ndarray
     nodes: list
     radii: list
     tensions: list
     patches: tuple
+
+
+def _rgb(colour: str) -> tuple[float, float, float]:
+    return tuple(int(colour[k : k + 2], 16) / 255.0 for k in (1, 3, 5))
+
+
+def patch_mesh(points, normals, radii):
+    """One PolyData of flat discs: a contact patch at each point, facing along its normal.
+
+    Parameters
+    ----------
+    points, normals : (k, 3) float
+    radii : (k,) float
+        The touching spheres' radii; a disc's radius is :data:`PATCH_SCALE` times that.
+
+    Returns
+    -------
+    pyvista.PolyData or None
+        None for no patches.
+    """
+    points, normals = np.asarray(points, float), np.asarray(normals, float)
+    if not len(points):
+        return None
+    pv = _pyvista()
+    k, m = len(points), PATCH_SIDES
+    # two unit vectors across each normal
+    helper = np.where(np.abs(normals[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
+    u = np.cross(normals, helper)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = np.cross(normals, u)
+    angle = 2 * np.pi * np.arange(m) / m
+    r = PATCH_SCALE * np.asarray(radii, float)[:, None, None]
+    centre = points + PATCH_LIFT * np.asarray(radii, float)[:, None] * normals
+    ring = centre[:, None, :] + r * (np.cos(angle)[None, :, None] * u[:, None, :]
+                                     + np.sin(angle)[None, :, None] * v[:, None, :])  # fmt: skip
+    verts = np.concatenate([centre, ring.reshape(-1, 3)])
+    first = k + (m * np.arange(k))[:, None]
+    j = np.arange(m)[None, :]
+    tris = np.stack([np.repeat(np.arange(k)[:, None], m, 1), first + j, first + (j + 1) % m], -1)
+    cells = np.column_stack([np.full(k * m, 3), tris.reshape(-1, 3)]).ravel()
+    return pv.PolyData(verts, cells)
 
 
 def node_tension(tensions: np.ndarray) -> np.ndarray:
@@ -149,6 +193,9 @@ def _pyvista():
 class Renderer:
     """One off-screen PyVista window that draws frames from fixed cameras.
 
+    The bones are added once, in their own frames, and placed at each frame's poses; the
+    fibres' tubes and the contact patches are replaced frame by frame.
+
     Parameters
     ----------
     size : (int, int)
@@ -158,12 +205,14 @@ class Renderer:
     half_height : float
         Half the height of the view, scene unit (parallel projection: the scale is
         ``size[1] / (2 * half_height)`` pixels a unit everywhere in the picture).
+    bones : list of (vertices (v, 3), faces (f, 3))
+        Every body's mesh in its own frame.
     multi_samples : int
         Samples a pixel (anti-aliasing): 4 for still pictures, 1 for the animation's
         many frames (a third of the time in software OpenGL).
     """
 
-    def __init__(self, size, centre, half_height: float, multi_samples: int = 4):
+    def __init__(self, size, centre, half_height: float, bones, multi_samples: int = 4):
         self.pv = _pyvista()
         self.size = (int(size[0]), int(size[1]))
         self.centre = np.asarray(centre, float)
@@ -173,65 +222,87 @@ class Renderer:
         self.plotter = self.pv.Plotter(off_screen=True, window_size=self.size, theme=theme)
         self.plotter.set_background(BACKGROUND)
         self.plotter.enable_parallel_projection()
-        self.actors: list = []
+        self.meshes = list(bones)
+        self.bones = [self._bone(b, v, f) for b, (v, f) in enumerate(bones)]
+        self.fibres: dict = {}  # (mode, fibre) -> actor
+        self.patches = None
+        self.actors: list = []  # extras of one frame (texts), removed by the next draw
 
     @property
     def pixels_per_unit(self) -> float:
         return self.size[1] / (2.0 * self.half_height)
 
-    def _clear(self) -> None:
-        for actor in self.actors:
-            self.plotter.remove_actor(actor, render=False)
-        self.actors = []
+    def _bone(self, b: int, verts, faces):
+        faces = np.asarray(faces, np.int64)
+        cells = np.column_stack([np.full(len(faces), 3), faces]).ravel()
+        mesh = self.pv.PolyData(np.asarray(verts, float), cells)
+        return self.plotter.add_mesh(
+            mesh, color=BONE_COLOURS[b % len(BONE_COLOURS)], smooth_shading=True,
+            specular=BONE_SPECULAR, ambient=BONE_AMBIENT, render=False,
+        )  # fmt: skip
 
-    def _bones(self, frame: Frame) -> None:
-        pv = self.pv
-        for b, (verts, faces) in enumerate(frame.bones):
-            faces = np.asarray(faces, np.int64)
-            cells = np.column_stack([np.full(len(faces), 3), faces]).ravel()
-            mesh = pv.PolyData(np.asarray(verts, float), cells)
-            self.actors.append(
-                self.plotter.add_mesh(
-                    mesh, color=BONE_COLOURS[b % len(BONE_COLOURS)], smooth_shading=True,
-                    split_sharp_edges=True, specular=0.15, ambient=0.15, render=False,
-                )
-            )  # fmt: skip
+    def _place_bones(self, frame: Frame, ids: bool) -> None:
+        for b, actor in enumerate(self.bones):
+            actor.user_matrix = np.asarray(frame.poses[b], float)
+            prop = actor.GetProperty()
+            prop.SetColor(id_colour(b) if ids else _rgb(BONE_COLOURS[b % len(BONE_COLOURS)]))
+            prop.SetLighting(not ids)
+            # unlit, VTK still adds the ambient term: none, for the exact flat colour
+            prop.SetAmbient(0.0 if ids else BONE_AMBIENT)
+            prop.SetSpecular(0.0 if ids else BONE_SPECULAR)
 
-    def _fibres(self, frame: Frame, colour_by: str, clim) -> None:
-        pv = self.pv
-        for f, x in enumerate(frame.nodes):
-            x = np.asarray(x, float)
-            if not np.all(np.isfinite(x)):
-                continue  # a failed step: no fibre to draw
-            line = pv.lines_from_points(x)
-            line.point_data["tension"] = node_tension(frame.tensions[f])
-            tube = line.tube(radius=float(np.mean(frame.radii[f])), n_sides=TUBE_SIDES)
+    def _tube(self, frame: Frame, f: int):
+        x = np.asarray(frame.nodes[f], float)
+        if not np.all(np.isfinite(x)):
+            return None  # a failed step: no fibre to draw
+        line = self.pv.lines_from_points(x)
+        line.point_data["tension"] = node_tension(frame.tensions[f])
+        tube = line.tube(radius=float(np.mean(frame.radii[f])), n_sides=TUBE_SIDES)
+        tube.point_data.active_scalars_name = "tension"
+        return tube
+
+    def _fibres(self, frame: Frame, mode: str, clim) -> None:
+        """Tubes coloured by ``mode``: "fibre" (one colour each), "tension", or "ids" (black)."""
+        for (m, _), actor in self.fibres.items():
+            actor.SetVisibility(m == mode)
+        for f in range(len(frame.nodes)):
+            tube = self._tube(frame, f)
+            actor = self.fibres.get((mode, f))
+            if tube is None:
+                if actor is not None:
+                    actor.SetVisibility(False)
+                continue
+            if actor is not None:
+                actor.mapper.SetInputData(tube)
+                actor.SetVisibility(True)
+                continue
             style = {"smooth_shading": True, "specular": 0.3, "render": False}
-            if colour_by == "tension":
+            if mode == "tension":
                 style.update(scalars="tension", cmap=TENSION_CMAP, clim=clim, show_scalar_bar=False)
+            elif mode == "ids":
+                style = {"color": "black", "lighting": False, "render": False}
             else:
                 style.update(color=FIBRE_COLOURS[f % len(FIBRE_COLOURS)])
-            self.actors.append(self.plotter.add_mesh(tube, **style))
+            self.fibres[(mode, f)] = self.plotter.add_mesh(tube, **style)
 
-    def _patches(self, frame: Frame) -> None:
-        points, normals, radii = frame.patches
-        if not len(points):
+    def _patches(self, frame: Frame, show: bool) -> None:
+        mesh = patch_mesh(*frame.patches) if show else None
+        if mesh is None:
+            if self.patches is not None:
+                self.patches.SetVisibility(False)
             return
-        discs = [
-            self.pv.Disc(center=p + PATCH_LIFT * r * n, inner=0.0, outer=PATCH_SCALE * r,
-                         normal=n, c_res=16)
-            for p, n, r in zip(points, normals, radii, strict=True)
-        ]  # fmt: skip
-        merged = self.pv.merge(discs)
-        self.actors.append(
-            self.plotter.add_mesh(merged, color=PATCH_COLOUR, lighting=False, render=False)
-        )
+        if self.patches is None:
+            self.patches = self.plotter.add_mesh(mesh, color=PATCH_COLOUR, lighting=False,
+                                                 render=False)  # fmt: skip
+        else:
+            self.patches.mapper.SetInputData(mesh)
+        self.patches.SetVisibility(True)
 
     def draw(self, frame: Frame, colour_by: str = "fibre", clim=(0.0, 1.0)) -> None:
         """Put ``frame`` on screen: bones, contact patches and fibres (by fibre or tension)."""
         self._clear()
-        self._bones(frame)
-        self._patches(frame)
+        self._place_bones(frame, ids=False)
+        self._patches(frame, show=True)
         self._fibres(frame, colour_by, clim)
 
     def draw_ids(self, frame: Frame) -> None:
@@ -240,19 +311,14 @@ class Renderer:
         What :meth:`shot` then takes says which body each pixel shows (:func:`label_points`).
         """
         self._clear()
-        pv = self.pv
-        for b, (verts, faces) in enumerate(frame.bones):
-            faces = np.asarray(faces, np.int64)
-            cells = np.column_stack([np.full(len(faces), 3), faces]).ravel()
-            mesh = pv.PolyData(np.asarray(verts, float), cells)
-            self.actors.append(self.plotter.add_mesh(mesh, color=id_colour(b), lighting=False,
-                                                     render=False))  # fmt: skip
-        for f, x in enumerate(frame.nodes):
-            x = np.asarray(x, float)
-            if np.all(np.isfinite(x)):
-                tube = pv.lines_from_points(x).tube(radius=float(np.mean(frame.radii[f])))
-                self.actors.append(self.plotter.add_mesh(tube, color="black", lighting=False,
-                                                         render=False))  # fmt: skip
+        self._place_bones(frame, ids=True)
+        self._patches(frame, show=False)
+        self._fibres(frame, "ids", None)
+
+    def _clear(self) -> None:
+        for actor in self.actors:
+            self.plotter.remove_actor(actor, render=False)
+        self.actors = []
 
     def shot(self, view: View) -> np.ndarray:
         """(height, width, 3) uint8: the picture from ``view``."""
@@ -301,8 +367,8 @@ def framing(frames) -> tuple[np.ndarray, float]:
     """(centre (3,), half-height): one view of the fibres over all ``frames``, with margin."""
     pts = np.concatenate([np.asarray(x, float) for fr in frames for x in fr.nodes])
     pts = pts[np.all(np.isfinite(pts), axis=1)]
-    if not len(pts):
-        pts = np.concatenate([np.asarray(v, float) for v, _ in frames[0].bones])
+    if not len(pts):  # no step converged: the bodies' origins
+        pts = np.asarray(frames[0].poses, float)[:, :3, 3]
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     return 0.5 * (lo + hi), FRAME_MARGIN * 0.5 * float(np.max(hi - lo)) + 1e-9
 
@@ -312,7 +378,7 @@ def id_colour(b: int) -> tuple[float, float, float]:
     return ((b + 1) * ID_STEP / 255.0, 0.5, 0.25)
 
 
-def label_points(picture: np.ndarray, n_bodies: int) -> list[tuple[int, np.ndarray]]:
+def label_points(picture: np.ndarray, n_bodies: int, min_px: float = LABEL_MIN_PX) -> list:
     """Where to write each body's name: the most interior pixel of the part of it seen.
 
     Parameters
@@ -320,12 +386,14 @@ def label_points(picture: np.ndarray, n_bodies: int) -> list[tuple[int, np.ndarr
     picture : (h, w, 3) uint8
         A shot after :meth:`Renderer.draw_ids`.
     n_bodies : int
+    min_px : float
+        How far (pixels) from any edge of its visible part a name must stand.
 
     Returns
     -------
     list of (body, (x, y) pixels)
-        For the bodies seen over at least :data:`LABEL_MIN_PX` pixels from any edge of
-        their visible part (the label stands on the bone, clear of the fibres).
+        For the bodies seen over at least ``min_px`` pixels around a point (the label
+        stands on the bone, clear of the fibres).
     """
     from scipy.ndimage import distance_transform_edt  # noqa: PLC0415
 
@@ -339,7 +407,7 @@ def label_points(picture: np.ndarray, n_bodies: int) -> list[tuple[int, np.ndarr
             continue
         depth = distance_transform_edt(np.pad(mask, 1))[1:-1, 1:-1]
         y, x = np.unravel_index(int(np.argmax(depth)), depth.shape)
-        if depth[y, x] >= LABEL_MIN_PX:
+        if depth[y, x] >= min_px:
             out.append((b, np.array([float(x), float(y)])))
     return out
 

@@ -148,19 +148,22 @@ def loaded_bodies(loads: np.ndarray, poses) -> list[int]:
     return [int(b) for b in (pick if len(pick) else np.flatnonzero(carry))]
 
 
-def _leaf_gap(point: np.ndarray, centers: np.ndarray, radii: np.ndarray) -> float:
-    """Distance from ``point`` (3,) to the union of spheres (``centers`` (m, 3), ``radii``)."""
+def leaf_gaps(points: np.ndarray, centers: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """(k,) distance from each of ``points`` (k, 3) to a union of spheres (``centers`` (m, 3),
+    ``radii`` (m,)), negative inside; inf for no spheres."""
     if not len(radii):
-        return np.inf
-    return float(np.min(np.linalg.norm(centers - point, axis=1) - radii))
+        return np.full(len(points), np.inf)
+    gaps = np.linalg.norm(points[:, None, :] - centers[None, :, :], axis=2) - radii[None, :]
+    return gaps.min(axis=1)
 
 
-def _segment_gap(point: np.ndarray, nodes: np.ndarray) -> float:
-    """Distance from ``point`` (3,) to the polyline through ``nodes`` (n, 3)."""
-    a, b = nodes[:-1], nodes[1:]
-    ab = b - a
-    t = np.clip(np.einsum("ij,ij->i", point - a, ab) / np.maximum((ab * ab).sum(1), 1e-300), 0, 1)
-    return float(np.min(np.linalg.norm(a + t[:, None] * ab - point, axis=1)))
+def polyline_gaps(points: np.ndarray, nodes: np.ndarray) -> np.ndarray:
+    """(k,) distance from each of ``points`` (k, 3) to the polyline through ``nodes`` (n, 3)."""
+    a, ab = nodes[:-1], nodes[1:] - nodes[:-1]
+    rel = points[:, None, :] - a[None, :, :]  # (k, n - 1, 3)
+    t = np.einsum("kij,ij->ki", rel, ab) / np.maximum((ab * ab).sum(1), 1e-300)
+    near = a[None] + np.clip(t, 0.0, 1.0)[:, :, None] * ab[None]
+    return np.linalg.norm(near - points[:, None, :], axis=2).min(axis=1)
 
 
 def contact_partners(result, leaves_world) -> tuple[list, list]:
@@ -184,12 +187,15 @@ def contact_partners(result, leaves_world) -> tuple[list, list]:
     for f, x in enumerate(nodes):
         body = np.full(len(x), -1)
         fibre = np.full(len(x), -1)
-        for k in np.flatnonzero(result.node_contact_body[f]):
-            gaps = [_leaf_gap(x[k], c, r) for c, r in leaves_world]
-            body[k] = int(np.argmin(gaps))
-        for k in np.flatnonzero(result.node_contact_fibre[f]):
-            gaps = [np.inf if g == f else _segment_gap(x[k], y) for g, y in enumerate(nodes)]
-            fibre[k] = int(np.argmin(gaps))
+        k = np.flatnonzero(result.node_contact_body[f])
+        if len(k):
+            gaps = np.array([leaf_gaps(x[k], c, r) for c, r in leaves_world])  # (bodies, k)
+            body[k] = np.argmin(gaps, axis=0)
+        k = np.flatnonzero(result.node_contact_fibre[f])
+        if len(k):
+            gaps = np.array([np.full(len(k), np.inf) if g == f else polyline_gaps(x[k], y)
+                             for g, y in enumerate(nodes)])  # fmt: skip
+            fibre[k] = np.argmin(gaps, axis=0)
         bodies.append(body)
         fibres.append(fibre)
     return bodies, fibres
