@@ -166,7 +166,7 @@ def tension_range(d: Derived) -> tuple[float, float]:
 
 def write_pictures(run: Run, d: Derived, frames, shown, title: str, quiet: bool) -> dict:
     """figure.png (three views at the shown steps, a colour per fibre) and pictures/."""
-    from .pictures import PANEL_PX, compose, render_panels  # noqa: PLC0415
+    from .pictures import PANEL_PX, compose, cut_row, render_panels  # noqa: PLC0415
     from .render import VIEWS, Renderer, framing  # noqa: PLC0415
 
     centre, half = framing(frames)
@@ -187,20 +187,25 @@ def write_pictures(run: Run, d: Derived, frames, shown, title: str, quiet: bool)
         bar.close()
     steps = list(chosen)
     files = {}
+    layout = {}
     files["figure"] = store.atomic_save(
         run.folder / "figure.png",
-        lambda tmp: compose(tmp, by_fibre, steps, VIEWS, labels, meta, "fibre", clim, title),
-    )
+        lambda tmp: layout.update(
+            compose(tmp, by_fibre, steps, VIEWS, labels, meta, "fibre", clim, title)),
+    )  # fmt: skip
     (run.folder / PICTURES).mkdir(exist_ok=True)
-    for view in VIEWS:
-        for kind, panels in (("fibres", by_fibre), ("tension", by_tension)):
-            name = f"{PICTURES}/{view.name}_{kind}.png"
-            files[name] = store.atomic_save(
-                run.folder / name,
-                lambda tmp, p=panels, v=view, k=kind: compose(
-                    tmp, p, steps, [v], labels, meta, "fibre" if k == "fibres" else "tension",
-                    clim, f"{title}: {v.name} view"),
-            )  # fmt: skip
+    with tempfile.TemporaryDirectory() as tmp:
+        grid = Path(tmp) / "tension.png"
+        tension_layout = compose(grid, by_tension, steps, VIEWS, labels, meta, "tension", clim)
+        # one PNG a view: its row of the grid, with the legend or the colour bar below
+        for kind, source, rows in (("fibres", files["figure"], layout),
+                                   ("tension", grid, tension_layout)):  # fmt: skip
+            for view in VIEWS:
+                name = f"{PICTURES}/{view.name}_{kind}.png"
+                files[name] = store.atomic_save(
+                    run.folder / name,
+                    lambda out, s=source, r=rows, v=view: cut_row(s, r, v.name, out),
+                )
     return files
 
 

@@ -208,7 +208,9 @@ def compose(path: Path, panels: dict, steps, views, labels: dict, meta: dict,
 
     Returns
     -------
-    Path
+    dict
+        Pixel rows of the PNG (top = 0): ``{view name: (top, bottom)}`` of each row of
+        panels with its titles, and ``"legend": (top, bottom)``.
     """
     w, h = meta["size"]
     cols, rows = len(steps), len(views)
@@ -233,6 +235,26 @@ def compose(path: Path, panels: dict, steps, views, labels: dict, meta: dict,
         fig.suptitle(title, fontsize=11, y=1 - 0.1 / height)
     fig.savefig(path, dpi=DPI, pil_kwargs={"compress_level": PNG_COMPRESSION})
     plt.close(fig)
+    rows_px = {}
+    for r, view in enumerate(views):
+        bottom = foot + (rows - 1 - r) * (h / DPI + 0.3)
+        top = min(height, bottom + h / DPI + 0.3)
+        rows_px[view.name] = (round((height - top) * DPI), round((height - bottom) * DPI))
+    rows_px["legend"] = (round((height - foot) * DPI), round(height * DPI))
+    return rows_px
+
+
+def cut_row(source: Path, rows: dict, view: str, path: Path) -> Path:
+    """Write one view's row of a composed PNG, with its legend below it, as ``path``."""
+    from PIL import Image  # noqa: PLC0415
+
+    with Image.open(source) as im:
+        row = im.crop((0, *rows[view][:1], im.width, rows[view][1]))
+        legend = im.crop((0, rows["legend"][0], im.width, rows["legend"][1]))
+        out = Image.new(im.mode, (im.width, row.height + legend.height), "white")
+        out.paste(row, (0, 0))
+        out.paste(legend, (0, row.height))
+        out.save(path, format="PNG", compress_level=PNG_COMPRESSION)
     return Path(path)
 
 
