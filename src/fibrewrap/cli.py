@@ -225,8 +225,9 @@ def build_parser() -> argparse.ArgumentParser:
         description=(
             "Run the bundled ankle drawer demo: four fibres of the tibiocalcaneal ligament\n"
             "wrapping the talus through 61 steps of a 10 mm anterior drawer, on the myo-sim\n"
-            "bone meshes.  About 20 s on 2 cores the first time (building the four sphere\n"
-            "trees), under 10 s once the trees are cached in OUT/cache."
+            "bone meshes, with its pictures, animation and report.  About 25 s on 2 cores\n"
+            "once the four sphere trees are cached in OUT/cache (solve 3 to 6 s, pictures 5 s,\n"
+            "animation 8 s, report 2 s); 40 to 65 s the first time, building the trees."
         ),
         epilog=EXIT_CODES,
         formatter_class=raw,
