@@ -155,6 +155,15 @@ def read_motion(path: Path, body_names: list[str]) -> Motion:
         if key in rows:
             raise InputError(f"{where}: expected one row per step and body, got a repeat")
         rows[key] = pose_matrix(numbers, path, f"line {n}")
+    poses = _poses(rows, body_names, path)
+    if not coordinate:
+        return Motion(poses=poses)
+    values = np.array([coordinate[s] for s in range(len(poses))])
+    return Motion(poses=poses, coordinate=values, coordinate_name=column_name)
+
+
+def _poses(rows: dict, body_names: list[str], path: Path) -> np.ndarray:
+    """(steps, bodies, 4, 4) from ``{(step, body): pose}``; steps without gaps, bodies in all."""
     if not rows:
         raise InputError(f"{path}: expected at least one step, got none")
     steps = sorted({s for s, _ in rows})
@@ -174,10 +183,7 @@ def read_motion(path: Path, body_names: list[str]) -> Motion:
             )
         for s in range(n_steps):
             poses[s, b] = rows[(s, b)]
-    if not coordinate:
-        return Motion(poses=poses)
-    values = np.array([coordinate[s] for s in range(n_steps)])
-    return Motion(poses=poses, coordinate=values, coordinate_name=column_name)
+    return poses
 
 
 def _coordinate_value(values: dict, step: int, value: float, where: str) -> None:
