@@ -1,4 +1,4 @@
-"""Test set-up: rendered pictures (PyVista) only in the tests that are about them.
+"""Fixtures shared by the test modules; rendered pictures only in the tests about them.
 
 A run renders its pictures and animation when VTK can render here; in the other tests
 that costs seconds a run for nothing they check, so there ``FIBREWRAP_PICTURES=0`` (also
@@ -7,6 +7,8 @@ as it does without PyVista. Tests marked ``pictures`` render for real.
 """
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import pytest
 
@@ -24,3 +26,9 @@ def _pictures_only_where_wanted(request, monkeypatch):
     else:
         monkeypatch.delenv(PICTURES_SWITCH, raising=False)
     yield
+
+
+@pytest.fixture(scope="session")
+def demo_trees(tmp_path_factory) -> Path:
+    """A tree cache folder for the demo's bodies, filled by the first test that builds them."""
+    return tmp_path_factory.mktemp("demo_trees")

@@ -97,6 +97,7 @@ def setting_rows(scene) -> list[tuple[str, str]]:
     s = scene.solver
     m = scene.motion
     clearance = s.attachment_clearance
+    on = "meshes" if s.contact == "mesh" else "leaf spheres"
     coordinate = f"{m.coordinate_name or 'coordinate'} ({m.coordinate_unit})" if (
         m.coordinate is not None) else "none (plots against the step)"  # fmt: skip
     return [
@@ -104,6 +105,7 @@ def setting_rows(scene) -> list[tuple[str, str]]:
         ("motion", f"{m.n_steps} steps; coordinate {coordinate}"),
         ("solver tolerance", f"{s.tolerance:g}"),
         ("max iterations", f"{s.max_iterations}"),
+        ("contact", f"{s.contact} (fibres rest on the {on})"),
         ("attachment clearance",
          f"{clearance:g} {scene.units}" if clearance is not None else "2 x radius (default)"),
         ("machine", f"{os.cpu_count()} cores, {platform.machine()}, {platform.platform()}"),
