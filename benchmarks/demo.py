@@ -86,7 +86,7 @@ def run(cache: Path, refine: int = 1, contact: str = "leaves") -> dict:
     scene = load_scene(demo_scene())
     if refine > 1:
         motion = dataclasses.replace(scene.motion, poses=refined(scene.motion.poses, refine))
-        scene = dataclasses.replace(scene, motion=motion)
+        scene = dataclasses.replace(scene, motion=motion, coordinate=None)  # steps renumbered
     scene = dataclasses.replace(scene, solver=dataclasses.replace(scene.solver, contact=contact))
     bodies = build_bodies(scene, load_bodies(scene), cache_dir=cache)
     steps = list(iter_steps(scene, bodies))

@@ -251,6 +251,73 @@ def test_bad_motion_files(tmp_path, label, data, fields):
     refused(tmp_path, TINY, *fields, motion=data)
 
 
+# ---- the motion's coordinate: a table of values, or a name for the file's last column ------
+
+COLUMN = "step,body,tx,ty,tz,rx,ry,rz,drawer\n0,ball,0,0,0,0,0,0,0\n1,ball,0,0.5,0,0,0,0.1,0.5\n"
+"""MOTION with a coordinate column (named drawer by the header)."""
+
+
+@pytest.mark.parametrize(
+    "lines,motion,fields",
+    [
+        ("coordinate = 3", COLUMN, ("motion.coordinate", "a name (string) or a table", "got 3")),
+        ('coordinate = { name = "x", values = [0, 1] }', COLUMN,
+         ("motion.coordinate", "not a table of values as well")),
+        ('coordinate = { name = "x", values = [0, 1] }\nunit = "mm"', MOTION,
+         ("motion.unit", "put it in the table", "'mm'")),
+        ('coordinate = { name = "x", values = [0] }', MOTION,
+         ("motion.coordinate.values", "a list of 2 numbers", "got 1 values")),
+        ('coordinate = { name = "x", values = [0, nan] }', MOTION,
+         ("motion.coordinate.values[1]", "a finite number", "nan")),
+        ('coordinate = { name = "x", values = [0, 1e13] }', MOTION,
+         ("motion.coordinate.values[1]", "<= 1e+12")),
+        ('coordinate = { name = "x", values = [0, "1"] }', MOTION,
+         ("motion.coordinate.values[1]", "a number", "'1'")),
+        ('coordinate = { name = "x", values = 1 }', MOTION,
+         ("motion.coordinate.values", "a list of 2 numbers")),
+        ('coordinate = { name = "", values = [0, 1] }', MOTION,
+         ("motion.coordinate.name", "1 to 80 printable characters")),
+        ("coordinate = { values = [0, 1] }", MOTION, ("motion.coordinate.name", "required")),
+        ('coordinate = { name = "x", values = [0, 1], at = 1 }', MOTION, ("motion.coordinate.at",)),
+        ('coordinate = "x"', MOTION, ("motion.coordinate", "a coordinate column in", "'x'")),
+        ('unit = "mm"', MOTION, ("motion.unit", "a coordinate column in", "'mm'")),
+        ('coordinate = "a\\tb"', COLUMN, ("motion.coordinate", "1 to 80 printable characters")),
+        (f'unit = "{"m" * 81}"', COLUMN, ("motion.unit", "at most 80 printable characters")),
+        ("unit = 1", COLUMN, ("motion.unit", "a string", "got 1")),
+    ],
+)  # fmt: skip
+def test_bad_motion_coordinates(tmp_path, lines, motion, fields):
+    (tmp_path / "motion.csv").write_text(motion)
+    scene = tmp_path / "scene.toml"
+    scene.write_text(TINY + '\n[motion]\nfile = "motion.csv"\n' + lines + "\n")
+    code, _, err = run_cli(scene, tmp_path / "out")
+    assert_refused(code, err, tmp_path / "out", f"{scene}: ", *fields)
+
+
+@pytest.mark.parametrize(
+    "data,fields",
+    [
+        (COLUMN.replace("0.1,0.5", "0.1,inf"), ("line 3: coordinate", "'inf'")),
+        (COLUMN.replace("0.1,0.5", "0.1,1e13"), ("line 3: coordinate", "<= 1e+12")),
+        (COLUMN.replace("0.1,0.5", "0.1"), ("line 3", "coordinate column on every row or none")),
+        (COLUMN + "0,base,0,0,0,0,0,0,1\n1,base,0,0,0,0,0,0,0.5\n",
+         ("line 4: coordinate", "same value on every row of step 0")),
+        (COLUMN.replace("rz,drawer", "rz,draw\ter"), ("line 1", "at most 80 printable")),
+    ],
+)  # fmt: skip
+def test_bad_coordinate_columns(tmp_path, data, fields):
+    refused(tmp_path, TINY, "motion.csv", *fields, motion=data)
+
+
+def test_a_coordinate_column_alone_is_named_by_its_header(tmp_path):
+    scene = load_scene(scene_file(tmp_path, TINY, COLUMN))
+    assert (scene.coordinate.name, scene.coordinate.unit) == ("drawer", "")
+    np.testing.assert_array_equal(scene.coordinate.values, [0.0, 0.5])
+    headless = load_scene(scene_file(tmp_path, TINY, COLUMN.split("\n", 1)[1]))
+    assert headless.coordinate.name == "coordinate"
+    assert load_scene(scene_file(tmp_path, TINY, MOTION)).coordinate is None
+
+
 def test_motion_with_a_utf8_byte_order_mark_is_accepted(tmp_path):
     scene = scene_file(tmp_path, TINY, b"\xef\xbb\xbf" + MOTION.encode())
     assert load_scene(scene).motion.n_steps == 2

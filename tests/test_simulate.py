@@ -86,9 +86,10 @@ def test_every_output_is_written(finished_run):
         head = fh.read(2000).decode("latin-1")
     assert 'type="PolyData"' in head and 'NumberOfVerts="50"' in head
     page = (out / "report.html").read_text()
-    # the figure, three plots against the motion's coordinate (length beside the straight
-    # line, tension, the straight line's depth into bone) and four over the steps
-    assert page.count("data:image/png;base64,") == 8
+    # the figure; against the step: force, strain, the wrapped length beside the straight
+    # line, the straight line's depth into bone, wrapped against straight length; the load
+    # on the ball, the contact map and the solver's two plots
+    assert page.count("data:image/png;base64,") == 10
     assert "How deep the straight line goes into bone" in page
     for name in ("lengths.sto", "forces.sto", "straight.csv"):
         assert (out / name).stat().st_size > 0

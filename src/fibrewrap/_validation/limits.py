@@ -20,6 +20,12 @@ COINCIDE = {"mm": 1e-6, "m": 1e-9}
 MAX_ROTATION = 1e3
 """Largest norm of a rotation vector, rad."""
 
+MAX_COORDINATE = 1e12
+"""Largest magnitude of a value of a motion's coordinate (a time, an angle, a drawer)."""
+
+MAX_LABEL = 80
+"""Longest name or unit of a motion's coordinate, characters."""
+
 MAX_FORCE = 1e9
 """Largest force parameter (Funk A, Blankevoort stiffness, polynomial coefficients), N."""
 

@@ -10,7 +10,9 @@ from .limits import (
     BYTES_PER_SAMPLE,
     BYTES_PER_TREE_SPHERE,
     COINCIDE,
+    MAX_COORDINATE,
     MAX_FORCE,
+    MAX_LABEL,
     fits_in_memory,
     tree_spheres,
 )
@@ -268,20 +270,104 @@ def check_mesh_scale(value, chk, where: str) -> tuple[float, float, float]:
     return tuple(float(s) for s in scale)
 
 
-def check_coordinate(value, chk, steps: int) -> dict:
-    """``[motion] coordinate``: ``{ name, unit, values }`` with one finite value a step."""
+def _label_problem(text: str, empty: bool) -> str:
+    """What is wrong with a coordinate's name or unit ("" for nothing): a one-line label."""
+    if (not text and not empty) or len(text) > MAX_LABEL or not text.isprintable():
+        return f"{'at most' if empty else '1 to'} {MAX_LABEL} printable characters"
+    return ""
+
+
+def check_column_header(row: list[str], where: str) -> str:
+    """The name a motion file's header gives its coordinate column ("" for none)."""
+    name = row[-1] if len(row) in (9, 19) else ""
+    problem = _label_problem(name, empty=True)
+    if problem:
+        raise InputError(f"{where}: the coordinate column's name: expected {problem}, got {name!r}")
+    return name
+
+
+def check_coordinate_value(values: dict, step: int, value: float, where: str) -> None:
+    """Record the coordinate column's value at ``step``; refuse a non-finite or huge value
+    and one that differs from the value on the step's other rows."""
+    if not np.isfinite(value) or abs(value) > MAX_COORDINATE:
+        raise InputError(f"{where}: coordinate: expected a number of magnitude <= "
+                         f"{MAX_COORDINATE:g}, got {value!r}")  # fmt: skip
+    if values.setdefault(step, value) != value:
+        raise InputError(f"{where}: coordinate: expected the same value on every row of step "
+                         f"{step} ({values[step]!r}), got {value!r}")  # fmt: skip
+
+
+def _label(chk, value, where: str, empty: bool) -> str:
+    text = chk.string(value, where).strip()
+    problem = _label_problem(text, empty)
+    if problem:
+        chk.fail(where, problem, text)
+    return text
+
+
+def check_coordinate(table: dict, chk, steps: int, column, header: str, motion_file: str):
+    """The motion's coordinate, from ``[motion]`` and the motion file's coordinate column.
+
+    ``[motion] coordinate`` is either a table ``{ name, unit, values }`` (values one a step;
+    then the file has no coordinate column and ``[motion]`` no ``unit``) or a name, with
+    ``unit`` beside it, for the file's column; the column alone is named by its header.
+
+    Parameters
+    ----------
+    table : dict
+        The scene's ``[motion]`` table.
+    chk : Checker
+    steps : int
+        The motion's number of steps.
+    column : (steps,) float or None
+        The motion file's coordinate column.
+    header : str
+        Its name in the file's header ("" for none).
+    motion_file : str
+        The motion file as the scene names it, for the messages.
+
+    Returns
+    -------
+    dict or None
+        ``{"name", "unit", "values" (steps,) float64}``, None for no coordinate.
+    """
+    given = table.get("coordinate")
+    if isinstance(given, dict):
+        if column is not None:
+            chk.fail("motion.coordinate", f"a name for the coordinate column of {motion_file} "
+                     "(it has one), not a table of values as well", given)  # fmt: skip
+        if "unit" in table:
+            chk.fail("motion.unit", "no unit beside a motion.coordinate table (put it in the "
+                     "table)", table["unit"])  # fmt: skip
+        return _coordinate_table(given, chk, steps)
+    if given is not None and not isinstance(given, str):
+        chk.fail("motion.coordinate", "a name (string) or a table { name, unit, values }", given)
+    if column is None:
+        for key in ("coordinate", "unit"):
+            if key in table:
+                chk.fail(f"motion.{key}", f"a coordinate column in {motion_file} to name (a "
+                         "last number on each row), or motion.coordinate = { name, unit, "
+                         "values }", table[key])  # fmt: skip
+        return None
+    name = _label(chk, given, "motion.coordinate", False) if given is not None else header
+    unit = _label(chk, table["unit"], "motion.unit", True) if "unit" in table else ""
+    return {"name": name or "coordinate", "unit": unit, "values": np.asarray(column, np.float64)}
+
+
+def _coordinate_table(value: dict, chk, steps: int) -> dict:
+    """``[motion] coordinate = { name, unit, values }`` with one finite value a step."""
     where = "motion.coordinate"
     chk.keys(value, where, {"name", "unit", "values"}, {"name", "values"})
-    name = chk.string(value["name"], f"{where}.name")
-    if not name or any(c in name for c in "\t\n\r"):
-        chk.fail(f"{where}.name", "a non-empty name without tabs or line breaks", name)
-    unit = chk.string(value.get("unit", ""), f"{where}.unit")
+    name = _label(chk, value["name"], f"{where}.name", False)
+    unit = _label(chk, value.get("unit", ""), f"{where}.unit", True)
     values = value["values"]
-    if not isinstance(values, list) or len(values) != steps:
-        got = f"{len(values)} values" if isinstance(values, list) else values
-        chk.fail(f"{where}.values", f"a list of {steps} numbers (one a step of the motion)", got)
-    numbers = np.array(
-        [chk.number(v, f"{where}.values[{i}]", low=-1e12, high=1e12) for i, v in enumerate(values)],
-        float,
-    )
-    return {"name": name, "unit": unit, "values": numbers}
+    expected = f"a list of {steps} numbers (one a step of the motion)"
+    if not isinstance(values, list):
+        chk.fail(f"{where}.values", expected, values)
+    if len(values) != steps:
+        chk.fail(f"{where}.values", f"{expected}, got {len(values)} values", show_got=False)
+    numbers = [
+        chk.number(v, f"{where}.values[{i}]", low=-MAX_COORDINATE, high=MAX_COORDINATE)
+        for i, v in enumerate(values)
+    ]
+    return {"name": name, "unit": unit, "values": np.array(numbers, np.float64)}

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..scene.motion import Coordinate
 from .store import atomic_write_text
 
 
@@ -22,7 +23,8 @@ def independent_column(n_steps: int, coordinate) -> tuple[np.ndarray, str, str]:
         values = np.asarray(coordinate.values, float)
         if len(values) == n_steps and (n_steps == 1 or np.all(np.diff(values) > 0)):
             return values, coordinate.name, coordinate.unit
-    return np.arange(n_steps, dtype=float), "step", ""
+    steps = Coordinate.steps(n_steps)
+    return steps.values, steps.name, steps.unit
 
 
 def storage_text(
@@ -78,7 +80,7 @@ def write_sto_files(folder: Path, results, fibre_names, units: str, coordinate, 
     units : str
         The scene's length unit.
     coordinate : Coordinate or None
-        The scene's ``[motion] coordinate``.
+        The scene's coordinate (``Scene.coordinate``).
     n_steps : int
         Steps of the motion.
 

@@ -49,3 +49,23 @@ def straight_line_depths(origins, insertions, bodies, poses, samples: int = 32) 
         flat = depth.reshape(-1)
         flat[near] = np.maximum(flat[near], d)
     return depth.max(axis=2)
+
+
+def step_depths(scene, bodies, results) -> np.ndarray:
+    """(steps, fibres) :func:`straight_line_depths` at the steps of ``results``, scene unit.
+
+    Parameters
+    ----------
+    scene : Scene
+    bodies : list of Body
+    results : sequence of StepResult
+        Their ``step`` numbers pick the poses.
+    """
+    from ..simulate import attachments, body_poses  # noqa: PLC0415
+
+    if not results:
+        return np.zeros((0, len(scene.fibres)))
+    poses = np.stack([body_poses(scene, r.step) for r in results])
+    ends = [attachments(scene, p) for p in poses]
+    origins, inserts = np.stack([e[0] for e in ends]), np.stack([e[1] for e in ends])
+    return straight_line_depths(origins, inserts, bodies, poses)

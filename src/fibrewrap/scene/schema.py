@@ -34,7 +34,7 @@ from .._validation.limits import (
 )
 from .._validation.scene import check_coordinate, check_mesh_scale, polynomial_problem
 from ..errors import InputError
-from .motion import Motion, pose_matrix, read_motion
+from .motion import Coordinate, Motion, pose_matrix, read_motion_file
 
 LENGTH_UNITS = {"mm": 1.0e-3, "m": 1.0}
 """Length units a scene or a mesh may be in, with their size in metres."""
@@ -140,24 +140,6 @@ class FibreSpec:
     via: tuple = ()
 
 
-@dataclass(frozen=True, eq=False)
-class Coordinate:
-    """The coordinate a motion is swept over: its name, unit and value at each step.
-
-    Attributes
-    ----------
-    name : str
-        E.g. ``"time"`` or ``"knee_flexion"``.
-    unit : str
-        E.g. ``"s"`` or ``"deg"``.
-    values : (steps,) float
-    """
-
-    name: str
-    unit: str
-    values: np.ndarray
-
-
 @dataclass(frozen=True)
 class SolverSpec:
     """Options passed to :func:`fibrewrap.solve_equilibrium` at every step."""
@@ -187,8 +169,9 @@ class Scene:
         applied on top of its placement (world = pose @ placement @ body point).
     solver : SolverSpec
     coordinate : Coordinate or None
-        The motion's coordinate at each step (time, a joint angle), from
-        ``[motion] coordinate``; the first column of ``lengths.sto`` and ``forces.sto``.
+        The motion's own coordinate at each step (a drawer, a joint angle, a time), from
+        ``[motion] coordinate`` and the motion file's coordinate column; the x axis of the
+        report's plots and the first column of ``lengths.sto`` and ``forces.sto``.
     digest : str
         SHA-256 of the scene file and the motion file, to tie results to their input.
     """
@@ -499,17 +482,15 @@ def load_scene(path: str | Path) -> Scene:
     digest = hashlib.sha256(raw)
     coordinate = None
     if "motion" in data:
-        chk.keys(data["motion"], "motion", {"file", "coordinate"}, {"file"})
+        chk.keys(data["motion"], "motion", {"file", "coordinate", "unit"}, {"file"})
         ref = chk.string(data["motion"]["file"], "motion.file")
         mpath = (base / ref).resolve()
         if not mpath.is_file():
             chk.fail("motion.file", "an existing motion file (CSV)", ref)
-        motion = read_motion(mpath, list(index))
+        motion, column, header = read_motion_file(mpath, list(index))
         digest.update(mpath.read_bytes())
-        if "coordinate" in data["motion"]:
-            coordinate = Coordinate(
-                **check_coordinate(data["motion"]["coordinate"], chk, motion.n_steps)
-            )
+        named = check_coordinate(data["motion"], chk, motion.n_steps, column, header, ref)
+        coordinate = Coordinate(**named) if named is not None else None
     else:
         motion = Motion(poses=np.broadcast_to(np.eye(4), (1, len(bodies), 4, 4)).copy())
 
