@@ -368,6 +368,10 @@ def test_labels_stand_on_the_bones_they_name():
     assert 5 + 12 <= seen[1][0] < 60 - 12 and 10 + 12 <= seen[1][1] < 110 - 12
     x, y = seen[0]
     assert x >= 100 + 12 and not (40 - 12 < y < 80 + 12 and x < 130 + 12)  # clear of the fibre
+    # nothing is named in the scale bar's corner: body 1 is named above it
+    bar = (0.0, 0.5, 0.5, 1.0)  # the lower left quarter, pixels x < 80, y >= 60
+    x, y = dict(label_points(picture, 3, keep_out=bar))[1]
+    assert 5 + 12 <= x < 60 - 12 and 10 + 12 <= y <= 60 - 12
 
 
 @pytest.mark.pictures

@@ -32,11 +32,18 @@ GIF_SCALE = 2
 """The GIF is the animation shrunk by this factor (it holds 256 colours a frame)."""
 SCALE_BAR_FRACTION = 0.25
 """The scale bar is at most this fraction of a panel's width."""
+SCALE_BAR_BOX = (0.0, 0.86, 0.05 + SCALE_BAR_FRACTION + 0.04, 1.0)
+"""The corner of a panel that the scale bar and its label take (fractions, y down): no
+bone is named there."""
 DPI = 100
 ID_SCALE = 2
 """The pictures that place the bones' names are this many times smaller than the panels."""
 PNG_COMPRESSION = 3
 """zlib level of the pictures' PNGs (6, the default, takes twice as long for 5 % less)."""
+LABEL_CHAR_PX = 6.0
+"""About the width of a character of a bone's name (8 pt at :data:`DPI`), pixels."""
+LABEL_PAD_PX = 6.0
+"""The padding of a name's box and its edge, pixels."""
 CORNER_UPPER_LEFT = 2
 """vtkCornerAnnotation's index of the upper left corner."""
 
@@ -122,7 +129,8 @@ def _bone_labels(ids: Renderer, scale: float, views, frame: Frame, names) -> dic
     ids.draw_ids(frame)
     out = {}
     for view in views:
-        seen = label_points(ids.shot(view), len(frame.poses), LABEL_MIN_PX / scale)
+        seen = label_points(ids.shot(view), len(frame.poses), LABEL_MIN_PX / scale,
+                            keep_out=SCALE_BAR_BOX)  # fmt: skip
         out[view.name] = [(names[b], scale * at) for b, at in seen]
     return out
 
@@ -226,6 +234,8 @@ def compose(path: Path, panels: dict, steps, views, labels: dict, meta: dict,
             ax.set_axis_off()
             _scale_bar(ax, (w, h), meta["pixels_per_unit"], meta["units"])
             for name, (x, y) in bones:
+                half = LABEL_CHAR_PX * len(name) / 2 + LABEL_PAD_PX  # the name stays whole
+                x = min(max(x, half), w - half)
                 ax.text(x, y, name, fontsize=8, ha="center", va="center",
                         bbox={"boxstyle": "round,pad=0.2", "fc": "white", "ec": "0.6",
                               "alpha": 0.8})  # fmt: skip

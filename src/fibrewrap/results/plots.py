@@ -22,6 +22,10 @@ JUMP_STYLE = {"marker": "o", "ms": 11, "mfc": "none", "mec": "red", "mew": 1.6, 
 MARGINS = {"left": 0.12, "right": 0.97, "bottom": 0.15, "top": 0.9}
 """Where the axes of a plot sit in its figure (fractions)."""
 PNG_COMPRESSION = 3
+LEGEND_INSIDE = 8
+"""Most legend entries drawn inside a plot's axes (more go to the right of them)."""
+LEGEND_ROWS = 14
+"""Most rows of a legend beside the axes (more: two columns)."""
 CONTACT_BODY_COLOURS = ("#8c6d31", "#393b79", "#637939", "#843c39", "#7b4173")
 """The contact map's colour of each body touched (free nodes white)."""
 
@@ -59,6 +63,23 @@ def _save(fig, path: Path, margins=None) -> dict:
     return data
 
 
+def _legend(ax) -> dict:
+    """The plot's legend: inside its axes for a few entries, else to their right.
+
+    Returns
+    -------
+    dict
+        The margins for :func:`_save` (a right margin for a legend outside).
+    """
+    n = len(ax.get_legend_handles_labels()[0])
+    if n <= LEGEND_INSIDE:
+        ax.legend(fontsize=8, ncol=2)
+        return MARGINS
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False,
+              ncol=1 + (n > LEGEND_ROWS))  # fmt: skip
+    return {**MARGINS, "right": 0.97 - (0.17 if n <= LEGEND_ROWS else 0.32)}
+
+
 def _mark_jumps(ax, x, values, steps, jumps, fibre: str, quantity: str) -> None:
     """Red rings on the points after this fibre's jumps in ``quantity``."""
     at = [int(np.searchsorted(steps, j.step)) for j in jumps
@@ -84,8 +105,7 @@ def force_plot(path: Path, axis: Coordinate, series: FibreSeries, names, jumps) 
     _jump_legend(ax, [j for j in jumps if j.quantity == "force"])
     ax.set(xlabel=axis.label, ylabel="force (N)", title="Fibre force")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, ncol=2)
-    return _save(fig, path)
+    return _save(fig, path, _legend(ax))
 
 
 def strain_plot(path: Path, axis: Coordinate, series: FibreSeries, names, jumps) -> dict:
@@ -98,8 +118,7 @@ def strain_plot(path: Path, axis: Coordinate, series: FibreSeries, names, jumps)
     _jump_legend(ax, [j for j in jumps if j.quantity == "length"])
     ax.set(xlabel=axis.label, ylabel="strain (%)", title="Fibre strain (wrapped length / rest - 1)")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, ncol=2)
-    return _save(fig, path)
+    return _save(fig, path, _legend(ax))
 
 
 def length_plot(path: Path, series: FibreSeries, names, units: str, jumps) -> dict:
@@ -116,8 +135,7 @@ def length_plot(path: Path, series: FibreSeries, names, units: str, jumps) -> di
     ax.set(xlabel=f"straight length, origin to insertion ({units})",
            ylabel=f"wrapped length ({units})", title="Wrapped against straight length")  # fmt: skip
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, ncol=2)
-    return _save(fig, path)
+    return _save(fig, path, _legend(ax))
 
 
 def length_against_plot(path: Path, axis: Coordinate, series: FibreSeries, names, units: str,
@@ -139,8 +157,7 @@ def length_against_plot(path: Path, axis: Coordinate, series: FibreSeries, names
     ax.set(xlabel=axis.label, ylabel=f"length ({units})",
            title="Wrapped length (solid) and straight line (dashed)")  # fmt: skip
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=2)
-    return _save(fig, path)
+    return _save(fig, path, _legend(ax))
 
 
 def depth_plot(path: Path, axis: Coordinate, series: FibreSeries, names, units: str) -> dict:
@@ -152,8 +169,7 @@ def depth_plot(path: Path, axis: Coordinate, series: FibreSeries, names, units: 
     ax.set(xlabel=axis.label, ylabel=f"depth ({units})",
            title="How deep the straight line goes into bone")  # fmt: skip
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, ncol=2)
-    return _save(fig, path)
+    return _save(fig, path, _legend(ax))
 
 
 def load_plot(

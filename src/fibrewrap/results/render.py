@@ -378,7 +378,8 @@ def id_colour(b: int) -> tuple[float, float, float]:
     return ((b + 1) * ID_STEP / 255.0, 0.5, 0.25)
 
 
-def label_points(picture: np.ndarray, n_bodies: int, min_px: float = LABEL_MIN_PX) -> list:
+def label_points(picture: np.ndarray, n_bodies: int, min_px: float = LABEL_MIN_PX,
+                 keep_out=None) -> list:  # fmt: skip
     """Where to write each body's name: the most interior pixel of the part of it seen.
 
     Parameters
@@ -388,6 +389,9 @@ def label_points(picture: np.ndarray, n_bodies: int, min_px: float = LABEL_MIN_P
     n_bodies : int
     min_px : float
         How far (pixels) from any edge of its visible part a name must stand.
+    keep_out : (x0, y0, x1, y1) float or None
+        A box, in fractions of the picture's width and height (y down), where no name
+        stands (the scale bar's corner).
 
     Returns
     -------
@@ -400,9 +404,15 @@ def label_points(picture: np.ndarray, n_bodies: int, min_px: float = LABEL_MIN_P
     out = []
     red = picture[:, :, 0].astype(int)
     green = picture[:, :, 1].astype(int)
+    free = np.ones(red.shape, bool)
+    if keep_out is not None:
+        h, w = red.shape
+        x0, y0, x1, y1 = keep_out
+        free[int(y0 * h) : int(np.ceil(y1 * h)), int(x0 * w) : int(np.ceil(x1 * w))] = False
     for b in range(n_bodies):
         want = np.rint(np.array(id_colour(b)) * 255).astype(int)
         mask = (np.abs(red - want[0]) <= ID_TOLERANCE) & (np.abs(green - want[1]) <= ID_TOLERANCE)
+        mask &= free
         if not mask.any():
             continue
         depth = distance_transform_edt(np.pad(mask, 1))[1:-1, 1:-1]
