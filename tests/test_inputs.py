@@ -251,6 +251,11 @@ def test_bad_motion_files(tmp_path, label, data, fields):
     refused(tmp_path, TINY, *fields, motion=data)
 
 
+def test_a_side_that_is_neither_left_nor_right_is_refused(tmp_path):
+    line = refused(tmp_path, 'side = "up"\n' + TINY, "side", "'left', 'right'", "'up'")
+    assert line.count("expected") == 1
+
+
 # ---- the motion's coordinate: a table of values, or a name for the file's last column ------
 
 COLUMN = "step,body,tx,ty,tz,rx,ry,rz,drawer\n0,ball,0,0,0,0,0,0,0\n1,ball,0,0.5,0,0,0,0.1,0.5\n"

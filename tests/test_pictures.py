@@ -132,6 +132,25 @@ def test_a_bad_coordinate_name_is_refused(tmp_path):
         load_scene(path)
 
 
+def test_the_medial_view_looks_from_the_scene_sides_midline(tmp_path):
+    """+z is medial for a left limb (the ankle demo), lateral for a right one (the knee)."""
+    from fibrewrap.results.render import views_for
+    from fibrewrap.results.viewer import yaw
+
+    left, right = views_for("left"), views_for("right")
+    assert [v.name for v in left] == [v.name for v in right] == ["medial", "anterior", "posterior"]
+    assert left[0].direction == (0.0, 0.0, 1.0) and right[0].direction == (0.0, 0.0, -1.0)
+    assert left[1:] == right[1:]
+    # the report's viewer turns to the same directions (0: from +z, -pi/2: from +x)
+    assert [yaw(v) for v in left] == pytest.approx([0.0, -np.pi / 2, np.pi / 2])
+    assert abs(yaw(right[0])) == pytest.approx(np.pi)
+    path = write_scene(tmp_path)
+    assert load_scene(path).side == "left"
+    path.write_text('side = "right"\n' + path.read_text())
+    scene = load_scene(path)
+    assert scene.side == "right" and Run(scene, [], [], tmp_path).views == right
+
+
 # --- discontinuities ------------------------------------------------------------------------
 
 
@@ -377,7 +396,7 @@ def test_labels_stand_on_the_bones_they_name():
 @pytest.mark.pictures
 def test_the_id_picture_holds_each_bone_in_its_flat_colour(pictured):
     from fibrewrap.results.outputs import _bones, _frames
-    from fibrewrap.results.render import VIEWS, Renderer, framing, id_colour, label_points
+    from fibrewrap.results.render import Renderer, framing, id_colour, label_points
 
     scene, _, summary = pictured
     run = _run_of(scene, summary)
@@ -386,9 +405,9 @@ def test_the_id_picture_holds_each_bone_in_its_flat_colour(pictured):
     renderer = Renderer((200, 200), centre, half, _bones(run), multi_samples=1)
     try:
         renderer.draw_ids(frames[0])
-        picture = renderer.shot(VIEWS[0])
+        picture = renderer.shot(run.views[0])
         renderer.draw(frames[0])
-        shaded = renderer.shot(VIEWS[0])
+        shaded = renderer.shot(run.views[0])
     finally:
         renderer.close()
     ball = np.rint(np.array(id_colour(0)) * 255)

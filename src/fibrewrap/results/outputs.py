@@ -52,6 +52,13 @@ class Run:
     def fibre_names(self) -> list[str]:
         return [f.name for f in self.scene.fibres]
 
+    @property
+    def views(self) -> tuple:
+        """The medial, anterior and posterior views of the scene's ``side``."""
+        from .render import views_for  # noqa: PLC0415
+
+        return views_for(self.scene.side)
+
 
 @dataclass
 class Derived:
@@ -174,7 +181,7 @@ def tension_range(d: Derived) -> tuple[float, float]:
 def write_pictures(run: Run, d: Derived, frames, shown, title: str, quiet: bool) -> dict:
     """figure.png (three views at the shown steps, a colour per fibre) and pictures/."""
     from .pictures import PANEL_PX, compose, cut_row, render_panels  # noqa: PLC0415
-    from .render import VIEWS, Renderer, framing  # noqa: PLC0415
+    from .render import Renderer, framing  # noqa: PLC0415
 
     centre, half = framing(frames)
     renderer = Renderer((PANEL_PX, PANEL_PX), centre, half, _bones(run))
@@ -183,11 +190,11 @@ def write_pictures(run: Run, d: Derived, frames, shown, title: str, quiet: bool)
     labels = {s: step_label(d, s) for i, s in shown}
     meta = {"fibres": run.fibre_names, "units": run.scene.units, "size": renderer.size,
             "pixels_per_unit": renderer.pixels_per_unit}  # fmt: skip
-    bar = tqdm(total=2 * len(chosen) * len(VIEWS), desc="pictures", unit="view", disable=quiet,
+    bar = tqdm(total=2 * len(chosen) * len(run.views), desc="pictures", unit="view", disable=quiet,
                leave=False)  # fmt: skip
     names = run.scene.body_names
     try:
-        panels = render_panels(renderer, chosen, names, VIEWS, clim=clim, progress=bar.update)
+        panels = render_panels(renderer, chosen, names, run.views, clim=clim, progress=bar.update)
         by_fibre, by_tension = panels["fibre"], panels["tension"]
     finally:
         renderer.close()
@@ -198,16 +205,16 @@ def write_pictures(run: Run, d: Derived, frames, shown, title: str, quiet: bool)
     files["figure"] = store.atomic_save(
         run.folder / "figure.png",
         lambda tmp: layout.update(
-            compose(tmp, by_fibre, steps, VIEWS, labels, meta, "fibre", clim, title)),
+            compose(tmp, by_fibre, steps, run.views, labels, meta, "fibre", clim, title)),
     )  # fmt: skip
     (run.folder / PICTURES).mkdir(exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
         grid = Path(tmp) / "tension.png"
-        tension_layout = compose(grid, by_tension, steps, VIEWS, labels, meta, "tension", clim)
+        tension_layout = compose(grid, by_tension, steps, run.views, labels, meta, "tension", clim)
         # one PNG a view: its row of the grid, with the legend or the colour bar below
         for kind, source, rows in (("fibres", files["figure"], layout),
                                    ("tension", grid, tension_layout)):  # fmt: skip
-            for view in VIEWS:
+            for view in run.views:
                 name = f"{PICTURES}/{view.name}_{kind}.png"
                 files[name] = store.atomic_save(
                     run.folder / name,
@@ -233,7 +240,7 @@ def write_animation(run: Run, d: Derived, frames, quiet: bool) -> dict:
     bar = tqdm(total=len(frames), desc="animation", unit="frame", disable=quiet, leave=False)
 
     def pictures():
-        for pic in animation_frames(renderer, frames, captions, tension_range(d)):
+        for pic in animation_frames(renderer, frames, captions, tension_range(d), run.views[0]):
             bar.update(1)
             yield pic
 

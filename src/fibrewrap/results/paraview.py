@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from . import store
-from .render import BONE_COLOURS, TENSION_CMAP, VIEWS
+from .render import BONE_COLOURS, TENSION_CMAP
 
 TEMPLATE = '''"""Open this run's VTK series in ParaView, coloured as in report.html.
 
@@ -107,8 +107,8 @@ def paraview_settings(run, clim, centre, half_height) -> dict:
         "clim": [float(clim[0]), float(clim[1])],
         "centre": [float(c) for c in centre],
         "half_height": float(half_height),
-        "direction": list(VIEWS[0].direction),
-        "up": list(VIEWS[0].up),
+        "direction": list(run.views[0].direction),
+        "up": list(run.views[0].up),
     }
 
 

@@ -15,7 +15,6 @@ from .render import (  # noqa: E402
     LABEL_MIN_PX,
     PATCH_COLOUR,
     TENSION_CMAP,
-    VIEWS,
     Frame,
     Renderer,
     View,
@@ -152,7 +151,7 @@ def _legend(fig, fibre_names, colour_by: str, clim) -> None:
                frameon=False, fontsize=9)  # fmt: skip
 
 
-def render_panels(renderer: Renderer, frames: dict, names, views=VIEWS,
+def render_panels(renderer: Renderer, frames: dict, names, views,
                   modes=("fibre", "tension"), clim=(0.0, 1.0), progress=None) -> dict:  # fmt: skip
     """Render every frame from every view, in each colouring.
 
@@ -268,7 +267,7 @@ def cut_row(source: Path, rows: dict, view: str, path: Path) -> Path:
     return Path(path)
 
 
-def animation_frames(renderer: Renderer, frames, captions, clim, view: View = VIEWS[0]):
+def animation_frames(renderer: Renderer, frames, captions, clim, view: View):
     """Yield (height, width, 3) uint8 pictures of every frame, coloured by tension on ``clim``.
 
     Each carries its caption (the step's motion coordinate and total force) in the upper

@@ -43,8 +43,8 @@ LABEL_MIN_PX = 12
 class View:
     """A camera direction: looking at the fibres from ``direction``, ``up`` upwards.
 
-    The names assume the world frame of the demo (the tibia frame of myo-sim, as in
-    OpenSim): +x anterior, +y superior, +z medial for a left leg.
+    Named for OpenSim's ground axes (+x anterior, +y superior, +z to the subject's
+    right), as in myo-sim's models: see :func:`views_for`.
     """
 
     name: str
@@ -52,11 +52,18 @@ class View:
     up: tuple
 
 
-VIEWS = (
-    View("medial", (0.0, 0.0, 1.0), (0.0, 1.0, 0.0)),
-    View("anterior", (1.0, 0.0, 0.0), (0.0, 1.0, 0.0)),
-    View("posterior", (-1.0, 0.0, 0.0), (0.0, 1.0, 0.0)),
-)
+def views_for(side: str) -> tuple[View, View, View]:
+    """The medial, anterior and posterior views of a limb on ``side`` ("left" or "right").
+
+    Medial is +z for a left limb and -z for a right one (the scene's ``side``).
+    """
+    medial = 1.0 if side == "left" else -1.0
+    up = (0.0, 1.0, 0.0)
+    return (
+        View("medial", (0.0, 0.0, medial), up),
+        View("anterior", (1.0, 0.0, 0.0), up),
+        View("posterior", (-1.0, 0.0, 0.0), up),
+    )
 
 
 @dataclass(frozen=True)

@@ -169,7 +169,7 @@ def report_sections(run, d, frames, tmp: Path, out) -> list[tuple[str, str]]:
 
 def _viewer_section(run, d, frames) -> str:
     from .outputs import step_label, tension_range  # noqa: PLC0415
-    from .render import VIEWS, framing  # noqa: PLC0415
+    from .render import framing  # noqa: PLC0415
     from .viewer import viewer_data, viewer_html  # noqa: PLC0415
 
     if frames:
@@ -189,7 +189,7 @@ def _viewer_section(run, d, frames) -> str:
     return how(
         "Drag to rotate, wheel to zoom, the slider moves through the steps; lengths in "
         f"{run.scene.units}. The fibres are tubes of their spheres' radius."
-    ) + viewer_html(data, VIEWS)
+    ) + viewer_html(data, run.views)
 
 
 def _pictures_section(run, out) -> str:

@@ -15,8 +15,12 @@ VIEWER_JS = Path(__file__).with_name("assets") / "viewer.js"
 CMAP_STOPS = 9
 """Colours of the tension map passed to the viewer (linearly interpolated between)."""
 CANVAS_HEIGHT_PX = 520
-YAW = {"medial": 0.0, "anterior": -0.5 * np.pi, "posterior": 0.5 * np.pi}
-"""The viewer's camera yaw (about +y) for each named view; 0 looks from +z."""
+
+
+def yaw(view: View) -> float:
+    """The viewer's camera yaw (about +y, rad) that looks from ``view.direction``; 0: from +z."""
+    dx, _, dz = view.direction
+    return float(np.arctan2(-dx, dz))
 
 
 def _b64(values, dtype) -> str:
@@ -82,7 +86,7 @@ def viewer_data(bodies, steps, labels, fibres, clim, centre, half_height) -> dic
         "view": {
             "centre": [float(c) for c in centre],
             "half_height": float(half_height),
-            "yaw": 0.0,
+            "yaw": 0.0,  # from +z (viewer_html turns it to the first view)
             "pitch": 0.0,
             "depth": 2.0 * reach,
         },  # fmt: skip
@@ -94,15 +98,15 @@ def viewer_html(data: dict, views: tuple[View, ...], first: int = 0) -> str:
     n = len(data["steps"])
     stops = ", ".join(data["colormap"])
     buttons = "".join(
-        f'<button type="button" data-yaw="{YAW[v.name]:.6f}">{html.escape(v.name)}</button>'
+        f'<button type="button" data-yaw="{yaw(v):.6f}">{html.escape(v.name)}</button>'
         for v in views
-        if v.name in YAW
     )
     legend = "".join(
         f'<span class="key"><i style="background:{f["colour"]}"></i>{html.escape(f["name"])}</span>'
         for f in data["fibres"]
     )
     lo, hi = data["clim"]
+    data = {**data, "view": {**data["view"], "yaw": yaw(views[0])}}  # the first view's camera
     payload = json.dumps(data, separators=(",", ":")).replace("</", "<\\/")
     script = VIEWER_JS.read_text().replace("</script", "<\\/script")
     return f"""<div id="fibrewrap-viewer" data-state="loading">

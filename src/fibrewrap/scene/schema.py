@@ -45,6 +45,10 @@ MYO_SIM_PREFIX = "myo-sim:"
 REPAIRS = ("refuse", "close")
 """``body.repair``: refuse an open mesh (default), or close its holes."""
 CONTACTS = ("leaves", "mesh")
+SIDES = ("left", "right")
+"""``side``: the limb's side, in OpenSim's ground axes (+x anterior, +y superior, +z to the
+subject's right): +z is medial for a left limb, lateral for a right one."""
+DEFAULT_SIDE = "left"
 """``solver.contact``: the leaf spheres (default) or the meshes themselves."""
 
 
@@ -174,6 +178,10 @@ class Scene:
         report's plots and the first column of ``lengths.sto`` and ``forces.sto``.
     digest : str
         SHA-256 of the scene file and the motion file, to tie results to their input.
+    side : str
+        ``"left"`` or ``"right"``: the limb's side (:data:`SIDES`), which names the
+        pictures' views (the medial view looks from +z for a left limb, from -z for a
+        right one).
     """
 
     path: Path
@@ -184,6 +192,7 @@ class Scene:
     solver: SolverSpec
     digest: str
     coordinate: Coordinate | None = None
+    side: str = DEFAULT_SIDE
 
     @property
     def body_names(self) -> list[str]:
@@ -457,8 +466,10 @@ def load_scene(path: str | Path) -> Scene:
         raise InputError(f"{path}: expected a TOML file ({one_line})") from None
     chk = Checker(path)
     base = path.parent
-    chk.keys(data, "", {"units", "body", "fibre", "motion", "solver"}, {"units", "body", "fibre"})
+    chk.keys(data, "", {"units", "side", "body", "fibre", "motion", "solver"},
+             {"units", "body", "fibre"})  # fmt: skip
     units = chk.string(data["units"], "units", tuple(LENGTH_UNITS))
+    side = chk.string(data.get("side", DEFAULT_SIDE), "side", SIDES)
 
     body_tables = data["body"]
     if not isinstance(body_tables, list) or not body_tables:
@@ -525,6 +536,7 @@ def load_scene(path: str | Path) -> Scene:
         solver=solver,
         digest=digest.hexdigest(),
         coordinate=coordinate,
+        side=side,
     )
     check_scene(scene)
     return scene

@@ -200,7 +200,8 @@ HEADER = """\
 # Bones: myo-sim 0.2.4 (Apache-2.0), right leg (r_femur, r_tibia, r_fibula, r_patella
 # meshes, in metres), in their body frames of myo-sim's MuJoCo leg model (femur_r,
 # tibia_r, patella_r; the fibula shares the tibia frame). The world frame is the femur
-# frame: +x anterior, +y superior, +z lateral. The femur stays still.
+# frame: +x anterior, +y superior, +z lateral (side = "right": the pictures' medial
+# view looks from -z). The femur stays still.
 #
 # Motion (flexion.csv): fibrewrap from-mujoco on myo-sim's own MuJoCo leg model
 # (myo-sim:myolegs), knee_angle_r from 0 to 90 degrees in 61 steps; at each step the
@@ -261,7 +262,14 @@ def main() -> None:
     m = meshes()
     ends = fibre_ends(m, landmarks(m), poses)
     angles = np.linspace(0.0, FLEXION, STEPS)
-    lines = [HEADER.rstrip(), "", 'units = "mm"', *body_tables(), *fibre_tables(poses, ends)]
+    lines = [
+        HEADER.rstrip(),
+        "",
+        'units = "mm"',
+        'side = "right"',
+        *body_tables(),
+        *fibre_tables(poses, ends),
+    ]
     values = ", ".join(f"{a:g}" for a in angles)
     lines += ["", "[motion]", 'file = "flexion.csv"',
               f'coordinate = {{ name = "knee flexion", unit = "deg", values = [{values}] }}',
