@@ -365,7 +365,8 @@ def test_help_shows_example_exit_codes_and_demo_duration():
     demo = subprocess.run(
         [sys.executable, "-m", "fibrewrap", "demo", "--help"], capture_output=True, text=True
     )
-    assert "61 steps" in demo.stdout and "25 s on 2 cores" in demo.stdout
+    assert "61 steps" in demo.stdout and "12 s on 2 cores" in demo.stdout
+    assert "knee" in demo.stdout and "--no-animation" in demo.stdout
     top = subprocess.run(
         [sys.executable, "-m", "fibrewrap", "--help"], capture_output=True, text=True
     )

@@ -388,12 +388,14 @@ def build_parser() -> argparse.ArgumentParser:
             "Run a bundled demo on the myo-sim bone meshes, with its pictures, animation\n"
             "and report.\n"
             "ankle (default): four fibres of the tibiocalcaneal ligament wrapping the talus\n"
-            "  through 61 steps of a 10 mm anterior drawer; about 25 s on 2 cores once the\n"
-            "  four sphere trees are cached in OUT/cache (solve 3 to 6 s, pictures 5 s,\n"
-            "  animation 8 s, report 2 s); 40 to 65 s the first time, building the trees.\n"
+            "  through 61 steps of a 10 mm anterior drawer; about 12 s on 2 cores once the\n"
+            "  four sphere trees are cached in OUT/cache (solve 2 s, pictures 3.5 s,\n"
+            "  animation 3 s, report 1 s), about 20 s the first time, building the trees\n"
+            "  (26 s and 64 s on a heavily loaded machine).\n"
             "knee: three fibres each of the ACL, PCL and superficial MCL of the right knee,\n"
-            "  flexed from 0 to 90 degrees in 61 steps (docs/knee.md); about 1.5 min the\n"
-            "  first time, under a minute once the trees are cached in OUT/cache."
+            "  flexed from 0 to 90 degrees in 61 steps (docs/knee.md); about 35 s on 2\n"
+            "  cores (solve 15 to 22 s), the trees cached in OUT/cache or built.\n"
+            "--no-animation skips animation.mp4 and animation.gif (about 3 s)."
         ),
         epilog=EXIT_CODES,
         formatter_class=raw,
