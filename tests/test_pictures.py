@@ -328,6 +328,7 @@ def test_the_input_summary_lists_bodies_fibres_and_settings(tmp_path):
     assert fib[0][4] == f"{rest_lengths(run.scene)[0]:.4g} mm" and fib[0][5:] == ("25", "0.6 mm")
     settings = dict(setting_rows(run.scene))
     assert settings["solver tolerance"] == "1e-08" and "ball lift (mm)" in settings["motion"]
+    assert settings["side"] == "left (the medial view looks from +z)"
     page = (tmp_path / "out" / "report.html").read_text()
     for text in ("Funk: A = 2 N", "max protrusion", "ball lift (mm)", "cores"):
         assert text in page

@@ -94,15 +94,19 @@ def setting_rows(scene) -> list[tuple[str, str]]:
     import numpy  # noqa: PLC0415
     import scipy  # noqa: PLC0415
 
+    from .render import views_for  # noqa: PLC0415
+
     s = scene.solver
     m = scene.motion
     clearance = s.attachment_clearance
     on = "meshes" if s.contact == "mesh" else "leaf spheres"
     c = scene.coordinate
     coordinate = c.label if c is not None else "none (plots against the step)"
+    medial = "+z" if views_for(scene.side)[0].direction[2] > 0 else "-z"
     return [
         ("scene", f"{scene.path.name} (units {scene.units}, digest {scene.digest[:12]})"),
         ("motion", f"{m.n_steps} steps; coordinate {coordinate}"),
+        ("side", f"{scene.side} (the medial view looks from {medial})"),
         ("solver tolerance", f"{s.tolerance:g}"),
         ("max iterations", f"{s.max_iterations}"),
         ("contact", f"{s.contact} (fibres rest on the {on})"),
