@@ -61,20 +61,21 @@ def table(out: Path, angles: np.ndarray) -> str:
     return "\n".join(lines)
 
 
-def figures(out: Path, folder: Path, summary) -> None:
-    from fibrewrap.results.report import _against_coordinate
-    from fibrewrap.scene import load_scene
+def figures(out: Path, folder: Path, summary, trees: Path) -> None:
+    """docs/knee_figure.png (the run's figure.png) and docs/knee_against_flexion.png (the
+    report's wrapped length beside the straight line against the flexion)."""
+    from fibrewrap.results.outputs import Run, derive
+    from fibrewrap.results.plots import length_against_plot
+    from fibrewrap.scene import build_bodies, load_bodies, load_scene
 
     folder.mkdir(parents=True, exist_ok=True)
     shutil.copy(out / "figure.png", folder / "knee_figure.png")
     scene = load_scene(demo_scene("knee"))
-    fibres = read_table(out / "fibres.csv")
-    fibres["straight_depth"] = read_table(out / "straight.csv")["straight_depth"]
-    _against_coordinate(folder, np.asarray(scene.coordinate.values), "knee flexion (deg)",
-                        fibres, scene.units)  # fmt: skip
-    (folder / "coord_length.png").replace(folder / "knee_against_flexion.png")
-    for extra in ("coord_max_force.png", "coord_straight_depth.png"):
-        (folder / extra).unlink()
+    bodies = build_bodies(scene, load_bodies(scene), cache_dir=trees)
+    run = Run(scene, bodies, list(summary.steps), out)
+    d = derive(run)
+    length_against_plot(folder / "knee_against_flexion.png", d.axis, d.series, run.fibre_names,
+                        scene.units, d.jumps)  # fmt: skip
 
 
 def main() -> None:
@@ -113,7 +114,7 @@ def main() -> None:
     print("\nwrapped length / straight line / its depth into bone (mm) / tension (N):\n")
     print(table(out, angles))
     if args.figures:
-        figures(out, Path(args.figures), summary)
+        figures(out, Path(args.figures), summary, Path(args.trees))
 
 
 if __name__ == "__main__":

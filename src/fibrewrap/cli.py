@@ -60,6 +60,14 @@ def _print_steps(summary) -> None:
     print(f"results in {summary.out_dir}; open report.html or vtk/steps.pvd")
 
 
+def _print_timings(summary) -> None:
+    """One line: where the run's time went (solve, pictures, animation, report)."""
+    parts = [f"{k} {v:.1f} s" for k, v in summary.timings.items()]
+    if "animation" not in summary.timings:
+        parts.append("no animation")
+    print(f"time: {', '.join(parts)}")
+
+
 def _run(scene: Path, args: argparse.Namespace, title: str | None = None) -> int:
     from .run import run_scene  # noqa: PLC0415
 
@@ -71,9 +79,11 @@ def _run(scene: Path, args: argparse.Namespace, title: str | None = None) -> int
         force=args.force,
         figure_step=args.figure_step,
         title=title,
+        animation=not args.no_animation,
     )
     if not args.quiet:
         _print_steps(summary)
+        _print_timings(summary)
     return summary.exit_code
 
 
@@ -116,7 +126,15 @@ def _add_run_arguments(p: argparse.ArgumentParser, required: bool) -> None:
     p.add_argument(
         "--force", action="store_true", help="replace whatever --out holds (once the run is done)"
     )
-    p.add_argument("--figure-step", type=int, default=None, help="step drawn in figure.png")
+    p.add_argument(
+        "--figure-step",
+        type=int,
+        default=None,
+        help="the middle column of figure.png (default: the middle step)",
+    )
+    p.add_argument(
+        "--no-animation", action="store_true", help="skip animation.mp4 and animation.gif"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars, no table")
 
 
@@ -371,13 +389,17 @@ def build_parser() -> argparse.ArgumentParser:
         "demo",
         help="run a bundled demo: the ankle drawer (default) or the knee",
         description=(
-            "Run a bundled demo on the myo-sim bone meshes.\n"
+            "Run a bundled demo on the myo-sim bone meshes, with its pictures, animation\n"
+            "and report.\n"
             "ankle (default): four fibres of the tibiocalcaneal ligament wrapping the talus\n"
-            "  through 61 steps of a 10 mm anterior drawer; about 20 s on 2 cores the first\n"
-            "  time (building the four sphere trees), under 10 s once they are cached.\n"
+            "  through 61 steps of a 10 mm anterior drawer; about 12 s on 2 cores once the\n"
+            "  four sphere trees are cached in OUT/cache (solve 2 s, pictures 3.5 s,\n"
+            "  animation 3 s, report 1 s), about 20 s the first time, building the trees\n"
+            "  (26 s and 64 s on a heavily loaded machine).\n"
             "knee: three fibres each of the ACL, PCL and superficial MCL of the right knee,\n"
-            "  flexed from 0 to 90 degrees in 61 steps (docs/knee.md); about 1.5 min the\n"
-            "  first time, under a minute once the trees are cached in OUT/cache."
+            "  flexed from 0 to 90 degrees in 61 steps (docs/knee.md); about 35 s on 2\n"
+            "  cores (solve 15 to 22 s), the trees cached in OUT/cache or built.\n"
+            "--no-animation skips animation.mp4 and animation.gif (about 3 s)."
         ),
         epilog=EXIT_CODES,
         formatter_class=raw,

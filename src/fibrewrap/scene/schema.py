@@ -35,7 +35,7 @@ from .._validation.limits import (
 )
 from .._validation.scene import check_coordinate, check_mesh_scale, polynomial_problem
 from ..errors import InputError
-from .motion import Motion, pose_matrix, read_motion
+from .motion import Coordinate, Motion, pose_matrix, read_motion_file
 
 LENGTH_UNITS = {"mm": 1.0e-3, "m": 1.0}
 """Length units a scene or a mesh may be in, with their size in metres."""
@@ -48,6 +48,10 @@ REPAIRS = ("refuse", "close")
 SPLINE_FIELDS = {"law", "x", "y", "force_scale", "degree"}
 """Fields of ``law = "spline"`` (always tension-only, as OpenSim's Ligament)."""
 CONTACTS = ("leaves", "mesh")
+SIDES = ("left", "right")
+"""``side``: the limb's side, in OpenSim's ground axes (+x anterior, +y superior, +z to the
+subject's right): +z is medial for a left limb, lateral for a right one."""
+DEFAULT_SIDE = "left"
 """``solver.contact``: the leaf spheres (default) or the meshes themselves."""
 
 
@@ -143,24 +147,6 @@ class FibreSpec:
     via: tuple = ()
 
 
-@dataclass(frozen=True, eq=False)
-class Coordinate:
-    """The coordinate a motion is swept over: its name, unit and value at each step.
-
-    Attributes
-    ----------
-    name : str
-        E.g. ``"time"`` or ``"knee_flexion"``.
-    unit : str
-        E.g. ``"s"`` or ``"deg"``.
-    values : (steps,) float
-    """
-
-    name: str
-    unit: str
-    values: np.ndarray
-
-
 @dataclass(frozen=True)
 class SolverSpec:
     """Options passed to :func:`fibrewrap.solve_equilibrium` at every step."""
@@ -190,10 +176,15 @@ class Scene:
         applied on top of its placement (world = pose @ placement @ body point).
     solver : SolverSpec
     coordinate : Coordinate or None
-        The motion's coordinate at each step (time, a joint angle), from
-        ``[motion] coordinate``; the first column of ``lengths.sto`` and ``forces.sto``.
+        The motion's own coordinate at each step (a drawer, a joint angle, a time), from
+        ``[motion] coordinate`` and the motion file's coordinate column; the x axis of the
+        report's plots and the first column of ``lengths.sto`` and ``forces.sto``.
     digest : str
         SHA-256 of the scene file and the motion file, to tie results to their input.
+    side : str
+        ``"left"`` or ``"right"``: the limb's side (:data:`SIDES`), which names the
+        pictures' views (the medial view looks from +z for a left limb, from -z for a
+        right one).
     """
 
     path: Path
@@ -204,6 +195,7 @@ class Scene:
     solver: SolverSpec
     digest: str
     coordinate: Coordinate | None = None
+    side: str = DEFAULT_SIDE
 
     @property
     def body_names(self) -> list[str]:
@@ -504,8 +496,10 @@ def load_scene(path: str | Path) -> Scene:
         raise InputError(f"{path}: expected a TOML file ({one_line})") from None
     chk = Checker(path)
     base = path.parent
-    chk.keys(data, "", {"units", "body", "fibre", "motion", "solver"}, {"units", "body", "fibre"})
+    chk.keys(data, "", {"units", "side", "body", "fibre", "motion", "solver"},
+             {"units", "body", "fibre"})  # fmt: skip
     units = chk.string(data["units"], "units", tuple(LENGTH_UNITS))
+    side = chk.string(data.get("side", DEFAULT_SIDE), "side", SIDES)
 
     body_tables = data["body"]
     if not isinstance(body_tables, list) or not body_tables:
@@ -529,17 +523,15 @@ def load_scene(path: str | Path) -> Scene:
     digest = hashlib.sha256(raw)
     coordinate = None
     if "motion" in data:
-        chk.keys(data["motion"], "motion", {"file", "coordinate"}, {"file"})
+        chk.keys(data["motion"], "motion", {"file", "coordinate", "unit"}, {"file"})
         ref = chk.string(data["motion"]["file"], "motion.file")
         mpath = (base / ref).resolve()
         if not mpath.is_file():
             chk.fail("motion.file", "an existing motion file (CSV)", ref)
-        motion = read_motion(mpath, list(index))
+        motion, column, header = read_motion_file(mpath, list(index))
         digest.update(mpath.read_bytes())
-        if "coordinate" in data["motion"]:
-            coordinate = Coordinate(
-                **check_coordinate(data["motion"]["coordinate"], chk, motion.n_steps)
-            )
+        named = check_coordinate(data["motion"], chk, motion.n_steps, column, header, ref)
+        coordinate = Coordinate(**named) if named is not None else None
     else:
         motion = Motion(poses=np.broadcast_to(np.eye(4), (1, len(bodies), 4, 4)).copy())
 
@@ -574,6 +566,7 @@ def load_scene(path: str | Path) -> Scene:
         solver=solver,
         digest=digest.hexdigest(),
         coordinate=coordinate,
+        side=side,
     )
     check_scene(scene)
     return scene
