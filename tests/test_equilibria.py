@@ -285,8 +285,16 @@ def test_a_chain_inside_a_hollow_tree_is_not_converged():
     leaves = (np.array(ball.vertices), np.full(len(ball.vertices), 1.6))  # a hollow shell
     body = np.zeros(len(leaves[1]), int)
     # attached on the ball's surface at both ends, exempt from it within 2.5 of them
-    fib = Fibre(origin=(-10.0, 0, 0), insertion=(10.0, 0, 0), n_spheres=30, radius=0.4,
-                rest_length=36.0, material=Funk(A=5.0, B=40.0), origin_body=0, insertion_body=0)
+    fib = Fibre(
+        origin=(-10.0, 0, 0),
+        insertion=(10.0, 0, 0),
+        n_spheres=30,
+        radius=0.4,
+        rest_length=36.0,
+        material=Funk(A=5.0, B=40.0),
+        origin_body=0,
+        insertion_body=0,
+    )
     res = solve_equilibrium([fib], obstacles=leaves, obstacle_body=body,
                             attachment_clearance=2.5)  # fmt: skip
     assert res.converged

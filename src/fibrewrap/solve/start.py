@@ -137,8 +137,11 @@ def sweep_start(S: ChainSystem, target: float, via=None, outside=None) -> np.nda
     for f, fib in enumerate(S.fibres):
         lo, hi = S.offsets[f], S.offsets[f + 1]
         P0 = X[lo:hi].copy()
-        clears = _clearing if outside is None else (
-            lambda S, index, f, P, target: _clearing(S, index, f, P, target) & outside(f, P))
+        clears = (
+            _clearing
+            if outside is None
+            else (lambda S, index, f, P, target: _clearing(S, index, f, P, target) & outside(f, P))
+        )
         if clears(S, index, f, P0[None], target)[0]:
             continue
         chord = fib.insertion - fib.origin

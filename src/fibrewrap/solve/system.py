@@ -595,7 +595,7 @@ class ChainSystem:
         tree = cKDTree(X)
         pa, pb, g = self._fibre_pairs(X, tree, reach)
         out = np.full(self.n_nodes, shell)
-        unlisted = ~np.isin(pair_keys(pa, pb, self.n_nodes, self.n_key), cs.key[cs.n_body:])
+        unlisted = ~np.isin(pair_keys(pa, pb, self.n_nodes, self.n_key), cs.key[cs.n_body :])
         add = unlisted & (g < margin)
         far = unlisted & ~add
         for node in (pa[far], pb[far]):
