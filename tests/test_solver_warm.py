@@ -621,6 +621,7 @@ def test_sparse_storage_assembles_factors_and_solves_like_the_dense_one(monkeypa
     assert sparse.mode == linalg.SPARSE
     M, Ms = dense.assemble(B, shift, segments=seg), sparse.assemble(B, shift, segments=seg)
     np.testing.assert_allclose(Ms.csc().toarray(), M.A, rtol=1e-14, atol=1e-14)
+    assert Ms.pattern.order.tolist() != list(range(dense.n))  # a fill-reducing order
     rhs = np.linspace(-1.0, 1.0, dense.n)
     w = np.linalg.eigvalsh(M.A)
     delta = max(0.0, -w[0]) + 1e-3 * abs(w).max()

@@ -50,11 +50,13 @@ class _Formulation:
             self._sel = np.flatnonzero(keep)
             self.h_rows, self.h_cols = j[keep], i[keep]
         elif self.st.mode == SPARSE:
-            # CSC storage of both triangles: the lower entries (row >= column)
-            indptr, indices = self.st.indptr, self.st.indices
-            col = np.repeat(np.arange(n), np.diff(indptr))
-            self._sel = np.flatnonzero(indices >= col)
-            self.h_rows, self.h_cols = indices[self._sel], col[self._sel]
+            # CSC storage of both triangles in the pattern's order: the lower entries (row >=
+            # column) in the unknowns' own order
+            pat = self.st.pattern
+            col = pat.order[np.repeat(np.arange(n), np.diff(pat.indptr))]
+            row = pat.order[pat.indices]
+            self._sel = np.flatnonzero(row >= col)
+            self.h_rows, self.h_cols = row[self._sel], col[self._sel]
         else:
             r, c = np.tril_indices(n)
             self._sel = r * n + c

@@ -14,6 +14,8 @@ correction, Waechter & Biegler 2006, sec. 3.1).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numba import njit
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
@@ -52,8 +54,8 @@ class BlockMatrix:
         ``pattern`` (both triangles).
     u : int
     storage : ((u + 1) * n,), (n * n,) or (nnz,) float
-    pattern : (indptr, indices, diagonal positions) or None
-        The CSC structure of a SPARSE matrix.
+    pattern : SparsePattern or None
+        The CSC structure of a SPARSE matrix, stored in its fill-reducing order.
     """
 
     def __init__(self, n: int, banded, u: int, storage: np.ndarray, pattern=None):
@@ -71,7 +73,7 @@ class BlockMatrix:
             self.diag = np.diag(self.A)
         else:
             self.data = storage
-            self.diag = storage[pattern[2]]
+            self.diag = storage[pattern.diag]
         self._fac = None
 
     @classmethod
@@ -83,12 +85,19 @@ class BlockMatrix:
         """Mean of the diagonal (a scale for the regularisation)."""
         return float(np.mean(np.abs(self.diag))) if self.n else 1.0
 
-    def csc(self, delta: float = 0.0) -> csc_matrix:
-        """A SPARSE matrix + delta * I as a scipy CSC matrix (both triangles)."""
+    def permuted(self, delta: float = 0.0) -> csc_matrix:
+        """A SPARSE matrix + delta * I in its fill-reducing order, P A P^T (both triangles)
+        as a scipy CSC matrix: entry (i, j) is A[q[i], q[j]], q = ``pattern.order``."""
         data = self.data.copy()
         if delta:
-            data[self.pattern[2]] += delta
-        return csc_matrix((data, self.pattern[1], self.pattern[0]), shape=(self.n, self.n))
+            data[self.pattern.diag] += delta
+        pat = self.pattern
+        return csc_matrix((data, pat.indices, pat.indptr), shape=(self.n, self.n))
+
+    def csc(self) -> csc_matrix:
+        """A SPARSE matrix in the unknowns' own order (both triangles)."""
+        inv = self.pattern.position
+        return self.permuted()[inv][:, inv].tocsc()
 
     def factor(self, delta: float, overwrite: bool = False) -> bool:
         """Cholesky factor of the matrix + delta * I; False when it is not positive definite.
@@ -105,7 +114,8 @@ class BlockMatrix:
             self._fac = c if info == 0 else None
             return info == 0
         if self.mode == SPARSE:
-            self._fac = sparse_ldu(self.csc(delta))
+            # in the fill-reducing order of the pattern: no ordering again
+            self._fac = sparse_ldu(self.permuted(delta), ordered=True)
             return self._fac is not None
         try:
             self._fac = cho_factor(self.A + delta * np.eye(self.n), check_finite=False)
@@ -122,22 +132,47 @@ class BlockMatrix:
                 raise LinAlgError(f"dpbtrs failed with info {info}")
             return x
         if self.mode == SPARSE:
-            return self._fac.solve(rhs)
+            pat = self.pattern
+            return self._fac.solve(np.ascontiguousarray(rhs[pat.order]))[pat.position]
         return cho_solve(self._fac, rhs, check_finite=False)
 
 
-def sparse_ldu(A: csc_matrix):
+@dataclass(frozen=True, eq=False)
+class SparsePattern:
+    """The CSC structure of a sparse Newton matrix, in a fill-reducing order.
+
+    Attributes
+    ----------
+    indptr, indices : (n + 1,), (nnz,) int
+        CSC of P A P^T (both triangles), rows sorted in each column.
+    diag : (n,) int
+        Positions of the diagonal entries in the values.
+    order : (n,) int
+        q: row i of P A P^T is unknown q[i].
+    position : (n,) int
+        Its inverse: unknown j is row position[j].
+    """
+
+    indptr: np.ndarray
+    indices: np.ndarray
+    diag: np.ndarray
+    order: np.ndarray
+    position: np.ndarray
+
+
+def sparse_ldu(A: csc_matrix, ordered: bool = False):
     """SuperLU's factorisation of the symmetric A (n, n) if A is positive definite, else None.
 
-    Minimum degree ordering on A^T + A, symmetric mode, and no pivot off the diagonal
-    (``diag_pivot_thresh = 0``): with the row and column permutations equal, A = P^T L D L^T P
-    with D the diagonal of U, whose signs are A's inertia (Sylvester); A is positive
-    definite when every one is positive. A zero pivot, or a permutation SuperLU had to
-    change, also counts as not positive definite (the caller adds delta I).
+    Minimum degree ordering on A^T + A (none when ``ordered``: A is in its fill-reducing
+    order already), symmetric mode, and no pivot off the diagonal (``diag_pivot_thresh =
+    0``): with the row and column permutations equal, A = P^T L D L^T P with D the diagonal
+    of U, whose signs are A's inertia (Sylvester); A is positive definite when every one is
+    positive. A zero pivot, or a permutation SuperLU had to change, also counts as not
+    positive definite (the caller adds delta I).
     """
     try:
-        lu = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                  options={"SymmetricMode": True})  # fmt: skip
+        lu = splu(A, permc_spec="NATURAL" if ordered else "MMD_AT_PLUS_A",
+                  diag_pivot_thresh=0.0, options={"SymmetricMode": True})  # fmt: skip
     except RuntimeError:  # a singular matrix (an exactly zero pivot)
         return None
     if not np.array_equal(lu.perm_r, lu.perm_c) or not np.all(lu.U.diagonal() > 0.0):
@@ -285,12 +320,15 @@ class BlockScatter:
         else:
             self.mode = BANDED if self.u < max(8, _BAND_FRACTION * n) else DENSE
         self.banded = self.mode == BANDED
-        self.indptr = self.indices = np.zeros(0, np.intp)
+        self.indptr = self.indices = self.position = np.zeros(0, np.intp)
         self.pattern = None
         if self.mode == SPARSE:
-            self.indptr, self.indices, diag = _csc_pattern(n, self._dp, self._lo, self._hi,
-                                                           self.slots)  # fmt: skip
-            self.pattern = (self.indptr, self.indices, diag)
+            self.pattern = _csc_pattern(n, self._dp, self._lo, self._hi, self.slots)
+            self.indptr, self.indices = self.pattern.indptr, self.pattern.indices
+            self.position = self.pattern.position
+            # where every contribution's entries go, found once per candidate set
+            where = (self.mode, self.u, self.n, self.indptr, self.indices, self.position)
+            self._pos = _sparse_positions(where, self._dp, self._lo, self._hi, self.slots)
         self.size = ((self.u + 1) * n if self.mode == BANDED else n * n if self.mode == DENSE
                      else len(self.indices))  # fmt: skip
 
@@ -302,8 +340,10 @@ class BlockScatter:
         :func:`fibrewrap.contact.capsules.segment_blocks`) or computed here from the rows'
         geometry (``segments`` = (s, normal, dist, u, lam, sigma, floor), the arguments of
         that function, one row per slot row)."""
+        if self.mode == SPARSE:
+            return self._assemble_sparse(blocks, shift, slot_blocks, segments)
         A = np.zeros(self.size)
-        where = (self.mode, self.u, self.n, self.indptr, self.indices)
+        where = (self.mode, self.u, self.n, self.indptr, self.indices, self.position)
         _add_blocks(A, where, np.ascontiguousarray(blocks),
                     np.ascontiguousarray(shift, dtype=float), self._dp, self._ds, self._lo,
                     self._hi, self._os)  # fmt: skip
@@ -315,30 +355,58 @@ class BlockScatter:
                        np.ascontiguousarray(full).reshape(len(near), 9, 9))  # fmt: skip
         return BlockMatrix(self.n, self.mode, self.u, A, self.pattern)
 
+    def _assemble_sparse(self, blocks, shift, slot_blocks, segments) -> BlockMatrix:
+        """:meth:`assemble` into the sparse storage, by the positions found at construction
+        (the same sums, in the same order, as the banded and dense scatter)."""
+        A = np.zeros(self.size)
+        pos_d, pos_s, pos_o, pos_slot = self._pos
+        _scatter_sparse(A, np.ascontiguousarray(blocks), np.ascontiguousarray(shift, dtype=float),
+                        self._ds, self._os, pos_d, pos_s, pos_o)  # fmt: skip
+        if self.n_slots and segments is not None:
+            slot_blocks = segment_blocks(*segments)
+        if self.n_slots and slot_blocks is not None and len(slot_blocks[0]):
+            near, full = slot_blocks
+            _scatter_slots_sparse(A, pos_slot, np.asarray(near, np.intp),
+                                  np.ascontiguousarray(full).reshape(len(near), 81))  # fmt: skip
+        return BlockMatrix(self.n, self.mode, self.u, A, self.pattern)
 
-def _csc_pattern(n: int, dp, lo, hi, slots):
-    """The CSC structure (indptr (n + 1,), row indices, positions of the diagonal (n,)) of
-    the symmetric matrix the contributions fill: every node's diagonal block, the blocks
-    between ``lo`` and ``hi``, and between any two free slots of a segment row."""
+
+def _csc_pattern(n: int, dp, lo, hi, slots) -> SparsePattern:
+    """The structure of the symmetric matrix the contributions fill (every node's diagonal
+    block, the blocks between ``lo`` and ``hi``, and between any two free slots of a segment
+    row), in the minimum degree order SuperLU finds for it (once per candidate set: the
+    factorisations then skip the ordering)."""
     nodes = [np.arange(n // 3)[:, None].repeat(2, axis=1), np.stack((lo, hi), axis=1)]
     for i in range(3):
         for j in range(3):
             if i != j and len(slots):
                 pair = slots[:, [i, j]]
                 nodes.append(pair[(pair >= 0).all(axis=1)])
-    pairs = np.concatenate(nodes).astype(np.intp)
-    # each node pair's 3 x 3 entries, both ways, once
+    pairs = np.concatenate(nodes).astype(np.int64)
+    # each node pair once, both ways (the segment rows repeat most pairs many times)
+    m = n // 3 + 1
+    key = np.unique(np.concatenate((pairs[:, 0] * m + pairs[:, 1], pairs[:, 1] * m + pairs[:, 0])))
+    pairs = np.stack(np.divmod(key, m), axis=1)
+    # its 3 x 3 entries
     a = np.arange(3)
     r = (3 * pairs[:, :1, None] + a[None, :, None] + 0 * a[None, None, :]).reshape(len(pairs), 9)
     c = (3 * pairs[:, 1:, None] + 0 * a[None, :, None] + a[None, None, :]).reshape(len(pairs), 9)
-    r, c = np.concatenate((r.ravel(), c.ravel())), np.concatenate((c.ravel(), r.ravel()))
-    key = np.unique(c.astype(np.int64) * n + r)
+    key = np.sort(c.ravel() * n + r.ravel())  # distinct: the pairs are
+    col, row = np.divmod(key, n)
+    # the ordering, from a diagonally dominant matrix of this pattern
+    count = np.bincount(col, minlength=n).astype(float)
+    probe = csc_matrix((np.where(row == col, count[col], -1.0), (row, col)), shape=(n, n))
+    order = splu(probe, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                 options={"SymmetricMode": True}).perm_c  # fmt: skip
+    order = np.argsort(order)
+    position = np.empty(n, np.intp)
+    position[order] = np.arange(n)
+    key = np.unique(position[col].astype(np.int64) * n + position[row])
     col, row = np.divmod(key, n)
     indptr = np.zeros(n + 1, np.intp)
     np.add.at(indptr, col + 1, 1)
-    indptr = np.cumsum(indptr)
-    diag = np.flatnonzero(row == col)
-    return indptr, np.ascontiguousarray(row, np.intp), diag
+    return SparsePattern(np.cumsum(indptr), np.ascontiguousarray(row, np.intp),
+                         np.flatnonzero(row == col), order.astype(np.intp), position)  # fmt: skip
 
 
 @njit(cache=True, inline="always")
@@ -358,15 +426,16 @@ def _at(indptr, indices, r, c):  # pragma: no cover - compiled
 def _add(A, where, r, c, v):  # pragma: no cover - compiled
     """A[r, c] += v for an entry on or above the diagonal (r <= c); dense and sparse: its
     mirror too (sparse: at once; dense: by the caller, after all upper entries)."""
-    mode, u, n, indptr, indices = where
+    mode, u, n, indptr, indices, position = where
     if mode == 0:
         A[(u + r - c) + c * (u + 1)] += v
     elif mode == 1:
         A[r * n + c] += v
     else:
-        A[_at(indptr, indices, r, c)] += v
+        pr, pc = position[r], position[c]
+        A[_at(indptr, indices, pr, pc)] += v
         if r != c:
-            A[_at(indptr, indices, c, r)] += v
+            A[_at(indptr, indices, pc, pr)] += v
 
 
 @njit(cache=True)
@@ -400,10 +469,12 @@ def _add_blocks(A, where, blocks, shift, dp, ds, lo, hi, os_):  # pragma: no cov
 def _add_full(A, where, slot, full, R):  # pragma: no cover - compiled
     """Add a full symmetric 9 x 9 block over the node slots ``slot`` (3,) (-1: left out);
     ``R`` (9,) is a work array (the unknowns of the nine entries)."""
-    mode, u, n, indptr, indices = where
+    mode, u, n, indptr, indices, position = where
     for i in range(9):
         si = slot[i // 3]
         R[i] = 3 * si + i % 3 if si >= 0 else -1
+        if mode == 2 and R[i] >= 0:
+            R[i] = position[R[i]]
     if mode == 0:
         for j in range(9):
             C = R[j]
@@ -436,3 +507,74 @@ def _add_slots(A, where, slots, near, full):  # pragma: no cover - compiled
     R = np.empty(9, np.intp)
     for o in range(near.shape[0]):
         _add_full(A, where, slots[near[o]], full[o], R)
+
+
+@njit(cache=True)
+def _sparse_positions(where, dp, lo, hi, slots):  # pragma: no cover - compiled
+    """Positions in the sparse storage of: each diagonal contribution's six upper entries
+    and their mirrors (e, 6, 2), each unknown's diagonal (n,), each off-diagonal block's
+    nine entries and their mirrors (p, 9, 2), each segment row's 81 slot entries (r, 81),
+    -1 where an entry is left out (a mirror on the diagonal, a fixed slot)."""
+    mode, u, n, indptr, indices, position = where
+    sym_r = (0, 0, 0, 1, 1, 2)
+    sym_c = (0, 1, 2, 1, 2, 2)
+    pos_d = np.full((dp.shape[0], 6, 2), -1, np.intp)
+    for e in range(dp.shape[0]):
+        for k in range(6):
+            r, c = position[3 * dp[e] + sym_r[k]], position[3 * dp[e] + sym_c[k]]
+            pos_d[e, k, 0] = _at(indptr, indices, r, c)
+            if sym_r[k] != sym_c[k]:
+                pos_d[e, k, 1] = _at(indptr, indices, c, r)
+    pos_s = np.empty(n, np.intp)
+    for i in range(n):
+        pos_s[i] = _at(indptr, indices, position[i], position[i])
+    pos_o = np.empty((lo.shape[0], 9, 2), np.intp)
+    for e in range(lo.shape[0]):
+        for a in range(3):
+            for b in range(3):
+                r, c = position[3 * lo[e] + a], position[3 * hi[e] + b]
+                pos_o[e, 3 * a + b, 0] = _at(indptr, indices, r, c)
+                pos_o[e, 3 * a + b, 1] = _at(indptr, indices, c, r)
+    pos_slot = np.full((slots.shape[0], 81), -1, np.intp)
+    for o in range(slots.shape[0]):
+        for i in range(9):
+            si = slots[o, i // 3]
+            if si < 0:
+                continue
+            for j in range(9):
+                sj = slots[o, j // 3]
+                if sj >= 0:
+                    r, c = position[3 * si + i % 3], position[3 * sj + j % 3]
+                    pos_slot[o, 9 * i + j] = _at(indptr, indices, r, c)
+    return pos_d, pos_s, pos_o, pos_slot
+
+
+@njit(cache=True)
+def _scatter_sparse(A, blocks, shift, ds, os_, pos_d, pos_s, pos_o):  # pragma: no cover
+    """The diagonal contributions, the shifts and minus the off-diagonal blocks, by their
+    positions (:func:`_sparse_positions`), in the order of :func:`_add_blocks`."""
+    sym = (0, 1, 2, 3, 4, 5)
+    for e in range(ds.shape[0]):
+        for k in range(6):
+            v = blocks[ds[e], sym[k]]
+            A[pos_d[e, k, 0]] += v
+            if pos_d[e, k, 1] >= 0:
+                A[pos_d[e, k, 1]] += v
+    for i in range(pos_s.shape[0]):
+        A[pos_s[i]] += shift[i // 3]
+    full = (0, 1, 2, 1, 3, 4, 2, 4, 5)
+    for e in range(os_.shape[0]):
+        for k in range(9):
+            v = -blocks[os_[e], full[k]]
+            A[pos_o[e, k, 0]] += v
+            A[pos_o[e, k, 1]] += v
+
+
+@njit(cache=True)
+def _scatter_slots_sparse(A, pos_slot, near, full):  # pragma: no cover - compiled
+    """The full 9 x 9 blocks ``full`` (r, 81) of the slot rows ``near`` (r,)."""
+    for o in range(near.shape[0]):
+        row = pos_slot[near[o]]
+        for k in range(81):
+            if row[k] >= 0:
+                A[row[k]] += full[o, k]

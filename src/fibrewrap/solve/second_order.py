@@ -113,8 +113,9 @@ def _sparse_smallest(K, shift: float):
     """(value, vector or None) of :func:`second_order` for a sparse K: shift-invert Lanczos
     with the factor of K + shift I where that is positive definite (no vector needed),
     else Lanczos for the smallest algebraic eigenvalue and its vector."""
-    A = K.csc()
-    lu = sparse_ldu(K.csc(shift))
+    # in the pattern's order (the same eigenvalues; the vector is mapped back)
+    A, back = K.permuted(), K.pattern.position
+    lu = sparse_ldu(K.permuted(shift), ordered=True)
     if lu is not None:
         op = LinearOperator(A.shape, matvec=lu.solve, dtype=float)
         try:
@@ -124,7 +125,7 @@ def _sparse_smallest(K, shift: float):
         except ArpackError:
             pass
     w, v = eigsh(A, k=1, which="SA", v0=np.ones(K.n), tol=1e-10, maxiter=100 * K.n)
-    return float(w[0]), (v[:, 0] if float(w[0]) < -shift else None)
+    return float(w[0]), (v[back, 0] if float(w[0]) < -shift else None)
 
 
 def _inverse_iteration(K, shift: float):
