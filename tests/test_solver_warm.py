@@ -617,6 +617,7 @@ def test_sparse_storage_assembles_factors_and_solves_like_the_dense_one(monkeypa
     dense = S.newton_scatter(cs)
     assert dense.mode == linalg.DENSE
     monkeypatch.setattr(linalg, "SPARSE_FLOPS", 0.0)
+    monkeypatch.setattr(linalg, "DENSE_MAX", 0)
     sparse = S.newton_scatter(cs)
     assert sparse.mode == linalg.SPARSE
     M, Ms = dense.assemble(B, shift, segments=seg), sparse.assemble(B, shift, segments=seg)
@@ -638,7 +639,7 @@ def test_a_solve_in_sparse_storage_finds_the_same_equilibrium(monkeypatch):
     fibres, obstacles = _scene()
     ref = solve_equilibrium(fibres, obstacles=obstacles)
     monkeypatch.setattr(linalg, "SPARSE_FLOPS", 0.0)
-    monkeypatch.setattr(linalg, "_BAND_FRACTION", 0.0)
+    monkeypatch.setattr(linalg, "DENSE_MAX", 0)
     res = solve_equilibrium(fibres, obstacles=obstacles)
     assert res.converged and ref.converged and res.min_curvature >= 0.0
     assert res.energy == pytest.approx(ref.energy, rel=1e-9)

@@ -3,9 +3,9 @@
 The Newton matrix of the chain problem is a sum of 3x3 blocks coupling two nodes. With the
 unknowns ordered along the fibres it is banded, and LAPACK's banded Cholesky (dpbtrf, as in
 ``scipy.linalg.cholesky_banded``, called directly) factors it in O(n b^2). When contacts
-couple far-apart unknowns (bundles of fibres crossing each other) the band is wide: a
-small matrix is then factored dense, a large one as a sparse matrix with a fill-reducing
-ordering (SuperLU through ``scipy.sparse.linalg.splu``, minimum degree on A + A^T,
+couple far-apart unknowns (bundles of fibres crossing each other) the band is wide, or
+costly: a small matrix is then factored dense, a larger one as a sparse matrix in a
+fill-reducing order (SuperLU through ``scipy.sparse.linalg.splu``, minimum degree on A + A^T,
 symmetric mode, no pivoting off the diagonal: an LDU factorisation whose D, the diagonal
 of U, has the inertia of the matrix, Sylvester's law). A failed factorisation means the
 matrix is not positive definite: the caller adds delta * I and retries (inertia
@@ -38,6 +38,9 @@ _BAND_FRACTION = 0.25
 # the sparse factorisation once n u^2 (the banded Cholesky's flops, about 5 ms here) passes
 # this: SuperLU with a minimum degree ordering took 21 ms where the band (455) took 1.3 s
 SPARSE_FLOPS = 5e7
+# a matrix with a wide band is factored dense up to this many unknowns, sparse beyond (the
+# knee demo's 880 unknowns with crossing cruciates: 17 % less solve time sparse than dense)
+DENSE_MAX = 300
 BANDED, DENSE, SPARSE = 0, 1, 2  # the storage modes
 
 
@@ -313,12 +316,13 @@ class BlockScatter:
             span = span[span >= 0]
             if span.size:
                 self.u = max(self.u, int(3 * span.max() + 2))
-        # banded while the band is narrow and cheap (n u^2 flops); a wide band of a small
-        # matrix dense; a costly one sparse
-        if n * self.u**2 > SPARSE_FLOPS:
-            self.mode = SPARSE
+        # banded while the band is narrow and cheap (n u^2 flops); else dense for a small
+        # matrix, sparse for a larger one
+        narrow = self.u < max(8, _BAND_FRACTION * n)
+        if narrow and n * self.u**2 <= SPARSE_FLOPS:
+            self.mode = BANDED
         else:
-            self.mode = BANDED if self.u < max(8, _BAND_FRACTION * n) else DENSE
+            self.mode = DENSE if n <= DENSE_MAX else SPARSE
         self.banded = self.mode == BANDED
         self.indptr = self.indices = self.position = np.zeros(0, np.intp)
         self.pattern = None
