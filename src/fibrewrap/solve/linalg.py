@@ -39,7 +39,7 @@ _BAND_FRACTION = 0.25
 # this: SuperLU with a minimum degree ordering took 21 ms where the band (455) took 1.3 s
 SPARSE_FLOPS = 5e7
 # a matrix with a wide band is factored dense up to this many unknowns, sparse beyond (the
-# knee demo's 880 unknowns with crossing cruciates: 17 % less solve time sparse than dense)
+# knee demo's 880 unknowns with crossing cruciates: 8 % less solve time sparse than dense)
 DENSE_MAX = 300
 BANDED, DENSE, SPARSE = 0, 1, 2  # the storage modes
 
@@ -331,8 +331,8 @@ class BlockScatter:
             self.indptr, self.indices = self.pattern.indptr, self.pattern.indices
             self.position = self.pattern.position
             # where every contribution's entries go, found once per candidate set
-            where = (self.mode, self.u, self.n, self.indptr, self.indices, self.position)
-            self._pos = _sparse_positions(where, self._dp, self._lo, self._hi, self.slots)
+            self._pos = _sparse_positions(self.n, self.indptr, self.indices, self.position,
+                                          self._dp, self._lo, self._hi, self.slots)  # fmt: skip
         self.size = ((self.u + 1) * n if self.mode == BANDED else n * n if self.mode == DENSE
                      else len(self.indices))  # fmt: skip
 
@@ -347,15 +347,14 @@ class BlockScatter:
         if self.mode == SPARSE:
             return self._assemble_sparse(blocks, shift, slot_blocks, segments)
         A = np.zeros(self.size)
-        where = (self.mode, self.u, self.n, self.indptr, self.indices, self.position)
-        _add_blocks(A, where, np.ascontiguousarray(blocks),
+        _add_blocks(A, self.banded, self.u, self.n, np.ascontiguousarray(blocks),
                     np.ascontiguousarray(shift, dtype=float), self._dp, self._ds, self._lo,
                     self._hi, self._os)  # fmt: skip
         if self.n_slots and segments is not None:
             slot_blocks = segment_blocks(*segments)
         if self.n_slots and slot_blocks is not None and len(slot_blocks[0]):
             near, full = slot_blocks
-            _add_slots(A, where, self.slots, np.asarray(near, np.intp),
+            _add_slots(A, self.banded, self.u, self.n, self.slots, np.asarray(near, np.intp),
                        np.ascontiguousarray(full).reshape(len(near), 9, 9))  # fmt: skip
         return BlockMatrix(self.n, self.mode, self.u, A, self.pattern)
 
@@ -427,59 +426,48 @@ def _at(indptr, indices, r, c):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
-def _add(A, where, r, c, v):  # pragma: no cover - compiled
-    """A[r, c] += v for an entry on or above the diagonal (r <= c); dense and sparse: its
-    mirror too (sparse: at once; dense: by the caller, after all upper entries)."""
-    mode, u, n, indptr, indices, position = where
-    if mode == 0:
+def _add(A, banded, u, n, r, c, v):  # pragma: no cover - compiled
+    """A[r, c] += v for an entry on or above the diagonal (r <= c); dense: its mirror too."""
+    if banded:
         A[(u + r - c) + c * (u + 1)] += v
-    elif mode == 1:
-        A[r * n + c] += v
     else:
-        pr, pc = position[r], position[c]
-        A[_at(indptr, indices, pr, pc)] += v
-        if r != c:
-            A[_at(indptr, indices, pc, pr)] += v
+        A[r * n + c] += v
 
 
 @njit(cache=True)
-def _add_blocks(A, where, blocks, shift, dp, ds, lo, hi, os_):  # pragma: no cover
+def _add_blocks(A, banded, u, n, blocks, shift, dp, ds, lo, hi, os_):  # pragma: no cover
     """The diagonal contributions, the shifts and minus the off-diagonal blocks, in this order.
 
     Dense: the strictly upper entries are mirrored (after the upper ones, as each lower
     entry only ever receives mirrors, the order per entry is that of the upper ones).
     """
-    mode, n = where[0], where[2]
     sym = ((0, 1, 2), (1, 3, 4), (2, 4, 5))
     for e in range(dp.shape[0]):
         p, src = 3 * dp[e], ds[e]
         for a in range(3):
             for b in range(a, 3):
-                _add(A, where, p + a, p + b, blocks[src, sym[a][b]])
+                _add(A, banded, u, n, p + a, p + b, blocks[src, sym[a][b]])
     for i in range(n):
-        _add(A, where, i, i, shift[i // 3])
+        _add(A, banded, u, n, i, i, shift[i // 3])
     for e in range(lo.shape[0]):
         p, q, src = 3 * lo[e], 3 * hi[e], os_[e]
         for a in range(3):
             for b in range(3):
-                _add(A, where, p + a, q + b, -blocks[src, sym[a][b]])
-    if mode == 1:
+                _add(A, banded, u, n, p + a, q + b, -blocks[src, sym[a][b]])
+    if not banded:
         for r in range(n):
             for c in range(r + 1, n):
                 A[c * n + r] = A[r * n + c]
 
 
 @njit(cache=True, inline="always")
-def _add_full(A, where, slot, full, R):  # pragma: no cover - compiled
+def _add_full(A, banded, u, n, slot, full, R):  # pragma: no cover - compiled
     """Add a full symmetric 9 x 9 block over the node slots ``slot`` (3,) (-1: left out);
     ``R`` (9,) is a work array (the unknowns of the nine entries)."""
-    mode, u, n, indptr, indices, position = where
     for i in range(9):
         si = slot[i // 3]
         R[i] = 3 * si + i % 3 if si >= 0 else -1
-        if mode == 2 and R[i] >= 0:
-            R[i] = position[R[i]]
-    if mode == 0:
+    if banded:
         for j in range(9):
             C = R[j]
             if C < 0:
@@ -488,7 +476,7 @@ def _add_full(A, where, slot, full, R):  # pragma: no cover - compiled
             for i in range(9):
                 if 0 <= R[i] <= C:
                     A[col + R[i]] += full[i, j]
-    elif mode == 1:
+    else:
         for i in range(9):
             if R[i] < 0:
                 continue
@@ -496,30 +484,22 @@ def _add_full(A, where, slot, full, R):  # pragma: no cover - compiled
             for j in range(9):
                 if R[j] >= 0:
                     A[row + R[j]] += full[i, j]
-    else:
-        for j in range(9):
-            if R[j] < 0:
-                continue
-            for i in range(9):
-                if R[i] >= 0:
-                    A[_at(indptr, indices, R[i], R[j])] += full[i, j]
 
 
 @njit(cache=True)
-def _add_slots(A, where, slots, near, full):  # pragma: no cover - compiled
+def _add_slots(A, banded, u, n, slots, near, full):  # pragma: no cover - compiled
     """The given full blocks ``full`` (r, 9, 9) of the slot rows ``near`` (r,)."""
     R = np.empty(9, np.intp)
     for o in range(near.shape[0]):
-        _add_full(A, where, slots[near[o]], full[o], R)
+        _add_full(A, banded, u, n, slots[near[o]], full[o], R)
 
 
 @njit(cache=True)
-def _sparse_positions(where, dp, lo, hi, slots):  # pragma: no cover - compiled
+def _sparse_positions(n, indptr, indices, position, dp, lo, hi, slots):  # pragma: no cover
     """Positions in the sparse storage of: each diagonal contribution's six upper entries
     and their mirrors (e, 6, 2), each unknown's diagonal (n,), each off-diagonal block's
     nine entries and their mirrors (p, 9, 2), each segment row's 81 slot entries (r, 81),
     -1 where an entry is left out (a mirror on the diagonal, a fixed slot)."""
-    mode, u, n, indptr, indices, position = where
     sym_r = (0, 0, 0, 1, 1, 2)
     sym_c = (0, 1, 2, 1, 2, 2)
     pos_d = np.full((dp.shape[0], 6, 2), -1, np.intp)
