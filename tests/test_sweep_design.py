@@ -149,3 +149,29 @@ def test_the_digest_follows_the_design(base):
     a = {"samples": 2, "vary": [_vary("fibre.over.radius", distribution="normal", sd=0.01)]}
     b = {**a, "seed": 1}
     assert design(base, a).digest == design(base, dict(a)).digest != design(base, b).digest
+
+
+def test_a_spline_fibre_varies_its_force_scale_not_its_points(tmp_path):
+    # OpenSim's old Ligament imported as law = "spline": its pcsa_force (force_scale) is a
+    # field of a sweep; the curve's points are not
+    text = SCENE.replace(
+        'material = { law = "blankevoort", stiffness = 50.0 }',
+        'material = { law = "spline", x = [1.0, 1.1, 1.5, 2.0], y = [0.0, 0.3, 1.5, 3.0], '
+        "force_scale = 80.0 }",
+    )
+    make_scene(tmp_path, steps=2)
+    (tmp_path / "scene.toml").write_text(text)
+    scene = load_scene(tmp_path / "scene.toml")
+    data = read_scene_tables(scene.path)
+    (t,), _ = resolve("fibre.beside.material.force_scale", scene, data)
+    assert t.value[0] == 80.0
+    with pytest.raises(ValueError, match="material.force_scale"):
+        resolve("fibre.beside.material.x", scene, data)
+    d = load_design({"method": "grid", "vary": [
+        _vary("fibre.beside.material.force_scale", values=[120.0])]}, scene, data,
+        load_bodies(scene))  # fmt: skip
+    path = tmp_path / "sample.toml"
+    write_sample(path, data, scene.path.parent, d.assignments(d.draw()[0]), "spline")
+    sample = load_sample(path, load_bodies(scene))
+    assert sample.fibres[1].material.force_scale == 120.0
+    assert sample.fibres[1].material.x == scene.fibres[1].material.x

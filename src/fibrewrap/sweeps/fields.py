@@ -27,6 +27,7 @@ FIBRE_FIELDS = {
     "material.B": 1,
     "material.stiffness": 1,
     "material.transition_strain": 1,
+    "material.force_scale": 1,
 }
 """Fields of a ``[[fibre]]`` that can be varied, with their sizes (3: a point)."""
 
@@ -41,8 +42,13 @@ BODY_FIELDS = {
 SOLVER_FIELDS = {"tolerance": 1, "attachment_clearance": 1}
 """Fields of ``[solver]`` that can be varied."""
 
-MATERIAL_FIELDS = {"funk": ("A", "B"), "blankevoort": ("stiffness", "transition_strain")}
-"""The material fields of each law (a polynomial's coefficients are not varied)."""
+MATERIAL_FIELDS = {
+    "funk": ("A", "B"),
+    "blankevoort": ("stiffness", "transition_strain"),
+    "spline": ("force_scale",),
+}
+"""The material fields of each law (a polynomial's coefficients and a spline's points are
+not varied)."""
 
 DEFAULTS = {
     "placement.translation": [0.0, 0.0, 0.0],
@@ -118,7 +124,8 @@ def _fibre_target(scene, data, i: int, field: str) -> Target:
         law = table["material"]["law"]
         allowed = MATERIAL_FIELDS.get(law, ())
         if field.split(".", 1)[1] not in allowed:
-            fields = ", ".join(f"material.{f}" for f in allowed) or "none (coefficients are not)"
+            fields = ", ".join(f"material.{f}" for f in allowed) or (
+                "none (its coefficients are not varied)")  # fmt: skip
             raise ValueError(f"a field of {name.rsplit('.', 2)[0]}'s law {law!r}: {fields}")
     if field == "reference_strain" and "rest_length" in table:
         raise ValueError(
