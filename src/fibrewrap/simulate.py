@@ -425,6 +425,9 @@ def _failed_step(step, time_s, message, n_bodies, sizes) -> StepResult:
     )
 
 
+INSIDE_BONE = "nodes inside a bone"  # bone_certificate's message, which _solve_pose looks for
+
+
 def bone_certificate(res, meshes, poses, names):
     """``res``, or a copy that is not converged when a node lies inside a bone's mesh.
 
@@ -446,7 +449,7 @@ def bone_certificate(res, meshes, poses, names):
                       for b in np.unique(inside[bad]))  # fmt: skip
     return dataclasses.replace(
         res, converged=False, status=2, pierced=int(res.pierced) + n_seg,
-        message=f"certificate failed: {int(bad.sum())} nodes inside a bone ({where})",
+        message=f"certificate failed: {int(bad.sum())} {INSIDE_BONE} ({where})",
     )  # fmt: skip
 
 
@@ -481,7 +484,7 @@ def _solve_pose(solve, x0, warm: dict, bones, via) -> object:
     if not res.converged and x0 is not None:
         cold = solve()
         res = cold if cold.converged else res
-    if not res.converged and "inside a bone" in res.message:
+    if not res.converged and INSIDE_BONE in res.message:
         again = solve(outside=functools.partial(_outside_bones, bones))
         res = again if again.converged else res
     return res

@@ -18,13 +18,11 @@ import numpy as np
 from .._validation import check_obstacles
 from ..errors import InputError
 from ..fibre.chain import Fibre
-from ..mesh.index import fast_winding_number
+from ..mesh.winding import contains
 from .result import pierced_segments
 from .system import ChainSystem
 
 __all__ = ["Certificate", "certify", "inside_bones"]
-
-INSIDE_WINDING = 0.5  # a point is inside a closed mesh where its winding number exceeds this
 
 
 @dataclass(frozen=True)
@@ -122,7 +120,7 @@ def inside_bones(X, meshes, poses, exempt_end=None, end_body=None) -> np.ndarray
     Returns
     -------
     (N,) int
-        The body whose mesh holds the node (winding number above :data:`INSIDE_WINDING`),
+        The body whose mesh holds the node (:func:`fibrewrap.mesh.winding.contains`),
         -1 for none; a node is never inside a body it is exempt from.
 
     Examples
@@ -146,6 +144,5 @@ def inside_bones(X, meshes, poses, exempt_end=None, end_body=None) -> np.ndarray
             check &= ~np.any(exempt_end & (end_body == b), axis=1)
         idx = np.flatnonzero(check)
         if len(idx):
-            w = fast_winding_number(mesh, local[idx])
-            out[idx[w > INSIDE_WINDING]] = b
+            out[idx[contains(mesh, local[idx])]] = b
     return out

@@ -118,7 +118,7 @@ class BlockMatrix:
             return info == 0
         if self.mode == SPARSE:
             # in the fill-reducing order of the pattern: no ordering again
-            self._fac = sparse_ldu(self.permuted(delta), ordered=True)
+            self._fac = sparse_ldu(self.permuted(delta))
             return self._fac is not None
         try:
             self._fac = cho_factor(self.A + delta * np.eye(self.n), check_finite=False)
@@ -163,19 +163,19 @@ class SparsePattern:
     position: np.ndarray
 
 
-def sparse_ldu(A: csc_matrix, ordered: bool = False):
+def sparse_ldu(A: csc_matrix):
     """SuperLU's factorisation of the symmetric A (n, n) if A is positive definite, else None.
 
-    Minimum degree ordering on A^T + A (none when ``ordered``: A is in its fill-reducing
-    order already), symmetric mode, and no pivot off the diagonal (``diag_pivot_thresh =
-    0``): with the row and column permutations equal, A = P^T L D L^T P with D the diagonal
-    of U, whose signs are A's inertia (Sylvester); A is positive definite when every one is
-    positive. A zero pivot, or a permutation SuperLU had to change, also counts as not
-    positive definite (the caller adds delta I).
+    A is in its fill-reducing order already (:class:`SparsePattern`), so SuperLU keeps the
+    natural order, in symmetric mode and with no pivot off the diagonal
+    (``diag_pivot_thresh = 0``): with the row and column permutations equal,
+    A = L D L^T with D the diagonal of U, whose signs are A's inertia (Sylvester); A is
+    positive definite when every one is positive. A zero pivot, or a permutation SuperLU
+    had to change, also counts as not positive definite (the caller adds delta I).
     """
     try:
-        lu = splu(A, permc_spec="NATURAL" if ordered else "MMD_AT_PLUS_A",
-                  diag_pivot_thresh=0.0, options={"SymmetricMode": True})  # fmt: skip
+        lu = splu(A, permc_spec="NATURAL", diag_pivot_thresh=0.0,
+                  options={"SymmetricMode": True})  # fmt: skip
     except RuntimeError:  # a singular matrix (an exactly zero pivot)
         return None
     if not np.array_equal(lu.perm_r, lu.perm_c) or not np.all(lu.U.diagonal() > 0.0):
@@ -324,17 +324,14 @@ class BlockScatter:
         else:
             self.mode = DENSE if n <= DENSE_MAX else SPARSE
         self.banded = self.mode == BANDED
-        self.indptr = self.indices = self.position = np.zeros(0, np.intp)
         self.pattern = None
         if self.mode == SPARSE:
-            self.pattern = _csc_pattern(n, self._dp, self._lo, self._hi, self.slots)
-            self.indptr, self.indices = self.pattern.indptr, self.pattern.indices
-            self.position = self.pattern.position
+            pat = self.pattern = _csc_pattern(n, self._dp, self._lo, self._hi, self.slots)
             # where every contribution's entries go, found once per candidate set
-            self._pos = _sparse_positions(self.n, self.indptr, self.indices, self.position,
-                                          self._dp, self._lo, self._hi, self.slots)  # fmt: skip
+            self._pos = _sparse_positions(n, pat.indptr, pat.indices, pat.position, self._dp,
+                                          self._lo, self._hi, self.slots)  # fmt: skip
         self.size = ((self.u + 1) * n if self.mode == BANDED else n * n if self.mode == DENSE
-                     else len(self.indices))  # fmt: skip
+                     else len(self.pattern.indices))  # fmt: skip
 
     def assemble(self, blocks, shift, slot_blocks=None, segments=None) -> BlockMatrix:
         """The matrix from ``blocks`` (n_src, 6), symmetric 3x3 blocks as their upper triangles

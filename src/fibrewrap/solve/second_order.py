@@ -115,7 +115,7 @@ def _sparse_smallest(K, shift: float):
     else Lanczos for the smallest algebraic eigenvalue and its vector."""
     # in the pattern's order (the same eigenvalues; the vector is mapped back)
     A, back = K.permuted(), K.pattern.position
-    lu = sparse_ldu(K.permuted(shift), ordered=True)
+    lu = sparse_ldu(K.permuted(shift))
     if lu is not None:
         op = LinearOperator(A.shape, matvec=lu.solve, dtype=float)
         try:
