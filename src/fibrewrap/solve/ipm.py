@@ -63,8 +63,6 @@ __all__ = [
 
 _TAU_MIN = 0.99  # fraction to the boundary, tau_min of Waechter & Biegler (2006), eq. (8)
 _KAPPA_SIGMA = 1e10  # multipliers stay within [mu/(k g), k mu/g]
-# below this times the nominal stiffness a last delta is negligible: try delta = 0 first
-_DELTA_ZERO = 1e-8
 _ARMIJO = 1e-4
 _MAX_CORRECTED = 200  # rows a second-order correction restores at most (else: backtrack)
 _CONTACT_GAP = 1e-3  # rows with a gap below this times the mean radius count as contacts
@@ -361,7 +359,6 @@ class _Iterate:
     cycles: int = 0
     delta_last: float = 0.0
     retries: int = 0  # failed factorisations (inertia corrections)
-    regularised: bool = False  # the last Newton matrix needed delta I
 
     def set_candidates(self, S: ChainSystem, cs, X_ref, rows, st) -> None:
         """Take the candidate set ``cs`` found at ``X_ref``, with its rows and scatter."""
@@ -580,16 +577,10 @@ def _newton_matrix(S: ChainSystem, it: _Iterate):
     seg = rows.segment_terms(it.geo, lam[m:], sigma[m:], FAR_WEIGHT * S.k_ref) if rows.q else None
     rho = _proximal(S, sp)
     delta = 0.0
-    if it.regularised and it.delta_last > _DELTA_ZERO * S.k_ref:
-        # the last matrix needed delta I: start below its delta rather than at 0, which
-        # would most likely fail again (each failure is a factorisation); once delta is
-        # negligible, 0 is tried first again, for the exact Newton step near the solution
-        delta = it.delta_last / 3
     # assembled once: each try factors a copy with delta on its diagonal
     M = it.st.assemble(B, rho, segments=seg)
     for tries in range(40):
         if M.factor(delta):
-            it.regularised = delta > 0
             if delta > 0:
                 it.delta_last = delta
             it.retries += tries
