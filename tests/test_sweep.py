@@ -398,7 +398,10 @@ def test_failed_samples_are_recorded_and_the_sweep_goes_on(tmp_path, client, cap
     scene, design = _inputs(tmp_path / "a", grid, steps=2)
     result = fibrewrap.sweep(scene, design, client=client, out=tmp_path / "a" / "out")
     assert list(result.samples["status"]) == ["ok", "not converged"]
-    assert "maximum number of iterations" in result.samples["reason"][1]
+    # a tolerance of 1e-30 cannot be met: the solver stops on its iteration limit or when
+    # no step lowers the barrier function any more (which one depends on round-off)
+    reason = result.samples["reason"][1]
+    assert "maximum number of iterations" in reason or "no acceptable step" in reason, reason
     assert not result.fibres[result.fibres["sample"] == 1]["converged"].any()
     part = json.loads((tmp_path / "a" / "out" / "parts" / "sample_0001.json").read_text())
     assert part["status"] == "not converged" and part["steps"] == 2
