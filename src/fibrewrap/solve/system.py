@@ -17,15 +17,17 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 from scipy.spatial import cKDTree
 
-from ..contact.capsules import (
-    SegmentSet,
-    point_segment_distance,
-    segment_geometry,
-    segment_weights,
-)
+from ..contact.capsules import SegmentSet, segment_geometry, segment_weights
 from ..contact.keys import pair_keys
 from ..contact.pairs import MOVE_FRACTION, ContactSet, ObstacleIndex, gaps_and_normals
 from ..contact.rows import ContactRows
+from ..contact.search import (
+    exempt_mask,
+    point_gaps,
+    segment_point_gaps,
+    shared_attachment_mask,
+    split_rows,
+)
 from ..contact.triangles import (
     expand_pairs,
     node_mesh_gaps,
@@ -147,7 +149,7 @@ class ChainSystem:
         )  # fmt: skip
         self.end_body = end_body[self.fibre_of]  # (N, 2)
         self.end_point = ends[self.fibre_of]  # (N, 2, 3)
-        self.clear = clear
+        self.clear = np.ascontiguousarray(clear)
 
         # scales: a nominal spring stiffness (N / length) and the mean radius
         k01 = np.array([float(m.stiffness(0.01)) for m, _ in self.groups])
@@ -380,14 +382,20 @@ class ChainSystem:
     def row_body(self, k, segment: bool = False) -> np.ndarray:
         """(q,) the body of the obstacles ``k`` of node rows (spheres, or with a mesh its
         triangles) or of segment rows (spheres, or mesh vertices then edges)."""
+        return self.body_table(segment)[k]
+
+    def body_table(self, segment: bool = False) -> np.ndarray:
+        """The body of every obstacle a node row (``segment`` False) or a segment row can
+        name: the obstacle spheres' bodies, or with a mesh its triangles' (node rows) or its
+        vertices' then edges' (segment rows)."""
         mesh = self.mesh
         if mesh is None:
-            return self.body[k]
+            return self.body
         if not segment:
-            return mesh.face_body[k]
-        nv = len(mesh.vertices)
-        return np.where(k < nv, mesh.vertex_body[np.minimum(k, nv - 1)],
-                        mesh.edge_body[np.maximum(k - nv, 0)])  # fmt: skip
+            return mesh.face_body
+        if getattr(self, "_feature_body", None) is None:
+            self._feature_body = np.concatenate((mesh.vertex_body, mesh.edge_body))
+        return self._feature_body
 
     def gaps(self, X, cs: ContactSet):
         """Gaps (m,), unit normals (m, 3) and centre distances (m,) of the candidates (with
@@ -469,12 +477,11 @@ class ChainSystem:
         a, k, g_body = self._body_pairs(X, tree, reach)
         pa, pb, g_pair = self._fibre_pairs(X, tree, reach)
         # list the pairs within the margin; the others bound each node's clearance
-        lb, lp = g_body < margin, g_pair < margin
         clearance = np.full(self.n_nodes, shell)
         body_clear = np.full((self.n_nodes, self.n_bodies), shell)
-        np.minimum.at(body_clear, (a[~lb], self.row_body(k[~lb])), g_body[~lb])
-        np.minimum.at(clearance, pa[~lp], g_pair[~lp])
-        np.minimum.at(clearance, pb[~lp], g_pair[~lp])
+        none, none_p = np.full(len(a), -1, np.intp), np.full(len(pa), -1, np.intp)
+        lb = split_rows(g_body, margin, a, none, none, self.row_body(k), clearance, body_clear)
+        lp = split_rows(g_pair, margin, pa, pb, none_p, none_p, clearance, body_clear)
         seg = self._segment_candidates(X, tree, reach, margin, clearance, body_clear)
         if self.n_bodies:
             np.minimum(clearance, body_clear.min(axis=1), out=clearance)
@@ -494,8 +501,7 @@ class ChainSystem:
         a, k = a[keep], k[keep]
         if self.mesh is not None:
             return a, k, node_mesh_gaps(X, self.radii, a, k, self.mesh)[0]
-        d = X.take(a, axis=0) - self.centers.take(k, axis=0)
-        return a, k, np.sqrt(np.einsum("ij,ij->i", d, d)) - self.radii[a] - self.obst_radii[k]
+        return a, k, point_gaps(X, self.radii, a, self.centers, self.obst_radii, k)
 
     def _fibre_pairs(self, X, tree, reach: float):
         """Nodes of different fibres within ``reach`` of each other's surface, at least one
@@ -510,8 +516,7 @@ class ChainSystem:
         # let sphere a be a free node
         swap = ~self.is_free[pa]
         pa, pb = np.where(swap, pb, pa), np.where(swap, pa, pb)
-        d = X.take(pa, axis=0) - X.take(pb, axis=0)
-        return pa, pb, np.sqrt(np.einsum("ij,ij->i", d, d)) - self.radii[pa] - self.radii[pb]
+        return pa, pb, point_gaps(X, self.radii, pa, X, self.radii, pb)
 
     def _inner_segments(self, X):
         """The inner segments (both nodes free; an end segment starts at a fixed attachment,
@@ -539,9 +544,7 @@ class ChainSystem:
         a = sa[j]
         if self.mesh is not None:
             return j, k, segment_mesh_gaps(X, r_seg[j], a, k, self.mesh)[0]
-        d = point_segment_distance(self.centers.take(k, axis=0), X.take(a, axis=0),
-                                   X.take(a + 1, axis=0))  # fmt: skip
-        return j, k, d - self.obst_radii[k] - r_seg[j]
+        return j, k, segment_point_gaps(X, a, r_seg[j], self.centers, self.obst_radii, k)
 
     def _node_segment_pairs(self, X, tree, sa, mtree, reach: float, r_seg):
         """Nodes of other fibres near the inner segments' midpoints, not both next to shared
@@ -553,9 +556,7 @@ class ChainSystem:
         p, js, an = p[keep], js[keep], an[keep]
         keep = ~(self._shared_attachment(p, an) | self._shared_attachment(p, an + 1))
         p, js, an = p[keep], js[keep], an[keep]
-        d = point_segment_distance(X.take(p, axis=0), X.take(an, axis=0),
-                                   X.take(an + 1, axis=0))  # fmt: skip
-        return p, js, an, d - self.radii[p] - r_seg[js]
+        return p, js, an, segment_point_gaps(X, an, r_seg[js], X, self.radii, p)
 
     def _segment_candidates(self, X, tree, reach: float, margin: float, clearance,
                             body_clear):  # fmt: skip
@@ -574,12 +575,10 @@ class ChainSystem:
         r_max = float(self.radii.max())
         p, _, an, g_node = self._node_segment_pairs(X, tree, sa, mtree, r_max + reach + half,
                                                     r_seg)  # fmt: skip
-        lb, ln = g_body < margin, g_node < margin
-        body = self.row_body(k[~lb], True)
-        for node in (a[~lb], a[~lb] + 1):
-            np.minimum.at(body_clear, (node, body), g_body[~lb])
-        for node in (p[~ln], an[~ln], an[~ln] + 1):
-            np.minimum.at(clearance, node, g_node[~ln])
+        none, none_p = np.full(len(a), -1, np.intp), np.full(len(p), -1, np.intp)
+        lb = split_rows(g_body, margin, a, a + 1, none, self.row_body(k, True), clearance,
+                        body_clear)  # fmt: skip
+        ln = split_rows(g_node, margin, p, an, an + 1, none_p, clearance, body_clear)
         return SegmentSet.build(a[lb], k[lb], an[ln], p[ln], self.n_nodes, self.n_key)
 
     def fibre_clearance(self, X, cs: ContactSet, margin: float, shell: float):
@@ -594,12 +593,13 @@ class ChainSystem:
         reach = float(self.radii.max()) + shell
         tree = cKDTree(X)
         pa, pb, g = self._fibre_pairs(X, tree, reach)
-        out = np.full(self.n_nodes, shell)
+        out, no_body = np.full(self.n_nodes, shell), np.zeros((self.n_nodes, 0))
         unlisted = ~np.isin(pair_keys(pa, pb, self.n_nodes, self.n_key), cs.key[cs.n_body :])
-        add = unlisted & (g < margin)
-        far = unlisted & ~add
-        for node in (pa[far], pb[far]):
-            np.minimum.at(out, node, g[far])
+        # the listed pairs (gap -inf here) lower nothing; the others within the margin are
+        # added, the rest lower the clearance
+        none = np.full(len(pa), -1, np.intp)
+        add = unlisted & split_rows(np.where(unlisted, g, -np.inf), margin, pa, pb, none, none,
+                                    out, no_body)  # fmt: skip
         new_a, new_b = pa[add], pb[add]
         seg_a = seg_p = np.zeros(0, np.intp)
         sa, mtree, half, r_seg = self._inner_segments(X)
@@ -609,10 +609,9 @@ class ChainSystem:
             seg = cs.seg
             unlisted = ~np.isin(pair_keys(an, p, self.n_nodes, self.n_key),
                                 seg.key[seg.n_body:])  # fmt: skip
-            add = unlisted & (g < margin)
-            far = unlisted & ~add
-            for node in (p[far], an[far], an[far] + 1):
-                np.minimum.at(out, node, g[far])
+            none = np.full(len(p), -1, np.intp)
+            add = unlisted & split_rows(np.where(unlisted, g, -np.inf), margin, p, an, an + 1,
+                                        none, out, no_body)  # fmt: skip
             seg_a, seg_p = an[add], p[add]
         if len(new_a) == 0 and len(seg_a) == 0:
             return out, None
@@ -625,29 +624,15 @@ class ChainSystem:
         """(q,) bool: node ``nodes[i]`` is exempt from the body of obstacle ``k[i]`` (of a
         node row, or of a segment row: see :meth:`row_body`; ``spheres``: k are obstacle
         spheres whatever the contact model)."""
-        out = np.zeros(len(nodes), bool)
-        # only the few nodes near an attachment can be exempt
-        near = np.flatnonzero(self.exempt_any[nodes])
-        n = nodes[near]
-        body = self.body[k[near]] if spheres else self.row_body(k[near], segment)
-        for end in (0, 1):
-            out[near] |= self.exempt_end[n, end] & (body == self.end_body[n, end])
-        return out
+        table = self.body if spheres else self.body_table(segment)
+        return exempt_mask(np.asarray(nodes, np.intp), np.asarray(k, np.intp), table,
+                           self.exempt_any, self.exempt_end, self.end_body)  # fmt: skip
 
     def _shared_attachment(self, pa, pb) -> np.ndarray:
         """Pairs of nodes both next to attachment points that are within their clearances."""
-        out = np.zeros(len(pa), bool)
-        # only pairs of two nodes near some end can qualify
-        near = np.flatnonzero(self.exempt_any[pa] & self.exempt_any[pb])
-        if len(near) == 0:
-            return out
-        a, b = pa[near], pb[near]
-        # all four (end of a, end of b) combinations at once: (k, 2, 2)
-        sep = np.linalg.norm(self.end_point[a][:, :, None] - self.end_point[b][:, None], axis=-1)
-        both = self.exempt_end[a][:, :, None] & self.exempt_end[b][:, None, :]
-        close = sep < (self.clear[a] + self.clear[b])[:, None, None]
-        out[near] = np.any(both & close, axis=(1, 2))
-        return out
+        return shared_attachment_mask(np.asarray(pa, np.intp), np.asarray(pb, np.intp),
+                                      self.exempt_any, self.exempt_end, self.end_point,
+                                      self.clear)  # fmt: skip
 
     @staticmethod
     def subset(cs: ContactSet, mask) -> ContactSet:
