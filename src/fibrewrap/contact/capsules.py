@@ -211,6 +211,7 @@ def _segment_blocks(near, s, normal, d, u, lam, sigma, out):  # pragma: no cover
     c = np.empty(9)
     g = np.empty(9)
     w = np.empty(3)
+    P = np.empty((3, 3))
     for o in range(near.shape[0]):
         r = near[o]
         w[0], w[1], w[2] = -1.0, 1.0 - s[r], s[r]
@@ -224,15 +225,18 @@ def _segment_blocks(near, s, normal, d, u, lam, sigma, out):  # pragma: no cover
         for k in range(3):
             c[3 + k] -= normal[r, k]
             c[6 + k] += normal[r, k]
-        for a in range(3):
-            for k in range(3):
-                i = 3 * a + k
-                for b in range(3):
-                    for m in range(3):
-                        j = 3 * b + m
-                        P = (1.0 if k == m else 0.0) - normal[r, k] * normal[r, m]
-                        h = w[a] * w[b] * P / dd - coef * c[i] * c[j]
-                        out[o, i, j] = sigma[r] * g[i] * g[j] - lam[r] * h
+        for k in range(3):
+            for m in range(3):
+                P[k, m] = (1.0 if k == m else 0.0) - normal[r, k] * normal[r, m]
+        # the block is symmetric (each product below is): the upper triangle, mirrored
+        for i in range(9):
+            a, k = i // 3, i % 3
+            for j in range(i, 9):
+                b, m = j // 3, j % 3
+                h = w[a] * w[b] * P[k, m] / dd - coef * c[i] * c[j]
+                v = sigma[r] * g[i] * g[j] - lam[r] * h
+                out[o, i, j] = v
+                out[o, j, i] = v
 
 
 def row_geometry(X, a, p_body, bf, rsum, s_a, s_p, p_seg_body, s_rsum):

@@ -241,15 +241,25 @@ class ContactRows:
         """The segment rows' gradient weights (q, 3) (an empty array without segment rows)."""
         return geo.w if self.q else np.zeros((0, 3))
 
-    def segment_jacobian(self, geo: RowGeometry, rows) -> np.ndarray:
-        """Dense rows (r, 3 n_free) of J for the segment rows ``rows`` (r,) (0-based among
-        the segment rows), at the geometry ``geo``; for the few rows of a correction."""
-        w = geo.w[rows] * self._slot_free[rows]
-        vals = (w[:, :, None] * geo.normal[self.m + rows][:, None, :]).reshape(-1, 9)
-        D = np.zeros((len(rows), 3 * self.n_free))
-        np.add.at(D, (np.repeat(np.arange(len(rows)), 9), self.seg_cols[rows].ravel()),
-                  vals.ravel())  # fmt: skip
-        return D
+    def segment_correction(self, geo: RowGeometry, rows, need) -> np.ndarray:
+        """The least-norm move (3 n_free,) of the free coordinates that opens the linearised
+        gaps of the segment rows ``rows`` (r,) (0-based among the segment rows) by ``need``
+        (r,) at the geometry ``geo``: J_L^T (J_L J_L^T)^-1 need, J_L those rows of J.
+
+        Each row has nine entries (w_i n over its slots, :mod:`fibrewrap.contact.capsules`;
+        a fixed slot's are zero), so J_L J_L^T sums the products of the entries two rows
+        have in the same column, without forming J_L; it is regularised by 1e-12 of its
+        trace (nearly parallel rows).
+        """
+        vals = ((geo.w[rows] * self._slot_free[rows])[:, :, None]
+                * geo.normal[self.m + rows][:, None, :]).reshape(-1, 9)  # fmt: skip
+        cols = self.seg_cols[rows]
+        same = cols[:, :, None, None] == cols[None, None, :, :]
+        A = np.einsum("ui,uivj,vj->uv", vals, same, vals)
+        A.flat[:: len(A) + 1] += 1e-12 * max(1.0, float(np.trace(A)))
+        t = np.linalg.solve(A, need)
+        return np.bincount(cols.ravel(), weights=(vals * t[:, None]).ravel(),
+                           minlength=3 * self.n_free)  # fmt: skip
 
     def segment_terms(self, geo: RowGeometry, lam, sigma, floor: float = 0.0):
         """The segment rows' part of the Newton matrix, for :meth:`BlockScatter.assemble`

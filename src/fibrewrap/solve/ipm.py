@@ -765,12 +765,9 @@ def _correct_segments(rows: ContactRows, Xt, free3, trial, target, floor, rounds
         low = np.flatnonzero((g < 0.9 * target[m:]) | (g < floor[m:]))
         if len(low) == 0 or len(low) > _MAX_CORRECTED:
             break
-        JL = rows.segment_jacobian(trial[1], low)
         # a row at its floor is restored past it: a linear move falls short on a curved row
         need = np.maximum(target[m + low], 2.0 * floor[m + low]) - g[low]
-        A = JL @ JL.T
-        A[np.diag_indices_from(A)] += 1e-12 * max(1.0, float(np.trace(A)))
-        Xt.ravel()[free3] += JL.T @ np.linalg.solve(A, need)
+        Xt.ravel()[free3] += rows.segment_correction(trial[1], low, need)
         trial = rows.gaps(Xt)
     return trial
 
