@@ -86,3 +86,24 @@ def test_compiled_row_geometry_equals_the_numpy_composition():
     np.testing.assert_allclose(u, u_ref, rtol=1e-13, atol=1e-15)
     np.testing.assert_allclose(w, segment_weights(s_ref), rtol=1e-13, atol=1e-15)
     assert np.any(s == 0.0) and np.any(s == 1.0) and np.any((s > 0) & (s < 1))
+
+
+def test_the_least_norm_move_equals_the_dense_formula():
+    # rows of nine entries (three slots of a segment row, a fixed slot's entries zero in
+    # column 0) against J^T (J J^T)^-1 need with J formed densely
+    from fibrewrap.contact.rows import _least_norm_move
+
+    rng = np.random.default_rng(5)
+    r, n = 7, 90
+    cols = rng.choice(n, size=(r, 9), replace=True)
+    vals = rng.standard_normal((r, 9))
+    cols[2, :3], vals[2, :3] = 0, 0.0  # a fixed slot
+    cols[4] = cols[1]  # two rows on the same nodes
+    need = rng.standard_normal(r)
+    J = np.zeros((r, n))
+    np.add.at(J, (np.repeat(np.arange(r), 9), cols.ravel()), vals.ravel())
+    A = J @ J.T
+    A[np.diag_indices(r)] += 1e-12 * max(1.0, np.trace(A))
+    move = _least_norm_move(cols, vals, need, n)
+    np.testing.assert_allclose(move, J.T @ np.linalg.solve(A, need), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(J @ move, need, rtol=1e-6, atol=1e-9)  # the gaps open by need

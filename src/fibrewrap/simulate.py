@@ -18,6 +18,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, fields
 
 import numpy as np
+from numba import njit
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
@@ -283,16 +284,10 @@ def ride_bodies(x0, previous, contacts, old_poses, new_poses):
     R = rel[np.asarray(contacts.body)[order].astype(np.intp)]
     body_move = np.einsum("rij,rkj->rki", R[:, :3, :3], prev[nodes]) + R[:, None, :3, 3] \
         - prev[nodes]  # fmt: skip
-    for j in range(len(order)):
-        n_j = normal[order[j]]
-        for side in range(2 if segment[order[j]] else 1):
-            # frictionless: the body pushes the node along the contact normal only; its
-            # sliding does not drag the node along (a rigid ride cost the demo a fifth
-            # more iterations)
-            a = nodes[j, side]
-            push = float((body_move[j, side] - move[a]) @ n_j)
-            move[a] = move[a] + max(push, 0.0) * n_j
-            rides[a] = True
+    # frictionless: the body pushes the node along the contact normal only; its sliding does
+    # not drag the node along (a rigid ride cost the demo a fifth more iterations)
+    _push_along_normals(move, rides, nodes, 1 + segment[order].astype(np.intp),
+                        np.ascontiguousarray(normal[order]), body_move)  # fmt: skip
     # groups of nodes joined by fibre-fibre contacts (between free nodes) move together
     pair = np.flatnonzero((kind == 0) & (force > 0))
     node_b = offsets[np.asarray(contacts.fibre_b)[pair]] + np.asarray(contacts.node_b)[pair]
@@ -327,6 +322,24 @@ def ride_bodies(x0, previous, contacts, old_poses, new_poses):
             m[~anchor, c] = np.interp(k[~anchor], k[anchor], m[anchor, c])
     out = prev + move
     return [out[offsets[f] : offsets[f + 1]] for f in range(len(sizes))]
+
+
+@njit(cache=True)
+def _push_along_normals(move, rides, nodes, sides, normal, body_move):  # pragma: no cover
+    """For each contact j in turn (ascending force), its first ``sides[j]`` nodes
+    ``nodes[j]`` (r, 2) move on along ``normal[j]`` (r, 3) to where the body's motion at the
+    node (``body_move[j, side]`` (r, 2, 3)) takes them, if that is farther than their own
+    motion ``move`` (N, 3) (updated in place); ``rides`` (N,) marks them."""
+    for j in range(nodes.shape[0]):
+        for side in range(sides[j]):
+            a = nodes[j, side]
+            push = 0.0
+            for c in range(3):
+                push += (body_move[j, side, c] - move[a, c]) * normal[j, c]
+            if push > 0.0:
+                for c in range(3):
+                    move[a, c] += push * normal[j, c]
+            rides[a] = True
 
 
 def _body_forces(res, fib_specs, origins, inserts, poses, obstacles, n_bodies,

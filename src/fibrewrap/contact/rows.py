@@ -251,15 +251,11 @@ class ContactRows:
         have in the same column, without forming J_L; it is regularised by 1e-12 of its
         trace (nearly parallel rows).
         """
+        rows = np.ascontiguousarray(rows, dtype=np.intp)
         vals = ((geo.w[rows] * self._slot_free[rows])[:, :, None]
                 * geo.normal[self.m + rows][:, None, :]).reshape(-1, 9)  # fmt: skip
-        cols = self.seg_cols[rows]
-        same = cols[:, :, None, None] == cols[None, None, :, :]
-        A = np.einsum("ui,uivj,vj->uv", vals, same, vals)
-        A.flat[:: len(A) + 1] += 1e-12 * max(1.0, float(np.trace(A)))
-        t = np.linalg.solve(A, need)
-        return np.bincount(cols.ravel(), weights=(vals * t[:, None]).ravel(),
-                           minlength=3 * self.n_free)  # fmt: skip
+        return _least_norm_move(np.ascontiguousarray(self.seg_cols[rows], dtype=np.intp), vals,
+                                np.asarray(need, dtype=float), 3 * self.n_free)  # fmt: skip
 
     def segment_terms(self, geo: RowGeometry, lam, sigma, floor: float = 0.0):
         """The segment rows' part of the Newton matrix, for :meth:`BlockScatter.assemble`
@@ -325,3 +321,32 @@ def _jdx(a_pos, b_pos, slots, normal, w, dx, out):  # pragma: no cover - compile
                 for k in range(3):
                     acc += w[r, i] * normal[m + r, k] * dx[p + k]
         out[m + r] = acc
+
+
+@njit(cache=True)
+def _least_norm_move(cols, vals, need, n):  # pragma: no cover - compiled
+    """J^T (J J^T + eps I)^-1 need (n,) for the rows of J given by their entries ``vals``
+    (r, 9) in the columns ``cols`` (r, 9); eps = 1e-12 max(1, trace J J^T)."""
+    r = cols.shape[0]
+    A = np.zeros((r, r))
+    for u in range(r):
+        for v in range(u, r):
+            acc = 0.0
+            for i in range(9):
+                for j in range(9):
+                    if cols[u, i] == cols[v, j]:
+                        acc += vals[u, i] * vals[v, j]
+            A[u, v] = acc
+            A[v, u] = acc
+    trace = 0.0
+    for u in range(r):
+        trace += A[u, u]
+    eps = 1e-12 * max(1.0, trace)
+    for u in range(r):
+        A[u, u] += eps
+    t = np.linalg.solve(A, need)
+    out = np.zeros(n)
+    for u in range(r):
+        for i in range(9):
+            out[cols[u, i]] += vals[u, i] * t[u]
+    return out
