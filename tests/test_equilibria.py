@@ -98,26 +98,6 @@ def test_the_certificate_flags_a_pierced_chain():
     assert pierced_segments(S, X) == 1
 
 
-def test_the_lift_opens_segment_rows_that_share_nodes_at_once():
-    # two spheres against two neighbouring segments from two sides: both rows move the node
-    # between them; one push opens both gaps to the target (to second order in the need)
-    fib = Fibre(origin=(0, 0, 0), insertion=(4, 0, 0), n_spheres=5, radius=0.1,
-                material=Funk(A=1.0, B=10.0))  # fmt: skip
-    centers = np.array([[1.5, 0.0, -0.58], [2.5, -0.58, 0.0]])  # below one, beside the other
-    S = ChainSystem([fib], centers, np.array([0.5, 0.5]), np.zeros(2, int))
-    X = fib.straight_nodes()
-    S.build_index(X, pad=5.0, reach=2.0)
-    seg = S.candidates(X, 0.1).seg
-    gap, s, n, _ = S.segment_gaps(X, seg)
-    bad = np.flatnonzero(gap < 0)
-    assert len(bad) == 2 and len(set(seg.a[bad])) == 2  # the segments (1, 2) and (2, 3)
-    target = 0.01
-    S.push_segment_rows(X, seg, bad, s[bad], n[bad], target - gap[bad])
-    after = S.segment_gaps(X, seg)[0][bad]
-    need = target - gap[bad]
-    assert np.all(after >= target - 0.05 * need), after
-
-
 @pytest.mark.parametrize("tol", [1e300, 0.0, -1.0, float("nan"), "1e-8", True])
 def test_tolerances_are_checked(tol):
     fib = Fibre(origin=(-5, 0, 0), insertion=(5, 0, 0), n_spheres=5, material=Funk())

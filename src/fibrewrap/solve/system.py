@@ -919,15 +919,11 @@ class ChainSystem:
     def push_segment_rows(self, X, seg: SegmentSet, rows, s, normal, need) -> None:
         """Open the segment rows ``rows`` (r,) of ``seg`` by ``need`` (r,), moving X in place.
 
-        The rows are opened together by the least-norm move of the free nodes that opens
-        each linearised gap by ``need`` (times 1.01): Delta = J^T (J J^T)^-1 need, J (r, 3 N)
-        the rows' gradients (w_i n at node i of the slots (point, x_a, x_{a+1}), w = (-1,
-        1 - s, s), see :mod:`fibrewrap.contact.capsules`; ``normal`` (r, 3)). Rows that share
-        nodes (a segment between two obstacles, two fibres crossing) are served at once,
-        where moving each node by the mean of its rows' own moves took the lift ten rounds
-        a warm step. J J^T is regularised by 1e-9 of its largest diagonal entry, and the move
-        is scaled down to at most half the smallest radius for a node: nearly parallel rows
-        with different needs would ask for a long one (the lift's next round sees the rest).
+        Each row moves its free nodes along its normal (r, 3) by the least-norm change that
+        opens the linearised gap by ``need`` (times 1.01): node i of the row by w_i t n with
+        t = need / sum w_i^2 over the free slots (w = (-1, 1 - s, s), see
+        :mod:`fibrewrap.contact.capsules`); a node in several rows takes the mean of their
+        moves.
         """
         w = segment_weights(s)
         p = seg.p[rows]
@@ -935,21 +931,15 @@ class ChainSystem:
         free = self.is_free[nodes]
         free[:, 0] &= p >= 0
         w = w * free
-        # (J J^T)_uv = sum over the slots i of u and j of v on the same node of w_ui w_vj n_u.n_v
-        same = (nodes[:, :, None, None] == nodes[None, None, :, :]) & free[:, :, None, None]
-        ww = np.einsum("ui,uivj,vj->uv", w, same, w)
-        A = ww * (normal @ normal.T)
-        ok = np.diag(A) > 0
-        if not np.any(ok):
-            return
-        A = A[np.ix_(ok, ok)]
-        A[np.diag_indices_from(A)] += 1e-9 * float(np.diag(A).max())
-        t = np.linalg.solve(A, 1.01 * np.asarray(need, float)[ok])
-        move = (w[ok] * t[:, None])[:, :, None] * normal[ok][:, None, :]  # (r, 3, 3)
-        delta = _scatter(nodes[ok].ravel(), move.reshape(-1, 3), self.n_nodes)
-        longest = float(np.sqrt(np.einsum("ij,ij->i", delta, delta).max()))
-        cap = 0.5 * float(self.radii.min())
-        X += delta * (min(1.0, cap / longest) if longest > 0 else 1.0)
+        wsum = np.einsum("ij,ij->i", w, w)
+        ok = wsum > 0
+        t = np.where(ok, need * 1.01 / np.where(ok, wsum, 1.0), 0.0)
+        move = (w * t[:, None])[:, :, None] * normal[:, None, :]  # (r, 3, 3)
+        count = np.bincount(nodes.ravel(), weights=free.ravel(), minlength=self.n_nodes)
+        X += (
+            _scatter(nodes.ravel(), move.reshape(-1, 3), self.n_nodes)
+            / np.maximum(count, 1.0)[:, None]
+        )
 
     @staticmethod
     def _push(dirn, n, dist, need):
