@@ -27,6 +27,7 @@ node rows at the segment's ends, keep the whole fibre off the mesh.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -402,6 +403,12 @@ class MeshContact:
     def n_features(self) -> int:
         """Vertices and edges: the points and segments of the segment rows (vertices first)."""
         return len(self.vertices) + len(self.edges)
+
+    @functools.cached_property
+    def feature_body(self) -> np.ndarray:
+        """(V + E,) int: the body of each feature a segment row can name (vertices, then
+        edges, as numbered in the rows)."""
+        return np.concatenate((self.vertex_body, self.edge_body))
 
     def moved(self, vertices) -> MeshContact:
         """The same meshes with their vertices at ``vertices`` (V, 3) (a new step's poses)."""

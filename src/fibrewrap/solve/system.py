@@ -391,11 +391,7 @@ class ChainSystem:
         mesh = self.mesh
         if mesh is None:
             return self.body
-        if not segment:
-            return mesh.face_body
-        if getattr(self, "_feature_body", None) is None:
-            self._feature_body = np.concatenate((mesh.vertex_body, mesh.edge_body))
-        return self._feature_body
+        return mesh.feature_body if segment else mesh.face_body
 
     def gaps(self, X, cs: ContactSet):
         """Gaps (m,), unit normals (m, 3) and centre distances (m,) of the candidates (with
@@ -594,12 +590,12 @@ class ChainSystem:
         tree = cKDTree(X)
         pa, pb, g = self._fibre_pairs(X, tree, reach)
         out, no_body = np.full(self.n_nodes, shell), np.zeros((self.n_nodes, 0))
-        unlisted = ~np.isin(pair_keys(pa, pb, self.n_nodes, self.n_key), cs.key[cs.n_body :])
-        # the listed pairs (gap -inf here) lower nothing; the others within the margin are
-        # added, the rest lower the clearance
-        none = np.full(len(pa), -1, np.intp)
-        add = unlisted & split_rows(np.where(unlisted, g, -np.inf), margin, pa, pb, none, none,
-                                    out, no_body)  # fmt: skip
+        # the pairs the set does not list: those within the margin are added, the others
+        # lower the clearance
+        u = np.flatnonzero(~np.isin(pair_keys(pa, pb, self.n_nodes, self.n_key),
+                                    cs.key[cs.n_body :]))  # fmt: skip
+        none = np.full(len(u), -1, np.intp)
+        add = u[split_rows(g[u], margin, pa[u], pb[u], none, none, out, no_body)]
         new_a, new_b = pa[add], pb[add]
         seg_a = seg_p = np.zeros(0, np.intp)
         sa, mtree, half, r_seg = self._inner_segments(X)
@@ -607,11 +603,10 @@ class ChainSystem:
             reach += float(self.radii.max()) + half
             p, _, an, g = self._node_segment_pairs(X, tree, sa, mtree, reach, r_seg)
             seg = cs.seg
-            unlisted = ~np.isin(pair_keys(an, p, self.n_nodes, self.n_key),
-                                seg.key[seg.n_body:])  # fmt: skip
-            none = np.full(len(p), -1, np.intp)
-            add = unlisted & split_rows(np.where(unlisted, g, -np.inf), margin, p, an, an + 1,
-                                        none, out, no_body)  # fmt: skip
+            u = np.flatnonzero(~np.isin(pair_keys(an, p, self.n_nodes, self.n_key),
+                                        seg.key[seg.n_body:]))  # fmt: skip
+            none = np.full(len(u), -1, np.intp)
+            add = u[split_rows(g[u], margin, p[u], an[u], an[u] + 1, none, out, no_body)]
             seg_a, seg_p = an[add], p[add]
         if len(new_a) == 0 and len(seg_a) == 0:
             return out, None
