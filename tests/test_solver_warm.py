@@ -487,6 +487,11 @@ def test_newton_matrix_with_segment_rows_is_the_lagrangian_hessian(crossing):
     sp = S.springs(X)
     B = S.newton_stack(sp, geo.normal[:m], geo.dist[:m], lam[:m], sigma[:m])
     M = st.assemble(B, shift, rows.slot_blocks(geo, lam[m:], sigma[m:]))
+    # the fused assembly (each row's slot blocks computed as they are added) is the same
+    fused = st.assemble(B, shift, segments=rows.segment_terms(geo, lam[m:], sigma[m:]))
+    stored = M.ab if M.banded else M.A
+    np.testing.assert_allclose(fused.ab if M.banded else fused.A, stored, rtol=0,
+                               atol=1e-13 * float(np.abs(stored).max()))  # fmt: skip
     full = np.zeros((st.n, st.n))
     if M.banded:
         u = M.u

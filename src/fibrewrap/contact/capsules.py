@@ -206,37 +206,60 @@ def segment_blocks(s, normal, d, u, lam, sigma, floor: float = 0.0, edges=None):
     return near, out
 
 
+@njit(cache=True, inline="always")
+def segment_factors(r, s, normal, d, u, lam, sigma, work):  # pragma: no cover - compiled
+    """The factors of segment row ``r``'s Newton block, into ``work`` (30,): with g = w kron n
+    its gradient, c the elimination vector of its Hessian and P = I - n n^T, the block's
+    entry of slots (a, b) and axes (k, l) is G_ak G_bl + lc C_ak C_bl - w_a w_b Q_kl, with
+    G = sqrt(sigma) g (work[0:9]), C = c (work[9:18]), w (work[18:21]), Q = lam P / d
+    (work[21:30], 3 x 3 row-major); returns lc = lam coef (the formula of
+    :func:`segment_hessians` and :func:`segment_weights`, each factor scaled once)."""
+    w0, w1, w2 = -1.0, 1.0 - s[r], s[r]
+    work[18], work[19], work[20] = w0, w1, w2
+    dd = d[r] if d[r] > 0.0 else 1.0
+    uu = u[r, 0] * u[r, 0] + u[r, 1] * u[r, 1] + u[r, 2] * u[r, 2]
+    coef = d[r] / uu if (s[r] > 0.0 and s[r] < 1.0 and uu > 0.0) else 0.0
+    sq = np.sqrt(sigma[r]) if sigma[r] > 0.0 else 0.0
+    for a in range(3):
+        wa = work[18 + a]
+        for k in range(3):
+            work[3 * a + k] = sq * wa * normal[r, k]
+            work[9 + 3 * a + k] = wa * u[r, k] / dd
+    for k in range(3):
+        work[12 + k] -= normal[r, k]
+        work[15 + k] += normal[r, k]
+    ld = lam[r] / dd
+    for k in range(3):
+        for m in range(3):
+            work[21 + 3 * k + m] = ld * ((1.0 if k == m else 0.0) - normal[r, k] * normal[r, m])
+    return lam[r] * coef
+
+
+@njit(cache=True, inline="always")
+def segment_pair_block(work, lc, a, b, out):  # pragma: no cover - compiled
+    """out (3, 3): the block of slots (a, b) of the row whose factors ``work`` and ``lc``
+    :func:`segment_factors` gave."""
+    ww = work[18 + a] * work[18 + b]
+    for k in range(3):
+        i = 3 * a + k
+        gi, ci = work[i], lc * work[9 + i]
+        for m in range(3):
+            j = 3 * b + m
+            out[k, m] = gi * work[j] + ci * work[9 + j] - ww * work[21 + 3 * k + m]
+
+
 @njit(cache=True)
 def _segment_blocks(near, s, normal, d, u, lam, sigma, out):  # pragma: no cover - compiled
-    c = np.empty(9)
-    g = np.empty(9)
-    w = np.empty(3)
-    P = np.empty((3, 3))
+    work = np.empty(30)
+    blk = np.empty((3, 3))
     for o in range(near.shape[0]):
-        r = near[o]
-        w[0], w[1], w[2] = -1.0, 1.0 - s[r], s[r]
-        dd = d[r] if d[r] > 0.0 else 1.0
-        uu = u[r, 0] * u[r, 0] + u[r, 1] * u[r, 1] + u[r, 2] * u[r, 2]
-        coef = d[r] / uu if (s[r] > 0.0 and s[r] < 1.0 and uu > 0.0) else 0.0
+        lc = segment_factors(near[o], s, normal, d, u, lam, sigma, work)
         for a in range(3):
-            for k in range(3):
-                c[3 * a + k] = w[a] * u[r, k] / dd
-                g[3 * a + k] = w[a] * normal[r, k]
-        for k in range(3):
-            c[3 + k] -= normal[r, k]
-            c[6 + k] += normal[r, k]
-        for k in range(3):
-            for m in range(3):
-                P[k, m] = (1.0 if k == m else 0.0) - normal[r, k] * normal[r, m]
-        # the block is symmetric (each product below is): the upper triangle, mirrored
-        for i in range(9):
-            a, k = i // 3, i % 3
-            for j in range(i, 9):
-                b, m = j // 3, j % 3
-                h = w[a] * w[b] * P[k, m] / dd - coef * c[i] * c[j]
-                v = sigma[r] * g[i] * g[j] - lam[r] * h
-                out[o, i, j] = v
-                out[o, j, i] = v
+            for b in range(3):
+                segment_pair_block(work, lc, a, b, blk)
+                for k in range(3):
+                    for m in range(3):
+                        out[o, 3 * a + k, 3 * b + m] = blk[k, m]
 
 
 def row_geometry(X, a, p_body, bf, rsum, s_a, s_p, p_seg_body, s_rsum):

@@ -23,7 +23,7 @@ from scipy.linalg.lapack import dpbtrf, dpbtrs
 from scipy.sparse import csc_matrix
 from scipy.sparse.linalg import splu
 
-from ..contact.capsules import segment_blocks
+from ..contact.capsules import segment_blocks, segment_factors, segment_pair_block
 
 __all__ = ["BlockMatrix", "BlockScatter", "NewtonStructure", "SYM_I", "SYM_J", "SYM_DIAG"]
 
@@ -347,6 +347,13 @@ class BlockScatter:
         _add_blocks(A, self.banded, self.u, self.n, np.ascontiguousarray(blocks),
                     np.ascontiguousarray(shift, dtype=float), self._dp, self._ds, self._lo,
                     self._hi, self._os)  # fmt: skip
+        if self.n_slots and segments is not None and not _has_edges(segments):
+            # each row's block computed and added in one pass (no (r, 9, 9) temporary)
+            s, normal, dist, uvec, lam, sigma = (np.ascontiguousarray(v, dtype=float)
+                                                 for v in segments[:6])  # fmt: skip
+            _add_segment_rows(A, self.banded, self.u, self.n, self.slots, s, normal, dist,
+                              uvec, lam, sigma, float(segments[6]))  # fmt: skip
+            return BlockMatrix(self.n, self.mode, self.u, A, self.pattern)
         if self.n_slots and segments is not None:
             slot_blocks = segment_blocks(*segments)
         if self.n_slots and slot_blocks is not None and len(slot_blocks[0]):
@@ -489,6 +496,45 @@ def _add_slots(A, banded, u, n, slots, near, full):  # pragma: no cover - compil
     R = np.empty(9, np.intp)
     for o in range(near.shape[0]):
         _add_full(A, banded, u, n, slots[near[o]], full[o], R)
+
+
+def _has_edges(segments) -> bool:
+    """Whether the segment rows' data (see :meth:`BlockScatter.assemble`) has mesh edge rows
+    (their Hessian is :func:`fibrewrap.contact.triangles.edge_block`'s, not the capsule's)."""
+    edges = segments[7] if len(segments) > 7 else None
+    return edges is not None and bool(np.any(edges[0]))
+
+
+@njit(cache=True)
+def _add_segment_rows(A, banded, u, n, slots, s, normal, d, uvec, lam, sigma, floor):
+    """The blocks of the segment rows that weigh above ``floor`` (:func:`segment_blocks`),
+    added as :func:`_add_slots` adds them, but only over their free slots and, banded,
+    only the upper triangle: each 3 x 3 slot block computed from the row's factors
+    (:func:`segment_factors`) as it is added, nothing stored."""  # pragma: no cover - compiled
+    work = np.empty(30)
+    blk = np.empty((3, 3))
+    for r in range(slots.shape[0]):
+        if not (sigma[r] > floor or abs(lam[r]) > floor * d[r]):
+            continue
+        lc = segment_factors(r, s, normal, d, uvec, lam, sigma, work)
+        for b in range(3):
+            sb = slots[r, b]
+            if sb < 0:
+                continue
+            for a in range(3):
+                sa = slots[r, a]
+                if sa < 0 or (banded and sa > sb):
+                    continue
+                segment_pair_block(work, lc, a, b, blk)
+                for m in range(3):
+                    C = 3 * sb + m
+                    for k in range(3):
+                        R = 3 * sa + k
+                        if banded:
+                            if R <= C:
+                                A[(u + R - C) + C * (u + 1)] += blk[k, m]
+                        else:
+                            A[R * n + C] += blk[k, m]
 
 
 @njit(cache=True)
