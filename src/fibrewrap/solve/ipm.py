@@ -760,14 +760,22 @@ def _correct_segments(rows: ContactRows, Xt, free3, trial, target, floor, rounds
     is then judged like any other. Returns the gaps and geometry at ``Xt``.
     """
     m = rows.m
+    held = np.zeros(rows.q, bool)
     for _ in range(rounds):
         g = trial[0][m:]
-        low = np.flatnonzero((g < 0.9 * target[m:]) | (g < floor[m:]))
-        if len(low) == 0 or len(low) > _MAX_CORRECTED:
+        low = (g < 0.9 * target[m:]) | (g < floor[m:])
+        if not low.any():
+            break
+        # the rows of earlier rounds are held where they are (else each round's move
+        # pushes the last round's rows back down, and the rows take turns)
+        held |= low
+        fix = np.flatnonzero(held)
+        if len(fix) > _MAX_CORRECTED:
             break
         # a row at its floor is restored past it: a linear move falls short on a curved row
-        need = np.maximum(target[m + low], 2.0 * floor[m + low]) - g[low]
-        Xt.ravel()[free3] += rows.segment_correction(trial[1], low, need)
+        need = np.where(low[fix], np.maximum(target[m + fix], 2.0 * floor[m + fix]) - g[fix],
+                        0.0)  # fmt: skip
+        Xt.ravel()[free3] += rows.segment_correction(trial[1], fix, need)
         trial = rows.gaps(Xt)
     return trial
 
