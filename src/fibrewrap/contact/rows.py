@@ -70,6 +70,7 @@ class ContactRows:
         rho = np.concatenate((S.obstacle_radii(self._k_body), S.radii[self.bf]))
         self.rsum = S.radii[cs.a] + rho
         self.n_free = S.n_free
+        self.free = S.free.copy()  # the node order the rows' columns follow
         self.a_pos = S.pos[cs.a]
         # segment rows: the point (obstacle centre or node), the segment's nodes, radii
         snb = seg.n_body

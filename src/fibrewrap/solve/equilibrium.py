@@ -353,6 +353,7 @@ def _feasible_start(S: ChainSystem, x0, warm, warm_contacts, via, candidates, ou
         X_found=None if carried is None else carried.X_ref,
         rows=None if carried is None else carried.rows, return_gaps=True,
         signed=warm is None,  # a start of the user's own, or a cold one, may be inside a bone
+        joint=x0 is not None,
     )  # fmt: skip
     if carried is not None and cs is not carried.cs:
         carried = None  # the lift had to search again

@@ -72,6 +72,7 @@ def _perpendicular(t: np.ndarray) -> np.ndarray:
 # out of a bumpy field into each other, took 307 (each round moves a node by its own
 # overlap, so a pile of overlaps clears a layer a round)
 LIFT_ROUNDS = 1000
+JOINT_ROWS = 200  # a joint lift round solves a (rows, rows) system: at most this many
 
 
 class ChainSystem:
@@ -720,7 +721,7 @@ class ChainSystem:
     # -- a feasible start -------------------------------------------------------------------
     def lift(self, X, trigger: float, target: float, margin: float = 0.0, shell=None,
              max_rounds: int = LIFT_ROUNDS, found=None, X_found=None, rows=None,
-             return_gaps: bool = False, signed: bool = False):  # fmt: skip
+             return_gaps: bool = False, signed: bool = False, joint: bool = False):  # fmt: skip
         """Move penetrating free nodes out of the obstacles and other fibres.
 
         Each round pushes every node with a gap <= ``trigger`` along the part of its
@@ -743,7 +744,12 @@ class ChainSystem:
         return the gaps, normals and distances of the returned candidates at the lifted nodes
         (a fourth value). ``signed`` (a mesh solve from a cold start): a node inside a bone
         is found by the bone's winding number and pushed out (a warm start moves too little
-        for a node's centre to cross the surface, and skips that cost).
+        for a node's centre to cross the surface, and skips that cost). ``joint`` (a warm
+        start): the violated segment rows are opened together by their least-norm move
+        (:meth:`ContactRows.segment_correction`) instead of each node taking the mean of its
+        rows' moves: 3 to 5 rounds instead of about 17 a demo step. A cold start keeps the
+        mean move: from the straight start of crossing bundles the joint move led to another
+        minimum, 25 % higher in energy (benchmarks/scale.py, 16 x 100).
         """
         X = X.copy()
         if self._side is None:
@@ -776,7 +782,8 @@ class ChainSystem:
             if not np.any(bad):
                 # the node rows are clear: now the segments (the fibre between its nodes)
                 if self._lift_segments(X, found.seg, trigger, target,
-                                       (g_all[m:], geo.s, geo.normal[m:])):  # fmt: skip
+                                       (g_all[m:], geo.s, geo.normal[m:]),
+                                       (rows, geo) if joint else None):  # fmt: skip
                     continue
                 if not return_gaps:
                     return X, found, X_found
@@ -896,11 +903,15 @@ class ChainSystem:
         X[node[pick]] += step[pick]
 
     def _lift_segments(self, X, seg: SegmentSet, trigger: float, target: float,
-                       geometry=None) -> bool:  # fmt: skip
+                       geometry=None, joint=None) -> bool:  # fmt: skip
         """One round of lifting for the segment rows with gap <= ``trigger``; False if none.
 
-        Each violated row is opened to ``target`` by :meth:`push_segment_rows`; ``X``
-        (N, 3) is moved in place. ``geometry``: the rows' (gaps, s, normals) at X if known.
+        Each violated row is opened to ``target`` by :meth:`push_segment_rows`, or, with
+        ``joint`` = (rows, geometry) (:class:`ContactRows` of the candidates and their
+        :class:`RowGeometry` at X), all of them at once by their least-norm move, each node
+        moving at most half the smallest radius (nearly parallel rows with different needs
+        would ask for a long move; the next round sees the rest); ``X`` (N, 3) is moved in
+        place. ``geometry``: the rows' (gaps, s, normals) at X if known.
         """
         if len(seg) == 0:
             return False
@@ -908,7 +919,14 @@ class ChainSystem:
         bad = np.flatnonzero(gap <= trigger)
         if len(bad) == 0:
             return False
-        self.push_segment_rows(X, seg, bad, sv[bad], n[bad], target - gap[bad])
+        if joint is None or len(bad) > JOINT_ROWS:
+            self.push_segment_rows(X, seg, bad, sv[bad], n[bad], target - gap[bad])
+            return True
+        rows, geo = joint
+        delta = rows.segment_correction(geo, bad, 1.01 * (target - gap[bad])).reshape(-1, 3)
+        longest = float(np.sqrt(np.einsum("ij,ij->i", delta, delta).max()))
+        cap = 0.5 * float(self.radii.min())
+        X[rows.free] += delta * (min(1.0, cap / longest) if longest > 0 else 1.0)
         return True
 
     def push_segment_rows(self, X, seg: SegmentSet, rows, s, normal, need) -> None:
