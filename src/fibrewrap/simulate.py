@@ -99,6 +99,7 @@ class StepResult:
 
 
 _CONTACT_FIELDS = tuple(f.name for f in fields(Contacts))  # the arrays a WarmState keeps
+RIDE_FORCE = 1e-6  # contacts pressing harder than this times the largest contact force ride
 
 
 @dataclass(frozen=True, eq=False)
@@ -273,7 +274,10 @@ def ride_bodies(x0, previous, contacts, old_poses, new_poses):
     kind, force = np.asarray(contacts.kind), np.asarray(contacts.force)
     node_a = offsets[np.asarray(contacts.fibre_a)] + np.asarray(contacts.node_a)
     segment = np.asarray(contacts.segment, bool)
-    rows = np.flatnonzero((kind == 1) & (force > 0))
+    # pressing: a force above RIDE_FORCE of the largest (the reported contacts also hold
+    # the barrier's residue, tiny forces at a small distance, which must not ride)
+    pressing = force > RIDE_FORCE * (float(force.max()) if len(force) else 0.0)
+    rows = np.flatnonzero((kind == 1) & pressing)
     # ascending force: the hardest pressing body is applied last and wins; a capsule
     # contact (a segment on the body) carries both nodes of its segment
     normal = np.asarray(contacts.normal, dtype=float)
@@ -289,7 +293,7 @@ def ride_bodies(x0, previous, contacts, old_poses, new_poses):
     _push_along_normals(move, rides, nodes, 1 + segment[order].astype(np.intp),
                         np.ascontiguousarray(normal[order]), body_move)  # fmt: skip
     # groups of nodes joined by fibre-fibre contacts (between free nodes) move together
-    pair = np.flatnonzero((kind == 0) & (force > 0))
+    pair = np.flatnonzero((kind == 0) & pressing)
     node_b = offsets[np.asarray(contacts.fibre_b)[pair]] + np.asarray(contacts.node_b)[pair]
     local_b = np.asarray(contacts.node_b)[pair]
     free_b = (local_b > 0) & (local_b < np.asarray(sizes)[np.asarray(contacts.fibre_b)[pair]] - 1)

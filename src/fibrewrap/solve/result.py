@@ -191,7 +191,7 @@ def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, st
         tensions=tensions,
         max_penetration=max_pen,
         kkt_residual=kkt,
-        contacts=_active_contacts(S, cs, lam, gap, geo, F),
+        contacts=_active_contacts(S, cs, lam, gap, geo, F, tol),
         end_forces=_end_forces(S, sp, Fc),
         method=method,
         max_link_ratio=link,
@@ -235,14 +235,19 @@ def _certificate(S: ChainSystem, X, cs, sp, gap, geo, Fc, complete: bool, kkt):
     return max_pen, kkt, n_pierced, link
 
 
-def _active_contacts(S: ChainSystem, cs, lam, gap, geo, F) -> Contacts:
+def _active_contacts(S: ChainSystem, cs, lam, gap, geo, F, tol=None) -> Contacts:
     """The contacts among the rows of ``cs``: a multiplier above noise, or touching.
 
+    Noise is the stationarity tolerance ``tol`` (default 1e-8) times the force scale: a
+    row with a larger force is reported, so that the reported forces balance the springs
+    to the tolerance the solve met (at 1e-6, three weak rows left out of the demo's mesh
+    step 1 unbalanced its bone forces by 3e-6 of the largest tension).
     Node rows: node a against an obstacle or node b; segment rows: segment (a, a + 1) at
     parameter s against an obstacle or the node p of another fibre (as node b).
     """
     f_scale = max(float(np.abs(F).max()), S.f_ref)
-    act = (lam > 1e-6 * f_scale) | (gap < 1e-6 * S.r_ref)
+    noise = 1e-8 if tol is None else min(float(tol), 1e-6)
+    act = (lam > noise * f_scale) | (gap < 1e-6 * S.r_ref)
     m = len(cs)
     seg = cs.seg
     act_n, act_s = act[:m], act[m:]
