@@ -107,3 +107,44 @@ def test_the_least_norm_move_equals_the_dense_formula():
     move = _least_norm_move(cols, vals, need, n)
     np.testing.assert_allclose(move, J.T @ np.linalg.solve(A, need), rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(J @ move, need, rtol=1e-6, atol=1e-9)  # the gaps open by need
+
+
+def test_the_compiled_line_search_correction_gives_the_numpy_rounds():
+    # the segment rows' second-order correction of a trial point (fibrewrap.solve.ipm): the
+    # compiled rounds of ContactRows.correct_segments against the numpy ones, on two crossing
+    # fibres over a sphere, with targets that leave rows short for several rounds
+    from fibrewrap import Fibre, Funk
+    from fibrewrap.contact.rows import ContactRows
+    from fibrewrap.solve.ipm import _correct_rounds
+    from fibrewrap.solve.system import ChainSystem
+
+    kw = dict(n_spheres=15, radius=1.0, material=Funk(A=5.0, B=40.0), reference_strain=0.02)
+    a = Fibre(origin=(-7, 0, -0.6), insertion=(7, 0, -0.6), **kw)
+    b = Fibre(origin=(0, -7, 0.9), insertion=(0, 7, 0.9), **kw)
+    S = ChainSystem([a, b], np.array([[0.3, 0.2, -3.0]]), np.array([2.0]), np.zeros(1, int))
+    X, cs, _ = S.lift(S.straight(), 0.0, 1e-3, 1.2)
+    S.order_nodes(cs)
+    rows = ContactRows(S, cs)
+    assert rows.q > 10
+    free3 = (3 * S.free[:, None] + np.arange(3)).ravel()
+    rng = np.random.default_rng(11)
+    X = X + rng.normal(scale=0.05, size=X.shape) * S.is_free[:, None]
+    gap = rows.gaps(X)[0]
+    target = gap + np.abs(rng.normal(scale=0.05, size=gap.shape))
+    floor = 0.01 * np.abs(gap)
+    out = []
+    for compiled in (True, False):
+        Xt = X.copy()
+        trial = rows.gaps(Xt)
+        if compiled:
+            trial = rows.correct_segments(Xt, free3, trial, target, floor, 3, 200)
+        else:
+            trial = _correct_rounds(rows, Xt, free3, trial, target, floor, 3)
+        out.append((Xt, trial))
+    (Xc, (gc, geo_c)), (Xn, (gn, geo_n)) = out
+    assert np.abs(Xc - X).max() > 1e-3  # rows were corrected
+    np.testing.assert_allclose(Xc, Xn, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(gc, gn, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(gc, rows.gaps(Xc)[0], rtol=0, atol=1e-12)  # geometry at Xc
+    for f in ("normal", "dist", "s", "u", "w"):
+        np.testing.assert_allclose(getattr(geo_c, f), getattr(geo_n, f), rtol=0, atol=1e-12)

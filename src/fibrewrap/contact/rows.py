@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 from scipy.sparse import csr_matrix
 
-from .capsules import row_geometry, segment_blocks
+from .capsules import _row_geometry, row_geometry, segment_blocks
 from .triangles import edge_rows, triangle_rows
 
 if TYPE_CHECKING:  # the system the rows are built for (fibrewrap.solve.system)
@@ -111,7 +111,8 @@ class ContactRows:
         # the sign of node b's entries: -1 for a free b, 0 for the dummy entries
         self._neg_b = np.where(b_pos >= 0, -1.0, 0.0)[:, None]
         self._slot_free = (self.slots >= 0).astype(float)
-        self.seg_cols = cols_seg  # (q, 9) the columns of each segment row's nine entries
+        # (q, 9) the columns of each segment row's nine entries
+        self.seg_cols = np.ascontiguousarray(cols_seg, dtype=np.intp)
         # J and J^T share the values: J^T w and J dx are one product each
         self.J = csr_matrix(
             (np.zeros(len(cols)), cols.astype(np.int32), indptr.astype(np.int32)),
@@ -258,6 +259,20 @@ class ContactRows:
         return _least_norm_move(np.ascontiguousarray(self.seg_cols[rows], dtype=np.intp), vals,
                                 np.asarray(need, dtype=float), 3 * self.n_free)  # fmt: skip
 
+    def correct_segments(self, Xt, free3, trial, target, floor, rounds: int,
+                         max_rows: int):  # fmt: skip
+        """The line search's second-order correction of the segment rows at the trial nodes
+        ``Xt`` (N, 3, moved in place), by compiled rounds: see
+        :func:`fibrewrap.solve.ipm._correct_segments`, which calls this (the same rounds,
+        the same numbers) unless the rows are a mesh's. ``trial``: (gaps, RowGeometry) at
+        ``Xt``, whose arrays are updated in place; returns it."""
+        gap, geo = trial
+        _correct_rounds(np.ascontiguousarray(Xt).reshape(-1), free3, self.a, self.p_body,
+                        self.bf, self.rsum, self.s_a, self.s_p, self.p_seg_body, self.s_rsum,
+                        self.seg_cols, self._slot_free, target, floor, rounds, max_rows,
+                        gap, geo.dist, geo.normal, geo.s, geo.u, geo.w)  # fmt: skip
+        return trial
+
     def segment_terms(self, geo: RowGeometry, lam, sigma, floor: float = 0.0):
         """The segment rows' part of the Newton matrix, for :meth:`BlockScatter.assemble`
         (``segments=``): the blocks of :meth:`slot_blocks`, computed as they are added."""
@@ -351,3 +366,47 @@ def _least_norm_move(cols, vals, need, n):  # pragma: no cover - compiled
         for i in range(9):
             out[cols[u, i]] += vals[u, i] * t[u]
     return out
+
+
+@njit(cache=True)
+def _correct_rounds(Xf, free3, a, p_body, bf, rsum, s_a, s_p, p_seg_body, s_rsum, cols,
+                    slot_free, target, floor, rounds, max_rows, gap, dist, normal, s, u,
+                    w):  # pragma: no cover - compiled  # fmt: skip
+    """The rounds of :func:`fibrewrap.solve.ipm._correct_segments` on the flat nodes ``Xf``
+    (3 N,), in place, with the geometry (gap ... w, as :func:`row_geometry` returns it)
+    updated after each round."""
+    m, q = a.shape[0], s_a.shape[0]
+    held = np.zeros(q, np.bool_)
+    X = Xf.reshape(-1, 3)
+    n = free3.shape[0]
+    for _ in range(rounds):
+        any_low = False
+        low = np.zeros(q, np.bool_)
+        for r in range(q):
+            g = gap[m + r]
+            if g < 0.9 * target[m + r] or g < floor[m + r]:
+                low[r] = True
+                held[r] = True
+                any_low = True
+        if not any_low:
+            break
+        fix = np.flatnonzero(held)
+        if fix.shape[0] > max_rows:
+            break
+        need = np.zeros(fix.shape[0])
+        vals = np.empty((fix.shape[0], 9))
+        sub = np.empty((fix.shape[0], 9), np.intp)
+        for o in range(fix.shape[0]):
+            r = fix[o]
+            if low[r]:
+                need[o] = max(target[m + r], 2.0 * floor[m + r]) - gap[m + r]
+            for i in range(3):
+                for k in range(3):
+                    vals[o, 3 * i + k] = w[r, i] * slot_free[r, i] * normal[m + r, k]
+            for j in range(9):
+                sub[o, j] = cols[r, j]
+        move = _least_norm_move(sub, vals, need, n)
+        for i in range(n):
+            Xf[free3[i]] += move[i]
+        _row_geometry(X, a, p_body, bf, rsum, s_a, s_p, p_seg_body, s_rsum, gap, dist, normal,
+                      s, u, w)  # fmt: skip

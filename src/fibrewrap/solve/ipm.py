@@ -759,6 +759,15 @@ def _correct_segments(rows: ContactRows, Xt, free3, trial, target, floor, rounds
     spheres of a crease, are served at once), at most ``rounds`` times; the corrected point
     is then judged like any other. Returns the gaps and geometry at ``Xt``.
     """
+    if rows.mesh is None:
+        # the same rounds, compiled (contact = "leaves")
+        return rows.correct_segments(Xt, free3, trial, target, floor, rounds, _MAX_CORRECTED)
+    return _correct_rounds(rows, Xt, free3, trial, target, floor, rounds)
+
+
+def _correct_rounds(rows: ContactRows, Xt, free3, trial, target, floor, rounds: int):
+    """The rounds of :func:`_correct_segments` in numpy (any contact model; the compiled
+    :meth:`ContactRows.correct_segments` is tested to give the same numbers)."""
     m = rows.m
     held = np.zeros(rows.q, bool)
     for _ in range(rounds):
