@@ -186,7 +186,7 @@ def solve_equilibrium(fibres, obstacles=None, obstacle_body=None, x0=None, tol: 
     max_iterations : int
         Newton iterations (``ipm``) or the back end's limit, per solve.
     attachment_clearance : float, (N,) float or None
-        Nodes this near their attachment (default 2 r) are exempt from its body and fibres.
+        Nodes this near their attachment along the fibre (default 2 r) ignore its body.
     method : {"ipm", "slsqp", "ipopt"}
         This package's interior-point method, or SLSQP / IPOPT on the same formulation.
     warm : EquilibriumResult, Contacts or None

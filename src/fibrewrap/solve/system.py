@@ -86,8 +86,9 @@ class ChainSystem:
     body : (M,) int
         Body id of each obstacle sphere.
     attachment_clearance : float or None
-        Nodes closer than this to an attachment point (measured on the straight line between
-        the ends) are exempt from contact with the body of that attachment; None: 2 r of the node.
+        Nodes closer than this to an attachment point (measured along the fibre at rest: node
+        k of n is k l0 / (n - 1) from the origin) are exempt from contact with the body of that
+        attachment; None: 2 r of the node.
     """
 
     def __init__(self, fibres, centers, radii, body, attachment_clearance=None, mesh=None):
@@ -135,22 +136,9 @@ class ChainSystem:
             # one material: evaluate it on all springs at once, without gathering
             self.groups = [(self.groups[0][0], slice(None))]
 
-        # attachment exemption, from the straight line between the ends
         ends = np.stack([[f.origin, f.insertion] for f in self.fibres])  # (nf, 2, 3)
         self._t, self._ends = t[:, None], ends
-        straight = self.straight()
-        clear = 2.0 * self.radii if attachment_clearance is None else attachment_clearance
-        clear = np.broadcast_to(np.asarray(clear, dtype=float), (N,))
-        d_end = np.linalg.norm(straight[:, None, :] - ends[self.fibre_of], axis=2)  # (N, 2)
-        self.exempt_end = d_end < clear[:, None]  # (N, 2)
-        self.exempt_any = self.exempt_end.any(axis=1)
-        end_body = np.array(
-            [[-1 if f.origin_body is None else f.origin_body,
-              -1 if f.insertion_body is None else f.insertion_body] for f in self.fibres]
-        )  # fmt: skip
-        self.end_body = end_body[self.fibre_of]  # (N, 2)
-        self.end_point = ends[self.fibre_of]  # (N, 2, 3)
-        self.clear = np.ascontiguousarray(clear)
+        self._exemptions(attachment_clearance, sizes, ends)
 
         # scales: a nominal spring stiffness (N / length) and the mean radius
         k01 = np.array([float(m.stiffness(0.01)) for m, _ in self.groups])
@@ -182,6 +170,32 @@ class ChainSystem:
             and len(fibres) == len(self.fibres)
             and all(f is g for f, g in zip(fibres, self.fibres, strict=True))
         )
+
+    def _exemptions(self, attachment_clearance, sizes, ends) -> None:
+        """The attachment exemptions: ``exempt_end`` (N, 2), ``exempt_any`` (N,), the ends'
+        bodies ``end_body`` (N, 2) and points ``end_point`` (N, 2, 3), ``clear`` (N,).
+
+        A node is exempt near an end by its distance from it along the fibre at rest (node
+        k of n lies k l0 / (n - 1) from the origin): material, so a node keeps its exemption
+        while the bones move (measured on the straight line between the ends, node 4 of
+        the demo's fibre 0 lost it at step 55 as the line lengthened, and was kicked out of
+        the tibia it had rested in).
+        """
+        N = self.n_nodes
+        clear = 2.0 * self.radii if attachment_clearance is None else attachment_clearance
+        clear = np.broadcast_to(np.asarray(clear, dtype=float), (N,))
+        spacing = np.array([f.rest_segment_length for f in self.fibres])[self.fibre_of]
+        last = sizes[self.fibre_of] - 1
+        d_end = np.stack((self.local, last - self.local), axis=1) * spacing[:, None]  # (N, 2)
+        self.exempt_end = d_end < clear[:, None]  # (N, 2)
+        self.exempt_any = self.exempt_end.any(axis=1)
+        end_body = np.array(
+            [[-1 if f.origin_body is None else f.origin_body,
+              -1 if f.insertion_body is None else f.insertion_body] for f in self.fibres]
+        )  # fmt: skip
+        self.end_body = end_body[self.fibre_of]  # (N, 2)
+        self.end_point = ends[self.fibre_of]  # (N, 2, 3)
+        self.clear = np.ascontiguousarray(clear)
 
     def carry_signature(self) -> str:
         """What a carried candidate set depends on besides positions: a digest of the fibre
