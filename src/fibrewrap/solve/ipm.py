@@ -234,6 +234,12 @@ def _rigid_motion(P, Q):
     step = max(1, len(P) // _FIT_POINTS)
     Pf, Qf = P[::step], Q[::step]
     cp, cq = Pf.mean(axis=0), Qf.mean(axis=0)
+    shift = _largest_move(P + (cq - cp), Q)
+    extent = float(np.abs(P - cp).max()) if len(P) else 0.0
+    if shift <= 1e-9 * extent:
+        # a body at rest, or one that only translated: the rotation fit could lower the
+        # bound by no more than this round-off
+        return np.eye(3), cq - cp, shift, 0.0
     U, _, Vt = np.linalg.svd((Pf - cp).T @ (Qf - cq))
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
     R = Vt.T @ D @ U.T
@@ -241,8 +247,6 @@ def _rigid_motion(P, Q):
     # |R - I| = 2 sin(theta / 2), theta from the trace
     spin = 2.0 * np.sqrt(max(0.0, (3.0 - float(np.trace(R))) / 4.0))
     miss = _largest_move(P @ R.T + t, Q)
-    shift = _largest_move(P + (cq - cp), Q)
-    extent = float(np.abs(P - cp).max()) if len(P) else 0.0
     if shift <= miss + spin * extent:
         return np.eye(3), cq - cp, shift, 0.0
     return R, t, miss, spin
