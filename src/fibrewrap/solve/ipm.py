@@ -83,6 +83,9 @@ _MARGIN_GROWTH, _MARGIN_CAP = 1.5, 4.0  # the margin grows by this a wider refre
 # by a refresh or two); a cold start's (1.2 / 0.5 = 2.4 times) has too many rows
 _CARRY_MARGIN = 2.0
 _FIT_POINTS = 64  # obstacle points a body's rigid motion is fitted to (its miss is over all)
+# a step longer than the largest search shell after an inertia correction: delta grows by
+# this factor, at most this many times (Levenberg-Marquardt damping)
+_DAMP_FACTOR, _DAMP_TRIES = 10.0, 4
 
 
 @dataclass(frozen=True)
@@ -362,6 +365,7 @@ class _Iterate:
     shell: float = 0.0
     cycles: int = 0
     delta_last: float = 0.0
+    delta_now: float = 0.0  # the delta of the last factorisation
     retries: int = 0  # failed factorisations (inertia corrections)
 
     def set_candidates(self, S: ChainSystem, cs, X_ref, rows, st) -> None:
@@ -466,9 +470,20 @@ def _plan(S: ChainSystem, it: _Iterate, comp, mu_min: float, err_d: float, tol: 
         if M is None:
             return None
         dx, target, slope = _direction(it, M, sigma, comp, mu_min, err_d, tol, c_scale)
+        step = _node_steps(dx)
+        # an inertia-corrected matrix can be nearly singular (delta just above minus its
+        # smallest eigenvalue): a step longer than any search shell would allow is damped
+        # (Levenberg-Marquardt) instead of cut by the budget along that near-null direction
+        for _ in range(_DAMP_TRIES):
+            if it.delta_now == 0.0 or float(step.max()) <= shell_cap:
+                break
+            if not M.factor(it.delta_now * _DAMP_FACTOR):  # (a larger delta stays definite)
+                M.factor(it.delta_now)
+                break
+            it.delta_now *= _DAMP_FACTOR
+            dx, target, slope = _direction(it, M, sigma, comp, mu_min, err_d, tol, c_scale)
+            step = _node_steps(dx)
         # the move budget: no node leaves the region where the candidate set is complete
-        d3 = dx.reshape(-1, 3)
-        step = np.sqrt(np.einsum("ij,ij->i", d3, d3))
         inv = 1.0 / np.maximum(step, 1e-300)
         alpha = min(1.0, float(np.min(it.room * inv)))
         want = min(shell_cap, _SHELL_GROWTH * float(np.max(step)))
@@ -483,6 +498,12 @@ def _plan(S: ChainSystem, it: _Iterate, comp, mu_min: float, err_d: float, tol: 
             continue
         break
     return dx, alpha, sigma, target, slope
+
+
+def _node_steps(dx) -> np.ndarray:
+    """(n_free,) the length of each node's step in ``dx`` (3 n_free,)."""
+    d3 = dx.reshape(-1, 3)
+    return np.sqrt(np.einsum("ij,ij->i", d3, d3))
 
 
 def _start(S: ChainSystem, X0, cs0, X_ref0, warm: bool, carried, gaps0) -> _Iterate:
@@ -587,6 +608,7 @@ def _newton_matrix(S: ChainSystem, it: _Iterate):
         if M.factor(delta):
             if delta > 0:
                 it.delta_last = delta
+            it.delta_now = delta
             it.retries += tries
             return M, sigma
         if delta == 0.0:
