@@ -323,3 +323,21 @@ def test_a_chain_inside_a_hollow_tree_is_not_converged():
     assert step.converged and step.pierced == 0 and step.max_penetration <= 0.0
     assert np.all(inside_bones(step.nodes[0], [ball], pose) == -1)  # no exemptions: none in
     assert 36.0 < float(np.sum(step.lengths[0])) < 42.0  # over the leaves (pi 12 = 37.7)
+
+
+def test_attachment_exemptions_stay_with_the_fibre_as_its_ends_move_apart():
+    # a node is exempt from its attachment's body by its distance from the end along the
+    # fibre at rest, so a step that pulls the ends apart (the demo's drawer) leaves the
+    # exemptions as they were; measured on the straight line, node 3 would lose its
+    # exemption at a chord of 30 (3 x 30 / 25 > 3.5) and be kicked out of the bone
+    from fibrewrap.solve.system import ChainSystem
+
+    ball = (np.array([[0.0, 0.0, 0.0]]), np.array([5.0]), np.zeros(1, int))
+    sets = []
+    for far in (30.0, 35.0):
+        fib = Fibre(origin=(5.0, 0, 0), insertion=(far, 0, 0), n_spheres=26, radius=0.5,
+                    rest_length=25.0, material=Funk(A=5.0, B=40.0), origin_body=0)  # fmt: skip
+        S = ChainSystem([fib], *ball, attachment_clearance=3.5)
+        sets.append(S.exempt_end.copy())
+    np.testing.assert_array_equal(sets[0], sets[1])
+    assert sets[1][:4, 0].all() and not sets[1][4, 0]  # nodes 0-3: 3 < 3.5 <= 4 at rest
