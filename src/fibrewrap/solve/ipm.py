@@ -49,7 +49,6 @@ from ..contact.capsules import SegmentSet
 from ..contact.pairs import MOVE_FRACTION, ContactSet
 from ..contact.rows import ContactRows
 from .linalg import BlockScatter
-from .second_order import FAR_WEIGHT
 from .system import ChainSystem
 
 __all__ = [
@@ -86,6 +85,11 @@ _FIT_POINTS = 64  # obstacle points a body's rigid motion is fitted to (its miss
 # a step longer than the largest search shell after an inertia correction: delta grows by
 # this factor, at most this many times (Levenberg-Marquardt damping)
 _DAMP_FACTOR, _DAMP_TRIES = 10.0, 4
+# segment rows whose weights (sigma and |lam| / d) are below this times the nominal stiffness
+# are left out of the Newton matrix: an inexact Newton step (the residuals stay exact) that
+# the demo converged as fast with (655 iterations against 657 at 1e-10, 661 at 1e-4), the
+# blocks of far candidates skipped; the second-order test keeps them down to FAR_WEIGHT
+_FAR_WEIGHT = 1e-6
 
 
 @dataclass(frozen=True)
@@ -597,9 +601,9 @@ def _newton_matrix(S: ChainSystem, it: _Iterate):
     m = rows.m
     B = S.newton_stack(sp, it.geo.normal[:m], it.geo.dist[:m], lam[:m], sigma[:m],
                        curvature=it.geo.curvature)  # fmt: skip
-    # segment rows far from contact (weights below FAR_WEIGHT of the nominal stiffness) are
+    # segment rows far from contact (weights below _FAR_WEIGHT of the nominal stiffness) are
     # left out of the matrix: an inexact Newton matrix, exact residuals
-    seg = rows.segment_terms(it.geo, lam[m:], sigma[m:], FAR_WEIGHT * S.k_ref) if rows.q else None
+    seg = rows.segment_terms(it.geo, lam[m:], sigma[m:], _FAR_WEIGHT * S.k_ref) if rows.q else None
     rho = _proximal(S, sp)
     delta = 0.0
     # assembled once: each try factors a copy with delta on its diagonal
