@@ -86,10 +86,12 @@ _FIT_POINTS = 64  # obstacle points a body's rigid motion is fitted to (its miss
 # this factor, at most this many times (Levenberg-Marquardt damping)
 _DAMP_FACTOR, _DAMP_TRIES = 10.0, 4
 # segment rows whose weights (sigma and |lam| / d) are below this times the nominal stiffness
-# are left out of the Newton matrix: an inexact Newton step (the residuals stay exact) that
-# the demo converged as fast with (655 iterations against 657 at 1e-10, 661 at 1e-4), the
-# blocks of far candidates skipped; the second-order test keeps them down to FAR_WEIGHT
-_FAR_WEIGHT = 1e-6
+# are left out of the Newton matrix, warm and cold: an inexact Newton step (the residuals
+# stay exact). Warm, the demo converged as fast with the far candidates' blocks skipped
+# (655 iterations against 657 at 1e-10, 661 at 1e-4); cold, 16 x 100 crossing bundles took
+# 167 iterations at 1e-6 against 139 (rows far at the start become contacts). The
+# second-order test keeps them down to its FAR_WEIGHT.
+_FAR_WEIGHT_WARM, _FAR_WEIGHT_COLD = 1e-6, 1e-10
 
 
 @dataclass(frozen=True)
@@ -370,6 +372,7 @@ class _Iterate:
     cycles: int = 0
     delta_last: float = 0.0
     delta_now: float = 0.0  # the delta of the last factorisation
+    warm: bool = False  # a warm start (see interior_point)
     retries: int = 0  # failed factorisations (inertia corrections)
 
     def set_candidates(self, S: ChainSystem, cs, X_ref, rows, st) -> None:
@@ -476,9 +479,11 @@ def _plan(S: ChainSystem, it: _Iterate, comp, mu_min: float, err_d: float, tol: 
         dx, target, slope = _direction(it, M, sigma, comp, mu_min, err_d, tol, c_scale)
         step = _node_steps(dx)
         # an inertia-corrected matrix can be nearly singular (delta just above minus its
-        # smallest eigenvalue): a step longer than any search shell would allow is damped
-        # (Levenberg-Marquardt) instead of cut by the budget along that near-null direction
-        for _ in range(_DAMP_TRIES):
+        # smallest eigenvalue): from a warm start, a step longer than any search shell would
+        # allow is damped (Levenberg-Marquardt) instead of cut by the budget along that
+        # near-null direction (a cold start's long first steps are left as they were: damped,
+        # 16 x 100 crossing bundles from the straight start found a minimum 0.23 % higher)
+        for _ in range(_DAMP_TRIES if it.warm else 0):
             if it.delta_now == 0.0 or float(step.max()) <= shell_cap:
                 break
             if not M.factor(it.delta_now * _DAMP_FACTOR):  # (a larger delta stays definite)
@@ -534,7 +539,7 @@ def _start(S: ChainSystem, X0, cs0, X_ref0, warm: bool, carried, gaps0) -> _Iter
     it = _Iterate(X=X, sp=sp, energy=energy, G=None, gap=gap, geo=geo,
                   log_sum=float(np.sum(np.log(gap))), lam=None, mu=0.0, cs=None, X_ref=None,
                   rows=None, st=None, free3=None, margin=margin, shell=shell,
-                  cycles=cycles)  # fmt: skip
+                  cycles=cycles, warm=warm)  # fmt: skip
     it.set_candidates(S, cs, X_ref, rows, st)
     return it
 
@@ -601,9 +606,10 @@ def _newton_matrix(S: ChainSystem, it: _Iterate):
     m = rows.m
     B = S.newton_stack(sp, it.geo.normal[:m], it.geo.dist[:m], lam[:m], sigma[:m],
                        curvature=it.geo.curvature)  # fmt: skip
-    # segment rows far from contact (weights below _FAR_WEIGHT of the nominal stiffness) are
-    # left out of the matrix: an inexact Newton matrix, exact residuals
-    seg = rows.segment_terms(it.geo, lam[m:], sigma[m:], _FAR_WEIGHT * S.k_ref) if rows.q else None
+    # segment rows far from contact (weights below _FAR_WEIGHT_* of the nominal stiffness)
+    # are left out of the matrix: an inexact Newton matrix, exact residuals
+    far = (_FAR_WEIGHT_WARM if it.warm else _FAR_WEIGHT_COLD) * S.k_ref
+    seg = rows.segment_terms(it.geo, lam[m:], sigma[m:], far) if rows.q else None
     rho = _proximal(S, sp)
     delta = 0.0
     # assembled once: each try factors a copy with delta on its diagonal
