@@ -13,6 +13,7 @@ import copy
 import hashlib
 
 import numpy as np
+from numba import njit
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 from scipy.spatial import cKDTree
@@ -46,6 +47,42 @@ def _scatter(index, values, n: int) -> np.ndarray:
     for c in range(3):
         out[:, c] = np.bincount(index, weights=values[:, c], minlength=n)
     return out
+
+
+@njit(cache=True)
+def _shallow_pushes(X, bad, a, bf, nb, is_free, gap, normal, target, prev, nxt,
+                    move):  # pragma: no cover - compiled  # fmt: skip
+    """The moves of :meth:`ChainSystem._push_shallow` into ``move`` (N, 3): node a of every
+    row of ``bad`` along +n, then the free node b of every fibre row along -n (half the
+    need each when both are free), in that order."""
+    for side in range(2):
+        for r in bad:
+            i, sign = a[r], 1.0
+            both = r >= nb and is_free[bf[r - nb]]
+            if side == 1:
+                if not both:
+                    continue
+                i, sign = bf[r - nb], -1.0
+            need = (target - gap[r]) * 1.01
+            if both:
+                need *= 0.5
+            t0 = X[nxt[i], 0] - X[prev[i], 0]
+            t1 = X[nxt[i], 1] - X[prev[i], 1]
+            t2 = X[nxt[i], 2] - X[prev[i], 2]
+            tl = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+            t0, t1, t2 = t0 / tl, t1 / tl, t2 / tl
+            n0, n1, n2 = sign * normal[r, 0], sign * normal[r, 1], sign * normal[r, 2]
+            nt = n0 * t0 + n1 * t1 + n2 * t2
+            p0, p1, p2 = n0 - nt * t0, n1 - nt * t1, n2 - nt * t2
+            cos2 = p0 * p0 + p1 * p1 + p2 * p2
+            if np.sqrt(cos2) > 0.5:
+                move[i, 0] += need * (p0 / cos2)
+                move[i, 1] += need * (p1 / cos2)
+                move[i, 2] += need * (p2 / cos2)
+            else:
+                move[i, 0] += need * n0
+                move[i, 1] += need * n1
+                move[i, 2] += need * n2
 
 
 def _csr(rows, cols, vals, shape) -> csr_matrix:
@@ -802,10 +839,10 @@ class ChainSystem:
                 if not return_gaps:
                     return X, found, X_found
                 return X, found, X_found, rows.gaps(X)
-            cs = self.subset(found, np.concatenate((bad, np.zeros(len(found.seg), bool))))
             if gap[bad].min() > -0.25 * r_min:
-                self._push_shallow(X, cs, gap[bad], normal[bad], target, prev, nxt)
+                self._push_shallow(X, rows, np.flatnonzero(bad), gap, normal, target, prev, nxt)
             else:
+                cs = self.subset(found, np.concatenate((bad, np.zeros(len(found.seg), bool))))
                 self._push_deep(X, cs, gap[bad], normal[bad], dist[bad], target, prev, nxt)
         raise InputError(
             "solve_equilibrium: no feasible start found: fibre nodes still penetrate obstacles "
@@ -837,26 +874,20 @@ class ChainSystem:
         normal[flip] = -normal[flip]
         return gap, normal
 
-    def _push_shallow(self, X, cs, gap, normal, target: float, prev, nxt) -> None:
+    def _push_shallow(self, X, rows: ContactRows, bad, gap, normal, target: float, prev,
+                      nxt) -> None:  # fmt: skip
         """One lifting round for shallow overlaps only (a warm start after the obstacles
-        moved), ``X`` moved in place: each node of a violated row of ``cs`` (gaps ``gap``,
-        normals ``normal``) moves out by its overlap (half each for two free spheres of a
-        pair), across the fibre where possible."""
-        nb, m = cs.n_body, len(cs)
-        pair_free = self.is_free[cs.b[nb:]] if m > nb else np.zeros(0, bool)
-        need = (target - gap) * 1.01
-        need[nb:] *= np.where(pair_free, 0.5, 1.0)
-        node = np.concatenate((cs.a, cs.b[nb:][pair_free]))
-        n = np.concatenate((normal, -normal[nb:][pair_free]))
-        need = np.concatenate((need, need[nb:][pair_free]))
-        # across the fibre where possible (the part of n normal to the local direction)
-        t = X.take(nxt[node], axis=0) - X.take(prev[node], axis=0)
-        t /= np.sqrt(np.einsum("ij,ij->i", t, t))[:, None]
-        perp = n - np.einsum("ij,ij->i", n, t)[:, None] * t
-        cos = np.sqrt(np.einsum("ij,ij->i", perp, perp))
-        use = cos > 0.5
-        push = np.where(use[:, None], perp / np.where(use, cos * cos, 1.0)[:, None], n)
-        X += _scatter(node, need[:, None] * push, self.n_nodes)
+        moved), ``X`` (N, 3) moved in place: each node of a violated node row ``bad`` (r,)
+        of ``rows`` (gaps ``gap``, normals ``normal`` of all rows) moves out by its overlap
+        (half each for two free spheres of a pair), across the fibre where possible (the
+        part of the normal perpendicular to the local direction, scaled to open the
+        linearised gap). Compiled (:func:`_shallow_pushes`), all moves from the nodes
+        before the round."""
+        move = np.zeros_like(X)
+        _shallow_pushes(X, np.asarray(bad, np.intp), rows.a, rows.bf, rows.nb, self.is_free,
+                        gap, np.ascontiguousarray(normal), float(target), prev, nxt,
+                        move)  # fmt: skip
+        X += move
 
     def _push_deep(self, X, cs, gap, normal, dist, target: float, prev, nxt) -> None:
         """One lifting round for deep overlaps, ``X`` moved in place: each node moves along
