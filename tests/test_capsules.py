@@ -148,3 +148,24 @@ def test_the_compiled_line_search_correction_gives_the_numpy_rounds():
     np.testing.assert_allclose(gc, rows.gaps(Xc)[0], rtol=0, atol=1e-12)  # geometry at Xc
     for f in ("normal", "dist", "s", "u", "w"):
         np.testing.assert_allclose(getattr(geo_c, f), getattr(geo_n, f), rtol=0, atol=1e-12)
+
+
+def test_the_compiled_newton_stack_equals_the_numpy_blocks():
+    # ChainSystem.newton_stack: the compiled pass (no mesh curvature) against the numpy
+    # formula, which a mesh solve's curvature (kappa 1, no tangent: the same blocks) takes
+    from fibrewrap import Fibre, Funk
+    from fibrewrap.solve.system import ChainSystem
+
+    kw = dict(n_spheres=15, radius=1.0, material=Funk(A=5.0, B=40.0), reference_strain=0.02)
+    fib = Fibre(origin=(-7, 0, -0.6), insertion=(7, 0, -0.6), **kw)
+    S = ChainSystem([fib], np.array([[0.3, 0.2, -3.0]]), np.array([2.0]), np.zeros(1, int))
+    rng = np.random.default_rng(2)
+    sp = S.springs(S.straight() + rng.normal(scale=0.1, size=(15, 3)))
+    m = 7
+    normal = rng.normal(size=(m, 3))
+    normal /= np.linalg.norm(normal, axis=1)[:, None]
+    dist, lam, sigma = rng.uniform(1, 2, m), rng.uniform(0, 1, m), rng.uniform(0, 1, m)
+    fast = S.newton_stack(sp, normal, dist, lam, sigma)
+    ref = S.newton_stack(sp, normal, dist, lam, sigma, curvature=(np.ones(m), np.zeros((m, 3))))
+    assert fast.shape == (14 + m, 6) and np.abs(fast).max() > 1.0
+    np.testing.assert_allclose(fast, ref, rtol=1e-15, atol=0)

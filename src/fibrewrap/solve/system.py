@@ -85,6 +85,29 @@ def _shallow_pushes(X, bad, a, bf, nb, is_free, gap, normal, target, prev, nxt,
                 move[i, 2] += need * n2
 
 
+@njit(cache=True)
+def _stack_blocks(d, L, F, dF, l0, normal, dist, lam, sigma, out):  # pragma: no cover
+    """:meth:`ChainSystem.newton_stack` without a mesh's curvature: each block c v v^T + b I
+    as its upper triangle (xx, xy, xz, yy, yz, zz), springs then contact rows."""
+    ns = L.shape[0]
+    for s in range(ns + dist.shape[0]):
+        if s < ns:
+            b = F[s] / L[s]
+            c = dF[s] / l0[s] - b
+            v0, v1, v2 = d[s, 0] / L[s], d[s, 1] / L[s], d[s, 2] / L[s]
+        else:
+            r = s - ns
+            curv = lam[r] / dist[r]
+            c, b = sigma[r] + curv, -curv
+            v0, v1, v2 = normal[r, 0], normal[r, 1], normal[r, 2]
+        out[s, 0] = v0 * v0 * c + b
+        out[s, 1] = v0 * v1 * c
+        out[s, 2] = v0 * v2 * c
+        out[s, 3] = v1 * v1 * c + b
+        out[s, 4] = v1 * v2 * c
+        out[s, 5] = v2 * v2 * c + b
+
+
 def _csr(rows, cols, vals, shape) -> csr_matrix:
     """A CSR matrix from (row, col, value) triplets without duplicates, sorted by row.
 
@@ -727,6 +750,13 @@ class ChainSystem:
         (m,) and edge tangent t (m, 3): W = sigma n n^T - lam kappa (I - n n^T - t t^T) / dist.
         """
         d, L, _, F, dF = sp
+        if curvature is None and spring_factor == 1.0:
+            # the common case in one compiled pass (the same numbers as below)
+            out = np.empty((len(L) + len(dist), 6))
+            _stack_blocks(np.ascontiguousarray(d), L, F, dF, self.seg_l0,
+                          np.ascontiguousarray(normal), np.ascontiguousarray(dist),
+                          np.ascontiguousarray(lam), np.ascontiguousarray(sigma), out)  # fmt: skip
+            return out
         b = F / L
         c = dF / self.seg_l0 - b
         if spring_factor != 1.0:
