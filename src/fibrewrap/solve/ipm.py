@@ -77,7 +77,11 @@ _RHO_TAUT, _RHO_SLACK, _SLACK = 1e-8, 1e-2, 1e-3
 # a grown shell covers the step: each node may move MOVE_FRACTION of its clearance, so
 # 1 / MOVE_FRACTION (rounded up)
 _SHELL_GROWTH = 2.3
-_MARGIN_GROWTH, _MARGIN_CAP = 1.5, 4.0  # the margin grows by this a wider refresh, up to this
+# the margin grows by this a wider refresh, up to this (in a dense field of obstacles the
+# rows listed grow as the margin cubed: at 4 r, 16 x 100 crossing bundles listed 320,000
+# rows and factored them for 51 s of a 92 s cold solve; at 2 r, 87,000 rows and 37 s in all,
+# the same minimum; the demo and the benchmark's cases never grow past 2 r)
+_MARGIN_GROWTH, _MARGIN_CAP = 1.5, 2.0
 # a carried set searched with a margin up to this times the solve's own serves (one grown
 # by a refresh or two); a cold start's (1.2 / 0.5 = 2.4 times) has too many rows
 _CARRY_MARGIN = 2.0
