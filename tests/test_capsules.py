@@ -115,7 +115,7 @@ def test_the_compiled_line_search_correction_gives_the_numpy_rounds():
     # fibres over a sphere, with targets that leave rows short for several rounds
     from fibrewrap import Fibre, Funk
     from fibrewrap.contact.rows import ContactRows
-    from fibrewrap.solve.ipm import _correct_rounds
+    from fibrewrap.solve.ipm import _correct_rounds_numpy
     from fibrewrap.solve.system import ChainSystem
 
     kw = dict(n_spheres=15, radius=1.0, material=Funk(A=5.0, B=40.0), reference_strain=0.02)
@@ -139,7 +139,7 @@ def test_the_compiled_line_search_correction_gives_the_numpy_rounds():
         if compiled:
             trial = rows.correct_segments(Xt, free3, trial, target, floor, 3, 200)
         else:
-            trial = _correct_rounds(rows, Xt, free3, trial, target, floor, 3)
+            trial = _correct_rounds_numpy(rows, Xt, free3, trial, target, floor, 3)
         out.append((Xt, trial))
     (Xc, (gc, geo_c)), (Xn, (gn, geo_n)) = out
     assert np.abs(Xc - X).max() > 1e-3  # rows were corrected

@@ -79,8 +79,8 @@ _RHO_TAUT, _RHO_SLACK, _SLACK = 1e-8, 1e-2, 1e-3
 _SHELL_GROWTH = 2.3
 # the margin grows by this a wider refresh, up to this (in a dense field of obstacles the
 # rows listed grow as the margin cubed: at 4 r, 16 x 100 crossing bundles listed 320,000
-# rows and factored them for 51 s of a 92 s cold solve; at 2 r, 87,000 rows and 37 s in all,
-# the same minimum; the demo and the benchmark's cases never grow past 2 r)
+# rows and factored them for 51 s of a 92 s cold solve; at 2 r, 87,000 rows and 37 to 48 s
+# in all, the same minimum; the demo and the benchmark's cases never grow past 2 r)
 _MARGIN_GROWTH, _MARGIN_CAP = 1.5, 2.0
 # a carried set searched with a margin up to this times the solve's own serves (one grown
 # by a refresh or two); a cold start's (1.2 / 0.5 = 2.4 times) has too many rows
@@ -93,7 +93,7 @@ _DAMP_FACTOR, _DAMP_TRIES = 10.0, 4
 # are left out of the Newton matrix, warm and cold: an inexact Newton step (the residuals
 # stay exact). Warm, the demo converged as fast with the far candidates' blocks skipped
 # (655 iterations against 657 at 1e-10, 661 at 1e-4); cold, 16 x 100 crossing bundles took
-# 167 iterations at 1e-6 against 139 (rows far at the start become contacts). The
+# 167 iterations at 1e-6 against 141 (rows far at the start become contacts). The
 # second-order test keeps them down to its FAR_WEIGHT.
 _FAR_WEIGHT_WARM, _FAR_WEIGHT_COLD = 1e-6, 1e-10
 
@@ -802,10 +802,10 @@ def _correct_segments(rows: ContactRows, Xt, free3, trial, target, floor, rounds
     if rows.mesh is None:
         # the same rounds, compiled (contact = "leaves")
         return rows.correct_segments(Xt, free3, trial, target, floor, rounds, _MAX_CORRECTED)
-    return _correct_rounds(rows, Xt, free3, trial, target, floor, rounds)
+    return _correct_rounds_numpy(rows, Xt, free3, trial, target, floor, rounds)
 
 
-def _correct_rounds(rows: ContactRows, Xt, free3, trial, target, floor, rounds: int):
+def _correct_rounds_numpy(rows: ContactRows, Xt, free3, trial, target, floor, rounds: int):
     """The rounds of :func:`_correct_segments` in numpy (any contact model; the compiled
     :meth:`ContactRows.correct_segments` is tested to give the same numbers)."""
     m = rows.m

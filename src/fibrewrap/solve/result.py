@@ -238,8 +238,8 @@ def _certificate(S: ChainSystem, X, cs, sp, gap, geo, Fc, complete: bool, kkt):
 def _active_contacts(S: ChainSystem, cs, lam, gap, geo, F, tol=None) -> Contacts:
     """The contacts among the rows of ``cs``: a multiplier above noise, or touching.
 
-    Noise is the stationarity tolerance ``tol`` (default 1e-8) times the force scale: a
-    row with a larger force is reported, so that the reported forces balance the springs
+    Noise is the stationarity tolerance ``tol`` (default 1e-8, at most 1e-6) times the force
+    scale: a row with a larger force is reported, so that the reported forces balance the springs
     to the tolerance the solve met (at 1e-6, three weak rows left out of the demo's mesh
     step 1 unbalanced its bone forces by 3e-6 of the largest tension).
     Node rows: node a against an obstacle or node b; segment rows: segment (a, a + 1) at

@@ -828,7 +828,7 @@ class ChainSystem:
         for a node's centre to cross the surface, and skips that cost). ``joint`` (a warm
         start): the violated segment rows are opened together by their least-norm move
         (:meth:`ContactRows.segment_correction`) instead of each node taking the mean of its
-        rows' moves: 3 to 5 rounds instead of about 17 a demo step. A cold start keeps the
+        rows' moves: about 5 segment rounds a demo step instead of 9. A cold start keeps the
         mean move: from the straight start of crossing bundles the joint move led to another
         minimum, 25 % higher in energy (benchmarks/scale.py, 16 x 100).
         """
