@@ -649,3 +649,49 @@ def test_a_solve_in_sparse_storage_finds_the_same_equilibrium(monkeypatch):
     assert res.converged and ref.converged and res.min_curvature >= 0.0
     assert res.energy == pytest.approx(ref.energy, rel=1e-9)
     np.testing.assert_allclose(res.x, ref.x, atol=1e-6)
+
+
+def test_compiled_ride_and_carry_kernels_match_their_numpy_definitions():
+    # the union-find, the span interpolation, the per-body selections and the translation
+    # bound against scipy's connected components, np.interp and plain numpy
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    from fibrewrap.simulate import _components, _interpolate_spans
+    from fibrewrap.solve.ipm import _body_points, _translation_fit
+
+    rng = np.random.default_rng(7)
+    for n, e in ((1, 0), (12, 5), (60, 40), (200, 30)):
+        a, b = rng.integers(0, n, e), rng.integers(0, n, e)
+        count, group = _components(n, a, b)
+        ref_count, ref = connected_components(coo_matrix((np.ones(e), (a, b)), shape=(n, n)),
+                                              directed=False)  # fmt: skip
+        assert count == ref_count
+        # the same partition: labels map one to one
+        assert len(set(zip(group.tolist(), ref.tolist(), strict=True))) == count
+    offsets = np.array([0, 7, 20, 23])
+    move = rng.normal(size=(23, 3))
+    anchor = rng.random(23) < 0.3
+    anchor[offsets[:-1]] = anchor[offsets[1:] - 1] = True
+    want = move.copy()
+    for lo, hi in zip(offsets[:-1], offsets[1:], strict=True):
+        k, on = np.arange(hi - lo), anchor[lo:hi]
+        for c in range(3):
+            want[lo:hi][~on, c] = np.interp(k[~on], k[on], move[lo:hi][on, c])
+    _interpolate_spans(move, anchor, offsets)
+    assert np.array_equal(move, want)
+    for bodies in (np.array([0, 0, 2, 2, 2, 3]), np.array([1, 0, 1, 3, 0, 3])):
+        for b, sel in enumerate(_body_points(bodies, 4)):
+            idx = np.flatnonzero(bodies == b)
+            assert (sel is None) == (len(idx) == 0)
+            if sel is not None:
+                assert np.array_equal(np.arange(len(bodies))[sel], idx)
+    P, Q, d, c = (
+        rng.normal(size=(50, 3)),
+        rng.normal(size=(50, 3)),
+        rng.normal(size=3),
+        rng.normal(size=3),
+    )
+    shift, extent = _translation_fit(P, Q, d, c)
+    assert shift == pytest.approx(np.linalg.norm(P + d - Q, axis=1).max(), rel=1e-14)
+    assert extent == np.abs(P - c).max()

@@ -19,8 +19,6 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 from numba import njit
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from .contact import Contacts
 from .contact.triangles import mesh_contact
@@ -300,8 +298,7 @@ def ride_bodies(x0, previous, contacts, old_poses, new_poses):
     a, b = node_a[pair][free_b], node_b[free_b]
     if len(a):
         n = len(prev)
-        graph = coo_matrix((np.ones(len(a)), (a, b)), shape=(n, n))
-        n_groups, group = connected_components(graph, directed=False)
+        n_groups, group = _components(n, a, b)
         # per group: the mean motion of its riding nodes, or of all its nodes
         count = np.bincount(group, minlength=n_groups)
         riders = np.bincount(group, weights=rides, minlength=n_groups)
@@ -316,16 +313,58 @@ def ride_bodies(x0, previous, contacts, old_poses, new_poses):
         rides |= joined & (riders[group] > 0)
     # the other nodes of each fibre: interpolated along the fibre between its riding or
     # grouped nodes and its ends (the wrapped part moves with the body, free spans follow)
-    for f in range(len(sizes)):
-        sl = slice(offsets[f], offsets[f + 1])
-        anchor = rides[sl].copy()
-        anchor[[0, -1]] = True
-        k = np.arange(sizes[f])
-        m = move[sl]
-        for c in range(3):
-            m[~anchor, c] = np.interp(k[~anchor], k[anchor], m[anchor, c])
+    _interpolate_spans(move, rides, offsets)
     out = prev + move
     return [out[offsets[f] : offsets[f + 1]] for f in range(len(sizes))]
+
+
+@njit(cache=True)
+def _components(n, a, b):  # pragma: no cover - compiled; tested through ride_bodies
+    """Connected components of the graph on ``n`` nodes with the edges (a[j], b[j]):
+    (the number of components, (n,) the component of each node, numbered from 0 in the
+    order of their smallest node). Union-find with path halving."""
+    parent = np.arange(n)
+    for j in range(len(a)):
+        u, v = a[j], b[j]
+        while parent[u] != u:
+            parent[u] = parent[parent[u]]
+            u = parent[u]
+        while parent[v] != v:
+            parent[v] = parent[parent[v]]
+            v = parent[v]
+        if u != v:
+            parent[max(u, v)] = min(u, v)
+    group = np.empty(n, np.intp)
+    count = 0
+    for i in range(n):
+        root = i
+        while parent[root] != root:
+            root = parent[root]
+        if root == i:
+            group[i] = count
+            count += 1
+        else:
+            group[i] = group[root]  # the root is the component's smallest node: numbered
+    return count, group
+
+
+@njit(cache=True)
+def _interpolate_spans(move, anchor, offsets):  # pragma: no cover - compiled; tested
+    """Per fibre (nodes offsets[f] to offsets[f + 1] - 1), the moves (N, 3) of the nodes
+    that are not ``anchor`` (N,) bool (the ends always are) interpolated linearly, by node
+    index, between the nearest anchors on either side; in place."""
+    for f in range(len(offsets) - 1):
+        lo, hi = offsets[f], offsets[f + 1] - 1
+        left = lo
+        for i in range(lo + 1, hi + 1):
+            if i < hi and not anchor[i]:
+                continue
+            # i is the next anchor after left: fill the nodes between them
+            for c in range(3):
+                slope = (move[i, c] - move[left, c]) / (i - left)  # as np.interp computes
+                for j in range(left + 1, i):
+                    move[j, c] = slope * (j - left) + move[left, c]
+            left = i
 
 
 @njit(cache=True)

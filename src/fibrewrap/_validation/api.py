@@ -137,7 +137,8 @@ def _array(value: Any, name: str, what: str) -> np.ndarray:
 
 
 def _finite_within(a: np.ndarray, name: str, what: str, high: float = MAX_LENGTH) -> None:
-    if not np.all(np.isfinite(a)) or np.any(np.abs(a) > high):
+    # one reduction: a NaN or an infinity fails the comparison as a large value does
+    if a.size and not float(np.abs(a).max()) <= high:
         raise InputError(f"{name}: expected {what}, finite and of magnitude <= {high:g}")
 
 
@@ -177,7 +178,7 @@ def check_fibre_arguments(label: str, origin, insertion, n_spheres, radius, mate
         raise InputError(
             f"{label}.radius: expected a number > 0 or ({n},) numbers > 0, got shape {r.shape}"
         )
-    if not np.all(np.isfinite(r)) or np.any(r <= 0) or np.any(r > MAX_LENGTH):
+    if not (float(r.min()) > 0 and float(r.max()) <= MAX_LENGTH):  # NaN fails both
         bad = float(r[~(np.isfinite(r) & (r > 0) & (r <= MAX_LENGTH))][0])
         raise InputError(f"{label}.radius: expected numbers > 0 and <= {MAX_LENGTH:g}, got {bad!r}")
     if not isinstance(material, Material):
@@ -185,7 +186,8 @@ def check_fibre_arguments(label: str, origin, insertion, n_spheres, radius, mate
             f"{label}.material: expected Funk, Blankevoort, Polynomial or Spline, got "
             f"{show(material)}"
         )
-    if np.linalg.norm(i - o) == 0.0:
+    span = float(np.sqrt((i - o) @ (i - o)))
+    if span == 0.0:
         raise InputError(f"{label}.insertion: expected a point different from the origin, "
                          f"got the origin {o.tolist()}")  # fmt: skip
     if rest_length is not None and reference_strain is not None:
@@ -200,7 +202,6 @@ def check_fibre_arguments(label: str, origin, insertion, n_spheres, radius, mate
     ):
         raise InputError(f"{label}.reference_strain: expected a finite number > -1, got "
                          f"{show(reference_strain)}")  # fmt: skip
-    span = float(np.linalg.norm(i - o))
     strain = (
         span / float(rest_length) - 1.0
         if rest_length is not None
@@ -244,7 +245,7 @@ def check_obstacles(obstacles, obstacle_body):
             f"obstacles[1] (radii): expected shape ({len(c)},) for {len(c)} centres, got {r.shape}"
         )
     _finite_within(c, "obstacles[0] (centers)", "coordinates")
-    if not np.all(np.isfinite(r)) or np.any(r <= 0) or np.any(r > MAX_LENGTH):
+    if not (float(r.min()) > 0 and float(r.max()) <= MAX_LENGTH):  # NaN fails both
         raise InputError(f"obstacles[1] (radii): expected numbers > 0 and <= {MAX_LENGTH:g}")
     if obstacle_body is None:
         body = np.zeros(len(c), dtype=np.intp)

@@ -70,7 +70,7 @@ class Fibre:
             self.reference_strain, self.rest_length, self.origin_body, self.insertion_body,
         )  # fmt: skip
         n = self.n_spheres
-        span = float(np.linalg.norm(i - o))
+        span = float(np.sqrt((i - o) @ (i - o)))
         if self.rest_length is not None:
             total = float(self.rest_length)
             strain = span / total - 1.0

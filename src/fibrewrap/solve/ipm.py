@@ -44,6 +44,7 @@ import copy
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from ..contact.capsules import SegmentSet
 from ..contact.pairs import MOVE_FRACTION, ContactSet
@@ -234,6 +235,19 @@ def carry_candidates(S: ChainSystem, state: CandidateState | None, margin: float
                           state.signature, state.margin, lam, rows, scatter)  # fmt: skip
 
 
+def _body_points(bodies, n_bodies: int) -> list:
+    """Per body, what selects its points from ``bodies`` (M,) int: a slice where the points
+    of each body are contiguous (as the scene stacks them; no copy), else an index array;
+    None for a body without points."""
+    if len(bodies) and bool(np.all(bodies[1:] >= bodies[:-1])):
+        edges = np.searchsorted(bodies, np.arange(n_bodies + 1))
+        return [
+            slice(lo, hi) if hi > lo else None for lo, hi in zip(edges[:-1], edges[1:], strict=True)
+        ]
+    sel = [np.flatnonzero(bodies == b) for b in range(n_bodies)]
+    return [s if len(s) else None for s in sel]
+
+
 def _rigid_motion(P, Q):
     """A rigid motion x -> R x + t that takes P (k, 3) to Q (k, 3): (R (3, 3), t (3,), the
     largest distance by which it misses a point, |R - I|).
@@ -247,8 +261,7 @@ def _rigid_motion(P, Q):
     step = max(1, len(P) // _FIT_POINTS)
     Pf, Qf = P[::step], Q[::step]
     cp, cq = Pf.mean(axis=0), Qf.mean(axis=0)
-    shift = _largest_move(P + (cq - cp), Q)
-    extent = float(np.abs(P - cp).max()) if len(P) else 0.0
+    shift, extent = _translation_fit(P, Q, cq - cp, cp) if len(P) else (0.0, 0.0)
     if shift <= 1e-9 * extent:
         # a body at rest, or one that only translated: the rotation fit could lower the
         # bound by no more than this round-off
@@ -287,9 +300,8 @@ def _body_clearance(S: ChainSystem, state: CandidateState, X0):
     X_ref = state.X_ref
     move = X0 - X_ref
     charge = np.zeros_like(old)
-    for b in range(old.shape[1]):
-        sel = np.flatnonzero(bodies == b)
-        if len(sel) == 0:
+    for b, sel in enumerate(_body_points(bodies, old.shape[1])):
+        if sel is None:
             continue
         R, t, miss, spin = _rigid_motion(state.centers[sel], new_points[sel])
         rel = move - (X_ref @ R.T + t - X_ref)
@@ -303,6 +315,21 @@ def _body_clearance(S: ChainSystem, state: CandidateState, X0):
     worst = np.maximum(charge, np.maximum(np.where(same_prev, charge[prev], 0.0),
                                           np.where(same_next, charge[nxt], 0.0)))  # fmt: skip
     return old - worst
+
+
+@njit(cache=True)
+def _translation_fit(P, Q, d, c):  # pragma: no cover - compiled; tested via _rigid_motion
+    """(max_i |P_i + d - Q_i|, max_ij |P_ij - c_j|) of P, Q (k, 3), d, c (3,), k >= 1:
+    how far the translation d misses, and the points' extent about c."""
+    worst, extent = 0.0, 0.0
+    for i in range(P.shape[0]):
+        s = 0.0
+        for j in range(3):
+            e = P[i, j] + d[j] - Q[i, j]
+            s += e * e
+            extent = max(extent, abs(P[i, j] - c[j]))
+        worst = max(worst, s)
+    return np.sqrt(worst), extent
 
 
 def _largest_move(a, b) -> float:

@@ -19,7 +19,7 @@ from scipy.sparse.csgraph import reverse_cuthill_mckee
 from scipy.spatial import cKDTree
 
 from ..contact.capsules import SegmentSet, segment_geometry, segment_weights
-from ..contact.keys import pair_keys
+from ..contact.keys import in_sorted, pair_keys
 from ..contact.pairs import MOVE_FRACTION, ContactSet, ObstacleIndex, gaps_and_normals
 from ..contact.rows import ContactRows
 from ..contact.search import (
@@ -667,8 +667,8 @@ class ChainSystem:
         out, no_body = np.full(self.n_nodes, shell), np.zeros((self.n_nodes, 0))
         # the pairs the set does not list: those within the margin are added, the others
         # lower the clearance
-        u = np.flatnonzero(~np.isin(pair_keys(pa, pb, self.n_nodes, self.n_key),
-                                    cs.key[cs.n_body :]))  # fmt: skip
+        u = np.flatnonzero(~in_sorted(pair_keys(pa, pb, self.n_nodes, self.n_key),
+                                      cs.key[cs.n_body :]))  # fmt: skip
         none = np.full(len(u), -1, np.intp)
         add = u[split_rows(g[u], margin, pa[u], pb[u], none, none, out, no_body)]
         new_a, new_b = pa[add], pb[add]
@@ -678,8 +678,8 @@ class ChainSystem:
             reach += float(self.radii.max()) + half
             p, _, an, g = self._node_segment_pairs(X, tree, sa, mtree, reach, r_seg)
             seg = cs.seg
-            u = np.flatnonzero(~np.isin(pair_keys(an, p, self.n_nodes, self.n_key),
-                                        seg.key[seg.n_body:]))  # fmt: skip
+            u = np.flatnonzero(~in_sorted(pair_keys(an, p, self.n_nodes, self.n_key),
+                                          seg.key[seg.n_body:]))  # fmt: skip
             none = np.full(len(u), -1, np.intp)
             add = u[split_rows(g[u], margin, p[u], an[u], an[u] + 1, none, out, no_body)]
             seg_a, seg_p = an[add], p[add]
