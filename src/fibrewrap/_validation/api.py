@@ -245,7 +245,7 @@ def check_obstacles(obstacles, obstacle_body):
             f"obstacles[1] (radii): expected shape ({len(c)},) for {len(c)} centres, got {r.shape}"
         )
     _finite_within(c, "obstacles[0] (centers)", "coordinates")
-    if not (float(r.min()) > 0 and float(r.max()) <= MAX_LENGTH):  # NaN fails both
+    if r.size and not (float(r.min()) > 0 and float(r.max()) <= MAX_LENGTH):  # NaN fails both
         raise InputError(f"obstacles[1] (radii): expected numbers > 0 and <= {MAX_LENGTH:g}")
     if obstacle_body is None:
         body = np.zeros(len(c), dtype=np.intp)

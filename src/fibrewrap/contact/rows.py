@@ -53,15 +53,17 @@ class ContactRows:
     """The candidate constraints in the free coordinates, with their index arrays precomputed.
 
     Gradients and steps live in the band order of the free nodes, flattened (3 n_free,).
-    The Jacobian J (n_rows, 3 n_free) is a ``scipy.sparse`` CSR matrix whose pattern is fixed
-    for the candidate set; its values (+n_j at node a, -n_j at a free node b; w_i n_j at the
-    three slots of a segment row) are refreshed from the geometry when it changes. J^T is its
-    transpose view (CSC, the same values).
+    The Newton loop uses the products J^T w and J dx (:meth:`jt`, :meth:`jdx`, compiled
+    passes over the rows). The Jacobian J (n_rows, 3 n_free) itself, for the other back ends
+    and the tests (:meth:`jacobian`), is a ``scipy.sparse`` CSR matrix built on first use,
+    whose pattern is fixed for the candidate set; its values (+n_j at node a, -n_j at a free
+    node b; w_i n_j at the three slots of a segment row) are refreshed from the geometry when
+    it changes.
     """
 
     def __init__(self, S: ChainSystem, cs):
         nb = self.nb = cs.n_body
-        m = self.m = len(cs)
+        self.m = len(cs)
         seg = self.seg = cs.seg
         self.q = len(seg)
         self.a, self.bf = cs.a, cs.b[nb:]
@@ -93,44 +95,45 @@ class ContactRows:
             (np.concatenate((np.full(snb, -1), S.pos[self.s_p])), S.pos[seg.a], S.pos[seg.a + 1]),
             axis=1,
         ) if self.q else np.zeros((0, 3), np.intp)  # fmt: skip
-        # the Jacobian pattern, row by row: three entries for node a, and for a fibre pair three
-        # for node b (a fixed b: three zeros in column 0, so that every fibre row has six);
-        # nine for a segment row (a fixed slot: three zeros in column 0)
         b_pos = self.b_pos = np.ascontiguousarray(S.pos[self.bf], dtype=np.intp)
         self.a_pos = np.ascontiguousarray(self.a_pos, dtype=np.intp)
         self.slots = np.ascontiguousarray(self.slots, dtype=np.intp)
+        # (q, 9) the columns of each segment row's nine entries (a fixed slot: three zeros
+        # in column 0)
         c3 = np.arange(3)
-        cols_body = (3 * self.a_pos[:nb])[:, None] + c3
-        cols_b = np.where((b_pos >= 0)[:, None], (3 * b_pos)[:, None] + c3, 0)
-        cols_fib = np.concatenate(((3 * self.a_pos[nb:])[:, None] + c3, cols_b), axis=1)
-        cols_seg = np.where(np.repeat(self.slots >= 0, 3, axis=1),
-                            3 * np.repeat(self.slots, 3, axis=1) + np.tile(c3, 3), 0)  # fmt: skip
-        indptr = np.concatenate((3 * np.arange(nb + 1), 3 * nb + 6 * np.arange(1, m - nb + 1),
-                                 3 * nb + 6 * (m - nb) + 9 * np.arange(1, self.q + 1)))  # fmt: skip
-        cols = np.concatenate((cols_body.ravel(), cols_fib.ravel(), cols_seg.ravel()))
+        self.seg_cols = np.ascontiguousarray(
+            np.where(np.repeat(self.slots >= 0, 3, axis=1),
+                     3 * np.repeat(self.slots, 3, axis=1) + np.tile(c3, 3), 0),
+            dtype=np.intp,
+        )  # fmt: skip
         # the sign of node b's entries: -1 for a free b, 0 for the dummy entries
         self._neg_b = np.where(b_pos >= 0, -1.0, 0.0)[:, None]
         self._slot_free = (self.slots >= 0).astype(float)
-        # (q, 9) the columns of each segment row's nine entries
-        self.seg_cols = np.ascontiguousarray(cols_seg, dtype=np.intp)
-        # J and J^T share the values: J^T w and J dx are one product each
-        self.J = csr_matrix(
-            (np.zeros(len(cols)), cols.astype(np.int32), indptr.astype(np.int32)),
-            shape=(m + self.q, 3 * S.n_free),
-        )
-        self._views()
+        # J itself is built when first asked for (the Newton loop uses the compiled products
+        # jt and jdx), in a box that every copy of these rows shares, with the geometry it holds
+        self._shared = {"J": None, "holds": None}
 
-    def _views(self) -> None:
-        """J^T and the views of J's values that :meth:`_set` writes the normals into."""
-        nb, m = self.nb, self.m
-        self.JT = self.J.T
-        self._body_vals = self.J.data[: 3 * nb].reshape(nb, 3)
-        end = 3 * nb + 6 * (m - nb)
-        fib = self.J.data[3 * nb : end].reshape(-1, 6)
-        self._a_vals, self._b_vals = fib[:, :3], fib[:, 3:]
-        self._seg_vals = self.J.data[end:].reshape(-1, 3, 3)
-        # the geometry J holds now, kept in a box that every copy of these rows shares
-        self._holds = [None]
+    @property
+    def J(self) -> csr_matrix:
+        """The Jacobian's storage (n_rows, 3 n_free), CSR, built on first use: row by row,
+        three entries for node a, and for a fibre pair three for node b (a fixed b: three
+        zeros in column 0, so that every fibre row has six); nine for a segment row."""
+        if self._shared["J"] is None:
+            nb, m = self.nb, self.m
+            c3 = np.arange(3)
+            cols_body = (3 * self.a_pos[:nb])[:, None] + c3
+            b_pos = self.b_pos
+            cols_b = np.where((b_pos >= 0)[:, None], (3 * b_pos)[:, None] + c3, 0)
+            cols_fib = np.concatenate(((3 * self.a_pos[nb:])[:, None] + c3, cols_b), axis=1)
+            fib_end = 3 * nb + 6 * (m - nb)
+            indptr = np.concatenate((3 * np.arange(nb + 1), 3 * nb + 6 * np.arange(1, m - nb + 1),
+                                     fib_end + 9 * np.arange(1, self.q + 1)))  # fmt: skip
+            cols = np.concatenate((cols_body.ravel(), cols_fib.ravel(), self.seg_cols.ravel()))
+            self._shared["J"] = csr_matrix(
+                (np.zeros(len(cols)), cols.astype(np.int32), indptr.astype(np.int32)),
+                shape=(m + self.q, 3 * self.n_free),
+            )
+        return self._shared["J"]
 
     def moved(self, S: ChainSystem) -> ContactRows:
         """The same rows for the obstacle centres of ``S`` (same candidates, radii and order).
@@ -165,17 +168,19 @@ class ContactRows:
         self.p_seg_body = self.e0
 
     def _set(self, geo: RowGeometry) -> None:
-        """Put the normals (and segment weights) of ``geo`` into J and J^T (once per geometry)."""
-        if geo is not self._holds[0]:
+        """Put the normals (and segment weights) of ``geo`` into J (once per geometry)."""
+        if geo is not self._shared["holds"]:
             nb, m = self.nb, self.m
-            normal = geo.normal
-            self._body_vals[...] = normal[:nb]
-            self._a_vals[...] = normal[nb:m]
-            np.multiply(normal[nb:m], self._neg_b, out=self._b_vals)
+            normal, data = geo.normal, self.J.data
+            end = 3 * nb + 6 * (m - nb)
+            data[: 3 * nb].reshape(nb, 3)[...] = normal[:nb]
+            fib = data[3 * nb : end].reshape(-1, 6)
+            fib[:, :3] = normal[nb:m]
+            fib[:, 3:] = normal[nb:m] * self._neg_b
             if self.q:
                 w = geo.w * self._slot_free
-                np.multiply(w[:, :, None], normal[m:, None, :], out=self._seg_vals)
-            self._holds[0] = geo
+                data[end:].reshape(-1, 3, 3)[...] = w[:, :, None] * normal[m:, None, :]
+            self._shared["holds"] = geo
 
     def gaps(self, X, normals: bool = True):
         """Gaps (n_rows,) and, unless ``normals`` is False, their :class:`RowGeometry`."""
