@@ -341,3 +341,73 @@ def test_attachment_exemptions_stay_with_the_fibre_as_its_ends_move_apart():
         sets.append(S.exempt_end.copy())
     np.testing.assert_array_equal(sets[0], sets[1])
     assert sets[1][:4, 0].all() and not sets[1][4, 0]  # nodes 0-3: 3 < 3.5 <= 4 at rest
+
+
+def _local_imbalance(res, fibres):
+    """The largest net force on a free node (springs + reported contacts), over the forces
+    that node bears (its springs' tensions, its contacts, at least the law's force at 1 %
+    strain linearised): recomputed from the output alone."""
+    from fibrewrap.fibre import chain_gradient
+
+    force = [-chain_gradient(x, f.rest_segment_length, f.material)
+             for x, f in zip(res.nodes, fibres, strict=True)]  # fmt: skip
+    scale = [np.zeros(len(x)) for x in res.nodes]
+    for i, (t, f) in enumerate(zip(res.tensions, fibres, strict=True)):
+        scale[i][:-1] = np.maximum(scale[i][:-1], np.abs(t))
+        scale[i][1:] = np.maximum(scale[i][1:], np.abs(t))
+        scale[i] = np.maximum(scale[i], 0.01 * float(f.material.stiffness(0.01)))
+    c = res.contacts
+    for kind, fa, na, fb, nb, f, nrm, seg, s in zip(
+        c.kind, c.fibre_a, c.node_a, c.fibre_b, c.node_b, c.force, c.normal, c.segment,
+        c.segment_s, strict=True,
+    ):  # fmt: skip
+        parts = [(na, 1.0 - s), (na + 1, s)] if seg else [(na, 1.0)]
+        for node, w in parts:
+            force[fa][node] += w * f * nrm
+            scale[fa][node] = max(scale[fa][node], w * f)
+        if kind == 0:
+            force[fb][nb] -= f * nrm
+            scale[fb][nb] = max(scale[fb][nb], f)
+    return max(float((np.linalg.norm(fr, axis=1) / sc)[1:-1].max())
+               for fr, sc in zip(force, scale, strict=True))  # fmt: skip
+
+
+def test_every_node_balances_its_own_forces_when_tensions_span_many_decades():
+    # attachments buried in a bed of spheres, fibres of r = 0.5 and Funk B = 200: the first
+    # node must climb out of the bed within one spring (a strain of 27 %, 1e24 N) while the
+    # rest of each fibre pulls 1e3 to 1e6 N. Measured against the largest force, free spans
+    # out of balance by their whole tension passed for converged (kkt 2.6e10 N at 6e16 N);
+    # a converged result must balance every node against the forces it bears
+    rng = np.random.default_rng(0)
+    g = np.arange(-32.0, 32.0 + 1e-9, 1.64)
+    X, Y = np.meshgrid(g, np.arange(-9.0, 9.0 + 1e-9, 1.64), indexing="ij")
+    Z = -1.5 + 0.35 * np.abs(Y) + 0.5 * np.sin(X / 4) + rng.uniform(-0.14, 0.14, X.shape)
+    C = np.c_[X.ravel(), Y.ravel(), Z.ravel()]
+    R = np.full(len(C), 1.19)
+    fibres = [Fibre(origin=(-30, y, -0.75), insertion=(30, y, -0.75), n_spheres=41,
+                    radius=0.5, material=Funk(A=5.0, B=200.0), rest_length=0.978 * 60.0,
+                    origin_body=0, insertion_body=0)
+              for y in (np.arange(4) - 1.5) * 1.37]  # fmt: skip
+    res = solve_equilibrium(fibres, obstacles=(C, R), obstacle_body=_bodies((C, R)), tol=1e-6)
+    assert not res.converged or _local_imbalance(res, fibres) <= 1e-4, res.message
+    # the issue's bed balances node by node
+    fibres, obstacles = bed_of_spheres()
+    res = solve_equilibrium(fibres, obstacles=obstacles, obstacle_body=_bodies(obstacles))
+    _certified(res)
+    assert _local_imbalance(res, fibres) <= 1e-6
+
+
+@pytest.mark.parametrize("n", [3, 4, 5])
+def test_end_segments_stay_out_of_the_obstacle_too(n):
+    # a coarse chain over a ball: its end segments, from a fixed attachment to the first
+    # free node, are capsules too; the ball's surface may not come between its nodes
+    fib = Fibre(origin=(-30, 0, 0), insertion=(30, 0, 0), n_spheres=n, radius=0.5,
+                material=Funk(A=5.0, B=40.0), rest_length=58.0)  # fmt: skip
+    c, R = np.array([0.0, 0.0, -8.0]), 10.0
+    res = solve_equilibrium([fib], obstacles=(c[None], np.array([R])))
+    _certified(res)
+    X = res.nodes[0]
+    for a, b in zip(X[:-1], X[1:], strict=True):
+        u = b - a
+        t = float(np.clip((c - a) @ u / (u @ u), 0.0, 1.0))
+        assert np.linalg.norm(c - (a + t * u)) >= R + 0.5 - 1e-7

@@ -231,8 +231,9 @@ def test_the_demo_in_both_contact_models(demo_trees):
                     test = ~_near_own_attachment(sc, s, b)
                     d = _distance_to_mesh(X[test], m)
                     assert np.all(d >= s.radii[0][0] - 1e-9)
-    # on the leaves (proud of the mesh) the fibres are longer
-    assert np.all(lengths["leaves"] >= lengths["mesh"] - 1e-9)
+    # on the leaves (proud of the mesh) the fibres are longer, together (one fibre may be
+    # longer on the mesh: the two models need not share the load among the fibres alike)
+    assert np.all(lengths["leaves"].sum(axis=1) >= lengths["mesh"].sum(axis=1) - 1e-9)
 
 
 def _near_own_attachment(scene, step, body):

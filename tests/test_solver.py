@@ -238,10 +238,16 @@ def test_attachment_on_a_body_is_exempt_from_its_contact():
     res = solve_equilibrium([Fibre(**kw, origin_body=3)], obstacles=(c, R), obstacle_body=[3])
     assert res.converged and res.max_penetration == 0.0
     np.testing.assert_allclose(res.nodes[0][:, :2], 0.0, atol=1e-9)  # straight: nothing pushes
-    # not attached: node 1 would overlap the body, so the fibre is pushed off the axis
+    # not attached: the end sphere itself overlaps the body, and a fixed end cannot be moved
+    # out (its end segment is a capsule too): refused at once, naming the way out
+    with pytest.raises(InputError, match=r"fibres\[0\]\.origin: .*end sphere overlaps .*"
+                                         r"origin_body = 3"):  # fmt: skip
+        solve_equilibrium([Fibre(**kw)], obstacles=(c, R), obstacle_body=[3])
+    # clear of the body by more than its radius, it solves, every node clear of the body
+    kw["origin"] = (0.0, 0.0, 1.05)
     res = solve_equilibrium([Fibre(**kw)], obstacles=(c, R), obstacle_body=[3])
     assert res.converged and res.max_penetration <= 1e-9
-    assert np.linalg.norm(res.nodes[0][1] - c[0]) >= 6.0 - 1e-9
+    assert np.all(np.linalg.norm(res.nodes[0] - c[0], axis=1) >= 6.0 - 1e-9)
 
 
 def test_end_forces_balance_the_contact_forces():

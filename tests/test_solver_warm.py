@@ -1,5 +1,7 @@
 """Warm starts and the candidate search: clearances, a reused obstacle index, node order."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -556,6 +558,8 @@ def test_clearances_moved_with_the_bodies_bound_every_unlisted_gap():
 
     fibres, (centers, radii) = _scene()
     body = (centers[:, 0] >= 0.0).astype(int)
+    # the insertions sit on the surface of body 1 now
+    fibres = [dataclasses.replace(f, insertion_body=1, reference_strain=None) for f in fibres]
     res = solve_equilibrium(fibres, obstacles=(centers, radii), obstacle_body=body, x0=[
         f.straight_nodes() + [0, 0, 1.5] for f in fibres])  # fmt: skip
     state = res.candidates

@@ -237,6 +237,16 @@ class ContactRows:
                 np.ascontiguousarray(w, dtype=float), out)  # fmt: skip
         return out
 
+    def force_scales(self, geo: RowGeometry, lam, node) -> np.ndarray:
+        """The contact forces' part of the local force scales (see
+        :func:`fibrewrap.solve.scales.force_scales`): ``node`` (n_free,), N, is raised in
+        place to the largest contact force each free node bears (|w_i lam_j| of a segment
+        row); returns each row's scale (n_rows,), the largest ``node`` of its free nodes."""
+        out = np.empty(self.m + self.q)
+        _force_scales(self.a_pos, self.b_pos, self.slots, self._w(geo),
+                      np.ascontiguousarray(lam, dtype=float), node, out)  # fmt: skip
+        return out
+
     def jdx(self, geo: RowGeometry, dx) -> np.ndarray:
         """J dx (n_rows,): the linearised change of each gap for the step ``dx`` (3 n_free,)."""
         out = np.empty(self.m + self.q)
@@ -318,6 +328,33 @@ def _jt(a_pos, b_pos, slots, normal, w, lam, out):  # pragma: no cover - compile
                 p = 3 * slots[r, i]
                 for k in range(3):
                     out[p + k] += w[r, i] * normal[m + r, k] * lam[m + r]
+
+
+@njit(cache=True)
+def _force_scales(a_pos, b_pos, slots, w, lam, node, out):  # pragma: no cover - compiled
+    """node[i] = max(node[i], the contact forces at free node i); out[j] = the largest node
+    scale of row j's free nodes (the rows and slots of :func:`_jt`)."""
+    m, nb = a_pos.shape[0], a_pos.shape[0] - b_pos.shape[0]
+    for r in range(m):
+        f = abs(lam[r])
+        node[a_pos[r]] = max(node[a_pos[r]], f)
+        if r >= nb and b_pos[r - nb] >= 0:
+            node[b_pos[r - nb]] = max(node[b_pos[r - nb]], f)
+    for r in range(slots.shape[0]):
+        for i in range(3):
+            if slots[r, i] >= 0:
+                node[slots[r, i]] = max(node[slots[r, i]], abs(w[r, i] * lam[m + r]))
+    for r in range(m):
+        s = node[a_pos[r]]
+        if r >= nb and b_pos[r - nb] >= 0:
+            s = max(s, node[b_pos[r - nb]])
+        out[r] = s
+    for r in range(slots.shape[0]):
+        s = 0.0
+        for i in range(3):
+            if slots[r, i] >= 0:
+                s = max(s, node[slots[r, i]])
+        out[m + r] = s
 
 
 @njit(cache=True)

@@ -111,7 +111,9 @@ def _warm_multipliers(S: ChainSystem, c: Contacts):
 
 
 def _check_ends(fibres, centers, radii, body, S: ChainSystem | None = None) -> None:
-    """Refuse an attachment point inside an obstacle sphere of a body it is not attached to.
+    """Refuse an end sphere (an attachment point and the fibre's radius there) that overlaps
+    an obstacle sphere of a body the end is not attached to (with a mesh: an attachment
+    point inside that body's mesh).
 
     A fixed end cannot be lifted, and a fibre starting inside another body has no
     non-penetrating configuration at all; say so at once instead of iterating to the limit.
@@ -124,13 +126,16 @@ def _check_ends(fibres, centers, radii, body, S: ChainSystem | None = None) -> N
     points = np.array([p for f in fibres for p in (f.origin, f.insertion)], dtype=float)
     own = np.array([-1 if b is None else b for f in fibres
                     for b in (f.origin_body, f.insertion_body)])  # fmt: skip
+    # the end spheres' radii (a mesh's rows take the point: the leaves only find candidates)
+    r_end = (np.zeros(len(points)) if S is not None and S.mesh is not None
+             else np.array([r for f in fibres for r in (f.radii[0], f.radii[-1])]))  # fmt: skip
     index = None if S is None else S.index
     if index is not None and S._ends_near is not None and S._ends_near[0] is index:
         # spheres that were within 2 drift limits of a point when the index was new enough:
         # no other sphere can have reached it since (each moved less than that)
         hit_p, hit_k = S._ends_near[1]
         d = points[hit_p] - centers[hit_k]
-        inside = np.einsum("ij,ij->i", d, d) < radii[hit_k] ** 2
+        inside = np.einsum("ij,ij->i", d, d) < (radii[hit_k] + r_end[hit_p]) ** 2
         hit_p, hit_k = hit_p[inside], hit_k[inside]
     else:
         # squared distances of every attachment point to every centre, as one product
@@ -138,9 +143,10 @@ def _check_ends(fibres, centers, radii, body, S: ChainSystem | None = None) -> N
         d2 = points @ (-2.0 * centers.T)
         d2 += np.einsum("ij,ij->i", points, points)[:, None]
         d2 += np.einsum("ij,ij->i", centers, centers)
-        hit_p, hit_k = np.nonzero(d2 < radii * radii)
+        reach = radii[None, :] + r_end[:, None]
+        hit_p, hit_k = np.nonzero(d2 < reach * reach)
         if index is not None and index.covers(points):
-            grow = radii + 2.0 * index.drift_limit + index.drift
+            grow = reach + 2.0 * index.drift_limit + index.drift
             S._ends_near = (index, np.nonzero(d2 < grow * grow))
     # inside an obstacle sphere of another body (or of any body for an unattached end);
     # the first offender, fibre by fibre, origin first
@@ -152,14 +158,16 @@ def _check_ends(fibres, centers, radii, body, S: ChainSystem | None = None) -> N
             tri = mesh.vertices[mesh.faces[mesh.face_body == body[k]]]
             inside = winding_numbers(points[j][None], tri)[0] > 0.5
         else:
-            inside = np.linalg.norm(centers[k] - points[j]) < radii[k]
+            inside = np.linalg.norm(centers[k] - points[j]) < radii[k] + r_end[j]
         if inside:
             i, which = divmod(int(j), 2)
             which = ("origin", "insertion")[which]
+            what = "point lies inside" if mesh is not None else "end sphere overlaps"
             raise InputError(
-                f"fibres[{i}].{which}: no feasible start: the point lies inside obstacle "
+                f"fibres[{i}].{which}: no feasible start: the {what} obstacle "
                 f"sphere {int(k)} of body {int(body[k])}, which it is not attached to "
-                f"(expected a point outside the other bodies, or {which}_body = {int(body[k])})"
+                f"(expected an end clear of the other bodies by the fibre's radius, or "
+                f"{which}_body = {int(body[k])})"
             )
 
 
@@ -182,7 +190,7 @@ def solve_equilibrium(fibres, obstacles=None, obstacle_body=None, x0=None, tol: 
     x0 : list of (n_i, 3) float or None
         Start nodes (ends reset, penetrating nodes lifted); None: straight or ``warm.nodes``.
     tol : float
-        Tolerance on the scaled stationarity and complementarity, in (0, 1e-2].
+        Stationarity and complementarity tolerance per node and row (``solve.scales``), <= 1e-2.
     max_iterations : int
         Newton iterations (``ipm``) or the back end's limit, per solve.
     attachment_clearance : float, (N,) float or None

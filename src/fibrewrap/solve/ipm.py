@@ -50,6 +50,7 @@ from ..contact.capsules import SegmentSet
 from ..contact.pairs import MOVE_FRACTION, ContactSet
 from ..contact.rows import ContactRows
 from .linalg import BlockScatter
+from .scales import force_scales
 from .system import ChainSystem
 
 __all__ = [
@@ -62,6 +63,9 @@ __all__ = [
 ]
 
 _TAU_MIN = 0.99  # fraction to the boundary, tau_min of Waechter & Biegler (2006), eq. (8)
+# and at most this: a gap keeps a part of itself a double can resolve (1 - mu / c_scale rounds
+# to 1 where mu is far below the largest force's scale, and the gap would reach 0)
+_TAU_MAX = 1.0 - 1e-12
 _KAPPA_SIGMA = 1e10  # multipliers stay within [mu/(k g), k mu/g]
 _ARMIJO = 1e-4
 _MAX_CORRECTED = 200  # rows a second-order correction restores at most (else: backtrack)
@@ -404,6 +408,8 @@ class _Iterate:
     delta_last: float = 0.0
     delta_now: float = 0.0  # the delta of the last factorisation
     warm: bool = False  # a warm start (see interior_point)
+    # the barrier floor from each row's own force scale (set once the largest force's is met)
+    local_floor: bool = False
     retries: int = 0  # failed factorisations (inertia corrections)
 
     def set_candidates(self, S: ChainSystem, cs, X_ref, rows, st) -> None:
@@ -441,8 +447,9 @@ def interior_point(
         is less than MOVE_FRACTION of its clearance away from ``X_ref0``. Note: the free
         nodes of ``system`` are reordered (:meth:`ChainSystem.order_nodes`).
     tol : float
-        Stop when the stationarity residual / force scale, and the complementarity
-        max(lam g) / (force scale * mean radius), are both <= tol.
+        Stop when each free node's stationarity residual over its force scale, and each
+        row's complementarity lam g over (its scale * mean radius), are <= tol (the local
+        scales of :func:`fibrewrap.solve.scales.force_scales`).
     max_iterations : int
     warm : bool
         The start is a previous solution: the barrier parameter starts from the
@@ -466,17 +473,19 @@ def interior_point(
     for k in range(max_iterations + 1):  # noqa: B007 - the count is reported
         f_scale = max(float(np.abs(it.sp[3]).max()), S.f_ref)
         c_scale = f_scale * S.r_ref
-        mu_min = _barrier_floor(S, it.gap, tol, c_scale)
-        # residuals of the KKT conditions
-        r_d = it.G - it.rows.jt(it.geo, it.lam)
-        err_d = float(np.abs(r_d).max()) / f_scale if r_d.size else 0.0
         comp = it.lam * it.gap
-        if max(err_d, float(comp.max()) / c_scale if comp.size else 0.0) <= tol:
+        r_d, (err_d, err_c), glob, row = _kkt_errors(S, it, comp, f_scale)
+        if max(err_d, err_c) <= tol:
             status, message, converged = 0, "converged", True
+        elif max(glob) <= tol:
+            # met against the largest force only: the floor goes down to each row's own scale
+            it.local_floor = True
+        mu_min = _barrier_floor(S, it.gap, tol, row if it.local_floor else f_scale)
         if converged or k == max_iterations:
-            kkt = err_d * f_scale  # max |grad E - J^T lam| at the final iterate, N
+            # max |grad E - J^T lam| at the final iterate, N
+            kkt = float(np.abs(r_d).max()) if r_d.size else 0.0
             break
-        plan = _plan(S, it, comp, mu_min, err_d, tol, c_scale)
+        plan = _plan(S, it, comp, mu_min, err_d if it.local_floor else glob[0], tol, c_scale)
         if plan is None:
             status, message = 2, "the Newton matrix could not be made positive definite"
             break
@@ -616,13 +625,40 @@ def _initial_multipliers(S: ChainSystem, it: _Iterate, carried, lam0, warm: bool
     it.lam = np.where(real, lam_est, np.minimum(it.mu / gap, f_scale))
 
 
-def _barrier_floor(S: ChainSystem, gap, tol: float, c_scale: float) -> float:
+def _kkt_errors(S: ChainSystem, it: _Iterate, comp, f_scale: float):
+    """The KKT residuals of ``it``: (r_d (3 n_free,) = grad E - J^T lam, N; (stationarity,
+    complementarity) each node and row against its own force scale; the same two against
+    the largest force ``f_scale`` alone; the rows' scales (n_rows,), N).
+
+    The local measures are the stopping test (:mod:`fibrewrap.solve.scales`: a global scale
+    would pass a part of the fibres whose forces lie orders of magnitude below the largest);
+    the global ones set the barrier floor and the end game until they are met, so that the
+    path is the one a single force scale takes until then.
+    """
+    node, row = force_scales(S, it.sp, it.rows, it.geo, it.lam)
+    r_d = it.G - it.rows.jt(it.geo, it.lam)
+    if not r_d.size:
+        return r_d, (0.0, 0.0), (0.0, 0.0), row
+    abs_d = np.abs(r_d).reshape(-1, 3).max(axis=1)
+    err_c = float((comp / row).max()) / S.r_ref if comp.size else 0.0
+    glob_c = float(comp.max()) / (f_scale * S.r_ref) if comp.size else 0.0
+    return (r_d, (float((abs_d / node).max()), err_c), (float(abs_d.max()) / f_scale, glob_c),
+            row)  # fmt: skip
+
+
+def _barrier_floor(S: ChainSystem, gap, tol: float, scale) -> float:
     """The smallest mu: lam = mu / g must fall below the stopping test on every row that is
     not a contact (a slack fibre near an obstacle has nothing to balance the barrier's
-    push), so the floor shrinks with the smallest such gap."""
-    far = gap[gap > _CONTACT_GAP * S.r_ref]
-    near = min(1.0, float(far.min()) / S.r_ref) if far.size else 1.0
-    return 0.1 * tol * c_scale * max(near, _CONTACT_GAP)
+    push), each against its force scale ``scale`` (N: per row (n_rows,), or one for all):
+    mu = 0.1 tol min_j scale_j min(g_j, r) over those rows (at g = r when every row is a
+    contact)."""
+    scale = np.broadcast_to(np.asarray(scale, dtype=float), gap.shape)
+    if not gap.size:
+        return 0.1 * tol * float(np.max(scale, initial=S.f_ref)) * S.r_ref
+    far = gap > _CONTACT_GAP * S.r_ref
+    if not far.any():
+        return 0.1 * tol * float(scale.min()) * S.r_ref
+    return 0.1 * tol * float((scale[far] * np.minimum(gap[far], S.r_ref)).min())
 
 
 def _newton_matrix(S: ChainSystem, it: _Iterate):
@@ -750,7 +786,7 @@ def _step(S: ChainSystem, it: _Iterate, dx, alpha: float, sigma, target, slope: 
     corrected (:func:`_correct_segments`). The multipliers take their own step length.
     """
     rows, gap, mu = it.rows, it.gap, it.mu
-    tau = max(_TAU_MIN, 1.0 - mu / c_scale)
+    tau = min(max(_TAU_MIN, 1.0 - mu / c_scale), _TAU_MAX)
     Jdx = rows.jdx(it.geo, dx)
     dlam = target / gap - it.lam - sigma * Jdx
     alpha_lam = _max_step(it.lam, dlam, tau)

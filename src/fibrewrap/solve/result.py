@@ -8,6 +8,7 @@ import numpy as np
 
 from ..contact.pairs import Contacts
 from ..contact.rows import ContactRows
+from .scales import force_scales
 from .system import ChainSystem, _scatter
 
 __all__ = ["EquilibriumResult", "make_result"]
@@ -165,6 +166,10 @@ def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, st
         gap, geo = gaps
     Fc = contact_forces(S, X, cs, lam, geo)
     max_pen, kkt, n_pierced, link = _certificate(S, X, cs, sp, gap, geo, Fc, complete, kkt)
+    rows = getattr(candidates, "rows", None)
+    if rows is None or rows.m + rows.q != len(lam):
+        rows = ContactRows(S, cs)
+    row_scale = force_scales(S, sp, rows, geo, lam)[1]
     if converged and tol is not None:
         if n_pierced or max_pen > max(tol, 1e-8) * S.r_ref:
             converged, status = False, 2
@@ -191,7 +196,7 @@ def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, st
         tensions=tensions,
         max_penetration=max_pen,
         kkt_residual=kkt,
-        contacts=_active_contacts(S, cs, lam, gap, geo, F, tol),
+        contacts=_active_contacts(S, cs, lam, gap, geo, row_scale, tol),
         end_forces=_end_forces(S, sp, Fc),
         method=method,
         max_link_ratio=link,
@@ -235,19 +240,19 @@ def _certificate(S: ChainSystem, X, cs, sp, gap, geo, Fc, complete: bool, kkt):
     return max_pen, kkt, n_pierced, link
 
 
-def _active_contacts(S: ChainSystem, cs, lam, gap, geo, F, tol=None) -> Contacts:
+def _active_contacts(S: ChainSystem, cs, lam, gap, geo, row_scale, tol=None) -> Contacts:
     """The contacts among the rows of ``cs``: a multiplier above noise, or touching.
 
-    Noise is the stationarity tolerance ``tol`` (default 1e-8, at most 1e-6) times the force
-    scale: a row with a larger force is reported, so that the reported forces balance the springs
-    to the tolerance the solve met (at 1e-6, three weak rows left out of the demo's mesh
-    step 1 unbalanced its bone forces by 3e-6 of the largest tension).
+    Noise is the stationarity tolerance ``tol`` (default 1e-8, at most 1e-6) times the row's
+    force scale ``row_scale`` (n_rows,), N (:func:`fibrewrap.solve.scales.force_scales`): a
+    row with a larger force is reported, so that the reported forces balance the springs of
+    each node to the tolerance the solve met (at 1e-6 of the largest tension, three weak rows
+    left out of the demo's mesh step 1 unbalanced its bone forces by 3e-6 of it).
     Node rows: node a against an obstacle or node b; segment rows: segment (a, a + 1) at
     parameter s against an obstacle or the node p of another fibre (as node b).
     """
-    f_scale = max(float(np.abs(F).max()), S.f_ref)
     noise = 1e-8 if tol is None else min(float(tol), 1e-6)
-    act = (lam > noise * f_scale) | (gap < 1e-6 * S.r_ref)
+    act = (lam > noise * row_scale) | (gap < 1e-6 * S.r_ref)
     m = len(cs)
     seg = cs.seg
     act_n, act_s = act[:m], act[m:]

@@ -22,13 +22,14 @@ from scipy.sparse.linalg import ArpackError, LinearOperator, eigsh
 
 from ..contact.rows import ContactRows
 from .linalg import SPARSE, sparse_ldu
+from .scales import force_scales
 from .system import ChainSystem
 
 __all__ = ["second_order", "PENALTY", "CURVATURE_TOL", "ACTIVE"]
 
 PENALTY = 1e7  # rho of K = H_L + rho J_A^T J_A, in units of H_L's largest diagonal entry
 CURVATURE_TOL = 1e-6  # a smallest eigenvalue below -this * that entry is negative curvature
-ACTIVE = 1e-6  # strongly active: lam_j > this * the force scale
+ACTIVE = 1e-6  # strongly active: lam_j > this * the row's force scale (solve.scales)
 FAR_WEIGHT = 1e-10  # segment rows whose weights are below this times k_ref are left out
 
 
@@ -74,8 +75,8 @@ def second_order(S: ChainSystem, X, cs, lam, rows: ContactRows | None = None,
     st = S.newton_scatter(cs) if scatter is None else scatter
     gap, geo = rows.gaps(X)
     sp = S.springs(X)
-    f_scale = max(float(np.abs(sp[3]).max()), S.f_ref)
-    active = (lam > ACTIVE * f_scale).astype(float)
+    # strongly active against the forces at the row's own nodes (fibrewrap.solve.scales)
+    active = (lam > ACTIVE * force_scales(S, sp, rows, geo, lam)[1]).astype(float)
     m = rows.m
     zero = np.zeros(S.n_free)
 

@@ -589,11 +589,11 @@ class ChainSystem:
         pa, pb = np.where(swap, pb, pa), np.where(swap, pa, pb)
         return pa, pb, point_gaps(X, self.radii, pa, X, self.radii, pb)
 
-    def _inner_segments(self, X):
-        """The inner segments (both nodes free; an end segment starts at a fixed attachment,
-        which may lie on another body's surface, and its free node's rows cover it): first
-        nodes (s,), midpoints (s, 3), their KD-tree, half the longest spring, radii (s,)."""
-        sa = self.seg_a[self.is_free[self.seg_a] & self.is_free[self.seg_b]]
+    def _free_segments(self, X):
+        """The segments with a free node (the end segments too: a long one can pass through
+        an obstacle its free node clears, three spheres over a ball): first nodes (s,),
+        midpoints (s, 3), their KD-tree, half the longest spring, radii (s,)."""
+        sa = self.seg_a[self.is_free[self.seg_a] | self.is_free[self.seg_b]]
         mid = 0.5 * (X.take(sa, axis=0) + X.take(sa + 1, axis=0))
         half = 0.5 * float(self.spring_geometry(X)[1].max()) if len(sa) else 0.0
         r_seg = np.minimum(self.radii[sa], self.radii[sa + 1])
@@ -618,7 +618,7 @@ class ChainSystem:
         return j, k, segment_point_gaps(X, a, r_seg[j], self.centers, self.obst_radii, k)
 
     def _node_segment_pairs(self, X, tree, sa, mtree, reach: float, r_seg):
-        """Nodes of other fibres near the inner segments' midpoints, not both next to shared
+        """Nodes of other fibres near the segments' midpoints, not both next to shared
         attachments: nodes (q,), rows into ``sa`` (q,), the segments' first nodes, gaps."""
         pairs = tree.sparse_distance_matrix(mtree, reach, output_type="ndarray")
         p, js = pairs["i"].astype(np.intp), pairs["j"].astype(np.intp)
@@ -633,12 +633,12 @@ class ChainSystem:
                             body_clear):  # fmt: skip
         """Segment rows (see :mod:`fibrewrap.contact.capsules`) with gap < ``margin`` at X.
 
-        Searched from the inner segments' midpoints out to ``reach`` plus half the longest
+        Searched from the free segments' midpoints out to ``reach`` plus half the longest
         segment; the gaps of the rows found but not listed lower ``clearance`` (N,) (fibre
         rows) and ``body_clear`` (N, bodies) (body rows) in place, for all the nodes of a
         row (a node moving by delta moves the segment or point by at most delta).
         """
-        sa, mtree, half, r_seg = self._inner_segments(X)
+        sa, mtree, half, r_seg = self._free_segments(X)
         if len(sa) == 0:
             return SegmentSet.empty()
         j, k, g_body = self._segment_body_pairs(X, sa, mtree, reach + half, r_seg)
@@ -673,7 +673,7 @@ class ChainSystem:
         add = u[split_rows(g[u], margin, pa[u], pb[u], none, none, out, no_body)]
         new_a, new_b = pa[add], pb[add]
         seg_a = seg_p = np.zeros(0, np.intp)
-        sa, mtree, half, r_seg = self._inner_segments(X)
+        sa, mtree, half, r_seg = self._free_segments(X)
         if len(sa):
             reach += float(self.radii.max()) + half
             p, _, an, g = self._node_segment_pairs(X, tree, sa, mtree, reach, r_seg)
