@@ -8,7 +8,7 @@ the physics from the output: no pierced segment, no penetration, a local minimum
 import numpy as np
 import pytest
 
-from fibrewrap import Fibre, Funk, InputError, certify, solve_equilibrium
+from fibrewrap import Fibre, Funk, InputError, Polynomial, certify, solve_equilibrium
 from fibrewrap.solve.examples import bed_of_spheres, dome_sheet, octree_ball, sphere_sweep
 from fibrewrap.solve.result import pierced_segments
 from fibrewrap.solve.system import ChainSystem
@@ -411,3 +411,22 @@ def test_end_segments_stay_out_of_the_obstacle_too(n):
         u = b - a
         t = float(np.clip((c - a) @ u / (u @ u), 0.0, 1.0))
         assert np.linalg.norm(c - (a + t * u)) >= R + 0.5 - 1e-7
+
+
+def test_a_weak_saddle_over_a_sphere_that_has_passed_the_line_is_left():
+    # a taut linear fibre warm-started step to step while a sphere crosses its line: once the
+    # centre is above the line the wrap over the top is a saddle whose negative curvature is
+    # 1e-6 of the axial stiffness (-1.66e-3 N/mm), which the penalty's bias (1e-7 of it) hid
+    # from a threshold of 1e-6; the extrapolated value shows it, and the fibre rolls under
+    law = Polynomial((1000.0,), tension_only=True)
+    fib = Fibre(origin=(-30.0, 0.0, 0.0), insertion=(30.0, 0.0, 0.0), n_spheres=56, radius=0.5,
+                material=law, reference_strain=0.0)  # fmt: skip
+    R, step, prev = 3.0000596, 0.2087213, None
+    for s in range(34):
+        c = np.array([[0.0, 0.0, (s - 30) * step]])
+        kw = {} if prev is None else dict(x0=prev.nodes, warm=prev.contacts)
+        res = solve_equilibrium([fib], obstacles=(c, np.array([R])), tol=1e-10, **kw)
+        assert res.converged, (s, res.message)
+        if c[0, 2] > 0.1:
+            assert res.nodes[0][:, 2].max() < c[0, 2], s  # under the sphere, not over it
+        prev = res

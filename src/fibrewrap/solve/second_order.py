@@ -6,10 +6,11 @@ T = {v : J_A v = 0} of the strongly active constraints A (lam_j > 0) (Nocedal & 
 Numerical Optimization, 2nd ed., Theorems 12.5 and 12.6). Its smallest eigenvalue there is
 found from the penalised matrix K = H_L + rho J_A^T J_A: for rho large, the eigenvalues of K
 split into those of Z^T H_L Z (Z a basis of T) and ones of order rho (Debreu's lemma), so the
-smallest eigenvalue of K is that of the reduced Hessian, less O(|H|^2 / rho). K has the band
-of the Newton matrix, and LAPACK's banded eigensolver (``scipy.linalg.eig_banded``, dsbevx)
-finds its smallest eigenvalue without forming Z where it is negative; the test itself is
-one banded Cholesky factorisation (see :func:`second_order`).
+smallest eigenvalue of K is that of the reduced Hessian, less c / rho + O(1 / rho^2). K has
+the band of the Newton matrix: a banded Cholesky factor and shift-invert Lanczos find its
+smallest eigenvalue, LAPACK's banded eigensolver (``scipy.linalg.eig_banded``, dsbevx) its
+vector where it is negative, without forming Z; a negative value is extrapolated from rho
+and 2 rho to remove the penalty's bias (see :func:`second_order`).
 """
 
 from __future__ import annotations
@@ -25,10 +26,14 @@ from .linalg import SPARSE, sparse_ldu
 from .scales import force_scales
 from .system import ChainSystem
 
-__all__ = ["second_order", "PENALTY", "CURVATURE_TOL", "ACTIVE"]
+__all__ = ["second_order", "PENALTY", "CURVATURE_TOL", "SHIFT", "ACTIVE"]
 
 PENALTY = 1e7  # rho of K = H_L + rho J_A^T J_A, in units of H_L's largest diagonal entry
-CURVATURE_TOL = 1e-6  # a smallest eigenvalue below -this * that entry is negative curvature
+# a smallest eigenvalue below -this * that entry is negative curvature: it is the one
+# extrapolated to rho -> infinity wherever K's is negative (the penalty lowers every
+# eigenvalue by up to |H|^2 / rho = 1e-7 of the entry; round-off is about 1e-9 of it)
+CURVATURE_TOL = 1e-7
+SHIFT = 1e-6  # the shift-invert Lanczos about -this * that entry (K + shift I is factored)
 ACTIVE = 1e-6  # strongly active: lam_j > this * the row's force scale (solve.scales)
 FAR_WEIGHT = 1e-10  # segment rows whose weights are below this times k_ref are left out
 
@@ -63,11 +68,12 @@ def second_order(S: ChainSystem, X, cs, lam, rows: ContactRows | None = None,
 
     Notes
     -----
-    The test itself is a Cholesky factorisation of K + CURVATURE_TOL * scale * I (banded):
-    it succeeds exactly when no eigenvalue lies below the threshold. Then the value is found
-    by shift-invert Lanczos with that factor (a few banded solves); only a failed
-    factorisation (negative curvature) calls the banded eigensolver
-    (``scipy.linalg.eig_banded``) for the eigenvalue and its vector.
+    K's smallest eigenvalue is found by shift-invert Lanczos with the banded Cholesky factor
+    of K + SHIFT * scale * I (a few banded solves); where that factorisation fails, or a
+    vector is wanted, by the banded eigensolver (``scipy.linalg.eig_banded``). A positive
+    value is final (K's eigenvalues lie below the reduced Hessian's); a negative one is
+    extrapolated to rho -> infinity from K at rho and 2 rho (Richardson), and that value is
+    the one tested against ``-CURVATURE_TOL * scale``.
     """
     if S.n_free == 0:
         return (0.0, 1.0, None) if vector else (0.0, 1.0)
@@ -92,22 +98,39 @@ def second_order(S: ChainSystem, X, cs, lam, rows: ContactRows | None = None,
     # the stiffness scale: the largest diagonal entry, at least the nominal spring stiffness
     # (a slack fibre has almost none, and round-off must not read as negative curvature)
     scale = max(float(np.abs(H.diag).max()), S.k_ref)
-    K = assemble(PENALTY * scale)
-    shift = CURVATURE_TOL * scale
-    if K.mode == SPARSE:
-        value, v = _sparse_smallest(K, shift)
-        return (value, scale, v) if vector else (value, scale)
-    if K.banded:
-        value = _inverse_iteration(K, shift)
-        if value is not None:
-            return (value, scale, None) if vector else (value, scale)
-        w, v = eig_banded(K.ab, lower=False, select="i", select_range=(0, 0))
-        return (float(w[0]), scale, v[:, 0]) if vector else (float(w[0]), scale)
-    w, v = eigh(K.A, subset_by_index=[0, 0])  # the dense assembly holds both triangles
-    value = float(w[0])
+    value, v = _smallest(assemble(PENALTY * scale), SHIFT * scale, False)
+    if value < 0.0:
+        # K's eigenvalues lie below the reduced Hessian's by c / rho + O(1 / rho^2) (Debreu):
+        # Richardson's extrapolation from rho and 2 rho removes the bias, which could read
+        # as negative curvature or hide a weak one (a fibre over the top of a sphere that
+        # has just passed its line: -9e-7 of the entry)
+        value2, v = _smallest(assemble(2.0 * PENALTY * scale), SHIFT * scale, vector)
+        value = 2.0 * value2 - value
     if not vector:
         return value, scale
-    return value, scale, (v[:, 0] if value < -shift else None)
+    return value, scale, (v if value < -CURVATURE_TOL * scale else None)
+
+
+def _smallest(K, shift: float, vector: bool):
+    """(the smallest eigenvalue of the assembled K, its eigenvector (band order) or None).
+
+    Shift-invert Lanczos with the factor of K + shift I where that is positive definite,
+    else (or when ``vector`` is asked for) the banded, dense or sparse eigensolver."""
+    if K.mode == SPARSE:
+        value, v = _sparse_smallest(K, shift)
+        if vector and v is None:
+            A, back = K.permuted(), K.pattern.position
+            w, u = eigsh(A, k=1, which="SA", v0=np.ones(K.n), tol=1e-10, maxiter=100 * K.n)
+            value, v = float(w[0]), u[back, 0]
+        return value, v
+    if K.banded:
+        value = None if vector else _inverse_iteration(K, shift)
+        if value is not None:
+            return value, None
+        w, u = eig_banded(K.ab, lower=False, select="i", select_range=(0, 0))
+        return float(w[0]), u[:, 0]
+    w, u = eigh(K.A, subset_by_index=[0, 0])  # the dense assembly holds both triangles
+    return float(w[0]), u[:, 0]
 
 
 def _sparse_smallest(K, shift: float):
