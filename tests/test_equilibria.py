@@ -430,3 +430,20 @@ def test_a_weak_saddle_over_a_sphere_that_has_passed_the_line_is_left():
         if c[0, 2] > 0.1:
             assert res.nodes[0][:, 2].max() < c[0, 2], s  # under the sphere, not over it
         prev = res
+
+
+def test_fibres_attached_near_each_other_do_not_pass_through_each_other():
+    # unattached fibres whose ends are 4.8 apart with r = 2 (end spheres clear of each
+    # other): near their ends they must stay apart as everywhere else (an exemption for
+    # ends within two attachment clearances, 8, let them overlap by 0.2)
+    bed = bed_of_spheres(seed=72, spacing=1.6735, radius=1.3548, noise=0.1874)
+    ys = (np.arange(4) - 1.5) * 4.8178
+    fibres = [Fibre(origin=(-36, y, -0.9432), insertion=(36, y, -0.9432), n_spheres=41,
+                    radius=2.0, material=Funk(A=5.0, B=10.0), rest_length=0.97594 * 72)
+              for y in ys]  # fmt: skip
+    res = solve_equilibrium(fibres, obstacles=bed[1])
+    assert res.converged, res.message
+    for a in range(len(fibres)):
+        for b in range(a + 1, len(fibres)):
+            d = np.linalg.norm(res.nodes[a][:, None] - res.nodes[b][None], axis=-1)
+            assert d.min() >= 4.0 - 1e-7, (a, b)

@@ -94,12 +94,14 @@ def exempt_mask(nodes, k, obstacle_body, exempt_any, exempt_end, end_body):  # p
 
 
 @njit(cache=True)
-def shared_attachment_mask(pa, pb, exempt_any, exempt_end, end_point, clear):  # pragma: no cover
-    """(q,) bool: nodes ``pa[j]`` and ``pb[j]`` lie next to attachment points that are
-    within their clearances of each other (fibres attached side by side do not contact there).
+def shared_attachment_mask(
+    pa, pb, exempt_any, exempt_end, end_point, end_radius
+):  # pragma: no cover
+    """(q,) bool: nodes ``pa[j]`` and ``pb[j]`` lie next to attachment points whose end
+    spheres overlap (fibres attached that close together cannot be kept apart there).
 
-    ``end_point`` (N, 2, 3) the ends of each node's fibre, ``clear`` (N,) the attachment
-    clearances; ``exempt_any``, ``exempt_end`` as in :func:`exempt_mask`.
+    ``end_point`` (N, 2, 3) the ends of each node's fibre, ``end_radius`` (N, 2) its radii
+    there; ``exempt_any``, ``exempt_end`` as in :func:`exempt_mask`.
     """
     q = len(pa)
     out = np.zeros(q, np.bool_)
@@ -107,13 +109,13 @@ def shared_attachment_mask(pa, pb, exempt_any, exempt_end, end_point, clear):  #
         a, b = pa[j], pb[j]
         if not (exempt_any[a] and exempt_any[b]):
             continue
-        reach = clear[a] + clear[b]
         for ea in range(2):
             if not exempt_end[a, ea]:
                 continue
             for eb in range(2):
                 if not exempt_end[b, eb]:
                     continue
+                reach = end_radius[a, ea] + end_radius[b, eb]
                 d0 = end_point[a, ea, 0] - end_point[b, eb, 0]
                 d1 = end_point[a, ea, 1] - end_point[b, eb, 1]
                 d2 = end_point[a, ea, 2] - end_point[b, eb, 2]

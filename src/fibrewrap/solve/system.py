@@ -255,6 +255,7 @@ class ChainSystem:
         )  # fmt: skip
         self.end_body = end_body[self.fibre_of]  # (N, 2)
         self.end_point = ends[self.fibre_of]  # (N, 2, 3)
+        self.end_radius = np.array([[f.radii[0], f.radii[-1]] for f in self.fibres])[self.fibre_of]
         self.clear = np.ascontiguousarray(clear)
 
     def carry_signature(self) -> str:
@@ -699,10 +700,10 @@ class ChainSystem:
                            self.exempt_any, self.exempt_end, self.end_body)  # fmt: skip
 
     def _shared_attachment(self, pa, pb) -> np.ndarray:
-        """Pairs of nodes both next to attachment points that are within their clearances."""
+        """Pairs of nodes both next to attachment points whose end spheres overlap."""
         return shared_attachment_mask(np.asarray(pa, np.intp), np.asarray(pb, np.intp),
                                       self.exempt_any, self.exempt_end, self.end_point,
-                                      self.clear)  # fmt: skip
+                                      self.end_radius)  # fmt: skip
 
     @staticmethod
     def subset(cs: ContactSet, mask) -> ContactSet:
