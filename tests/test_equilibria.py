@@ -447,3 +447,21 @@ def test_fibres_attached_near_each_other_do_not_pass_through_each_other():
         for b in range(a + 1, len(fibres)):
             d = np.linalg.norm(res.nodes[a][:, None] - res.nodes[b][None], axis=-1)
             assert d.min() >= 4.0 - 1e-7, (a, b)
+
+
+def test_fibres_passing_through_each_other_between_their_nodes_are_pierced():
+    # two coarse straight fibres crossing 0.3 apart (r = 0.5): no node comes near the other
+    # fibre, so no row is violated, but each axis runs through the other's material
+    none = (np.zeros((0, 3)), np.zeros(0))
+    law = Funk(A=5.0, B=40.0)
+    a = Fibre(origin=(-30, 0, 0), insertion=(30, 0, 0), n_spheres=4, radius=0.5, material=law,
+              reference_strain=0.01)  # fmt: skip
+    b = Fibre(origin=(0, -30, 0.3), insertion=(0, 30, 0.3), n_spheres=4, radius=0.5,
+              material=law, reference_strain=0.01)  # fmt: skip
+    res = solve_equilibrium([a, b], obstacles=none)
+    assert res.pierced == 2 and not res.converged
+    assert "pierced" in res.message
+    # 1.2 apart they clear each other and converge straight
+    b = Fibre(origin=(0, -30, 1.2), insertion=(0, 30, 1.2), n_spheres=4, radius=0.5,
+              material=law, reference_strain=0.01)  # fmt: skip
+    _certified(solve_equilibrium([a, b], obstacles=none))

@@ -56,8 +56,9 @@ class EquilibriumResult:
         The largest |x_{i+1} - x_i| / (r_i + r_{i+1}) over all segments (for information: a
         ratio above 1 leaves gaps between the spheres, which the segment rows cover).
     pierced : int
-        Segments whose axis enters an obstacle sphere or a sphere of another fibre (a fresh
-        search at the solution, attachment exemptions applied); 0 at every converged result.
+        Segments whose axis enters an obstacle sphere, a sphere of another fibre or the
+        capsule of another fibre's segment (attachment exemptions applied); 0 at every
+        converged result.
     min_curvature : float
         The smallest eigenvalue of the Hessian of the Lagrangian on the tangent space of the
         strongly active constraints, N / length unit (the second-order test; >= 0 up to
@@ -231,6 +232,7 @@ def _certificate(S: ChainSystem, X, cs, sp, gap, geo, Fc, complete: bool, kkt):
         # the axis inside a sphere; with a mesh, also a segment through one of its triangles
         # (no distance row sees that: see fibrewrap.contact.triangles)
         through = _through_mesh(S, X) if S.mesh is not None else np.zeros(0, np.intp)
+        through = np.concatenate((through, _crossing_segments(S, X)))
         n_pierced = int(len(np.unique(np.concatenate((seg.a[geo.dist[m:] < rho], through)))))
     else:
         n_pierced = pierced_segments(S, X)
@@ -298,24 +300,59 @@ def _end_forces(S: ChainSystem, sp, Fc) -> list:
 
 
 def pierced_segments(S: ChainSystem, X) -> int:
-    """Number of segments whose axis enters an obstacle sphere or a sphere of another fibre.
+    """Number of segments whose axis enters an obstacle sphere, a sphere of another fibre or
+    the capsule of another fibre's segment.
 
     A fresh search at the nodes X (N, 3), independent of any candidate set: the segment rows
     with a negative capsule gap, kept where the axis itself is inside (distance below the
-    obstacle's or the other node's radius). The attachment exemptions apply.
+    obstacle's or the other node's radius), and :func:`_crossing_segments`. The attachment
+    exemptions apply.
     """
     cs = S.candidates(X, 0.0)
     seg = cs.seg
-    through = np.zeros(0, np.intp)
+    # segments of two fibres passing through each other between their nodes
+    through = _crossing_segments(S, X)
     if S.mesh is not None:
         # a segment through a triangle (with a mesh, the axis inside the bone)
-        through = _through_mesh(S, X)
+        through = np.concatenate((through, _through_mesh(S, X)))
     if len(seg) == 0:
         return int(len(np.unique(through)))
     _, _, _, dist = S.segment_gaps(X, seg)
     snb = seg.n_body
     rho = np.concatenate((S.obstacle_radii(seg.k[:snb]), S.radii[seg.p[snb:]]))
     return int(len(np.unique(np.concatenate((seg.a[dist < rho], through)))))
+
+
+def _crossing_segments(S: ChainSystem, X) -> np.ndarray:
+    """The first nodes of the segments whose axis enters the capsule of another fibre's
+    segment (the two axes closer than the larger of their radii): fibres passing through
+    each other between their nodes. No constraint row keeps segments of two fibres apart
+    (node-segment rows keep every node off the other fibre's axis), so this is checked
+    here; fibres whose end spheres overlap are exempt from each other near those ends."""
+    from scipy.spatial import cKDTree  # noqa: PLC0415
+
+    from ..contact.triangles import closest_points_segments  # noqa: PLC0415
+
+    sa = S.seg_a
+    if len(S.fibres) < 2 or len(sa) < 2:
+        return np.zeros(0, np.intp)
+    P, Q = X[sa], X[sa + 1]
+    r = np.maximum(S.radii[sa], S.radii[sa + 1])
+    half = 0.5 * float(np.sqrt(np.einsum("ij,ij->i", Q - P, Q - P)).max())
+    pairs = cKDTree(0.5 * (P + Q)).query_pairs(2.0 * half + float(r.max()), output_type="ndarray")
+    i, j = pairs[:, 0], pairs[:, 1]
+    a, b = sa[i], sa[j]
+    keep = S.fibre_of[a] != S.fibre_of[b]
+    i, j, a, b = i[keep], j[keep], a[keep], b[keep]
+    keep = ~(S._shared_attachment(a, b) | S._shared_attachment(a + 1, b)
+             | S._shared_attachment(a, b + 1) | S._shared_attachment(a + 1, b + 1))  # fmt: skip
+    i, j, a, b = i[keep], j[keep], a[keep], b[keep]
+    if len(i) == 0:
+        return np.zeros(0, np.intp)
+    s, t = closest_points_segments(P[i], Q[i], P[j], Q[j])
+    gap = (P[i] + s[:, None] * (Q[i] - P[i])) - (P[j] + t[:, None] * (Q[j] - P[j]))
+    hit = np.sqrt(np.einsum("ij,ij->i", gap, gap)) < np.maximum(r[i], r[j])
+    return np.concatenate((a[hit], b[hit]))
 
 
 def _through_mesh(S: ChainSystem, X) -> np.ndarray:
