@@ -465,3 +465,19 @@ def test_fibres_passing_through_each_other_between_their_nodes_are_pierced():
     b = Fibre(origin=(0, -30, 1.2), insertion=(0, 30, 1.2), n_spheres=4, radius=0.5,
               material=law, reference_strain=0.01)  # fmt: skip
     _certified(solve_equilibrium([a, b], obstacles=none))
+
+
+def test_a_warm_solve_that_stalls_is_solved_again_from_a_cold_start():
+    # a slack tension-only fibre floating on a sphere that sweeps through its line: from the
+    # last step's state the barrier and the slack springs' kink stall the Newton loop at
+    # tol 1e-10 (200 iterations), while a cold start converges at once; the API retries cold
+    fib = Fibre(origin=(-30.0, 0.0, 0.0), insertion=(30.0, 0.0, 0.0), n_spheres=48,
+                radius=1.0, material=Funk(A=5.0, B=40.0), reference_strain=-0.02)  # fmt: skip
+    R, step, prev = 3.0231850, 0.3848383, None
+    for s in range(19, 24):
+        c = np.array([[0.0, 1e-9, (s - 30) * step]])
+        res = solve_equilibrium([fib], obstacles=(c, np.array([R])), tol=1e-10,
+                                **({} if prev is None else dict(warm=prev)))  # fmt: skip
+        assert res.converged, (s, res.message)
+        assert res.max_penetration <= 1e-9 and res.pierced == 0
+        prev = res

@@ -531,13 +531,15 @@ def _solve_pose(solve, x0, warm: dict, bones, via) -> object:
     """One step's solve, and the retries that make a failed step rarer.
 
     ``solve(**kw)``: the pose solved (:func:`_solve_checked`). First from ``x0`` with the
-    ``warm`` keywords (a previous step's state); a warm step that failed is solved again
-    from a cold start (a failed step is never the next step's start). A result with
-    nodes inside a bone (``bones``: the meshes and poses) is solved once more from a
-    cold start swept out of the bones as well as the spheres (:func:`_outside_bones`).
+    ``warm`` keywords (a previous step's state); a warm solve that does not converge is
+    solved again from a cold start by :func:`fibrewrap.solve_equilibrium` itself (a failed
+    step is never the next step's start). A result with nodes inside a bone (``bones``: the
+    meshes and poses) is solved once more from a cold start swept out of the bones as well
+    as the spheres (:func:`_outside_bones`).
     """
     res = solve(x0=x0, **warm) if x0 is not None else solve()
-    if not res.converged and x0 is not None:
+    if not res.converged and x0 is not None and INSIDE_BONE in res.message:
+        # the bones' check comes after the solve: a warm result inside a bone, cold again
         cold = solve()
         res = cold if cold.converged else res
     if not res.converged and INSIDE_BONE in res.message:

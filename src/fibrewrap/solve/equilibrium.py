@@ -198,7 +198,8 @@ def solve_equilibrium(fibres, obstacles=None, obstacle_body=None, x0=None, tol: 
     method : {"ipm", "slsqp", "ipopt"}
         This package's interior-point method, or SLSQP / IPOPT on the same formulation.
     warm : EquilibriumResult, Contacts or None
-        A previous solution of the same fibres: start nodes and initial multipliers.
+        A previous solution of the same fibres: start nodes and initial multipliers (a warm
+        solve that does not converge is retried from a cold start).
     presolve : bool
         A cold ``ipm`` solve of stiffening fibres starts from their linear stand-ins'.
     via : list of (k_i, 3) float or None
@@ -226,6 +227,20 @@ def solve_equilibrium(fibres, obstacles=None, obstacle_body=None, x0=None, tol: 
     >>> bool(r.converged), r.max_penetration <= 0.0
     (True, True)
     """
+    args = (fibres, obstacles, obstacle_body, tol, max_iterations, attachment_clearance, method,
+            presolve, via, obstacle_index, mesh, outside)  # fmt: skip
+    res = _solve(*args, x0=x0, warm=warm, candidates=candidates)
+    if res.converged or method != "ipm" or (x0 is None and warm is None):
+        return res
+    # a warm start that did not converge: the same pose from a cold start, which can succeed
+    # where the warm one stalls (a slack fibre floating on a sphere that sweeps through it)
+    cold = _solve(*args, x0=None, warm=None, candidates=None)
+    return cold if cold.converged else res
+
+
+def _solve(fibres, obstacles, obstacle_body, tol, max_iterations, attachment_clearance, method,
+           presolve, via, obstacle_index, mesh, outside, *, x0, warm, candidates):  # fmt: skip
+    """One solve of :func:`solve_equilibrium` from the given start (no cold retry)."""
     fibres, tol, max_iterations, attachment_clearance = _check_arguments(
         fibres, method, tol, max_iterations, attachment_clearance)  # fmt: skip
     centers, radii, body = check_obstacles(obstacles, obstacle_body)
