@@ -380,7 +380,12 @@ def test_fuzz_api_arguments(fibre_kw, solve_kw, material):
     except InputError as exc:
         message = str(exc)
         assert "\n" not in message
-        named = message.split(":")[0].split(" ")[0].split("[")[0].split(".")[-1]
+        first = message.split(":")[0].split(" ")[0]
+        named = first.split("[")[0].split(".")[-1]
+        if first.startswith("fibres[") and first.endswith((".origin", ".insertion")):
+            # an end that overlaps an obstacle: its point, its radius or the obstacles
+            assert passed & {first.split(".")[-1], "radius", "obstacles"}, message
+            return
         assert named in passed or named == "Fibre", message
         return
     assert isinstance(res.converged, bool)
