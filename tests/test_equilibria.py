@@ -481,3 +481,13 @@ def test_a_warm_solve_that_stalls_is_solved_again_from_a_cold_start():
         assert res.converged, (s, res.message)
         assert res.max_penetration <= 1e-9 and res.pierced == 0
         prev = res
+
+
+def test_a_saddle_whose_escape_moves_touch_the_obstacles_is_still_left():
+    # a dome sheet a little larger than the issue's, at tol 1e-6: the solve stops on a saddle
+    # (-1.82 N/mm); every move along its eigenvector overlaps a sphere at second order (a
+    # tangent move off a curved contact), and skipping them all left it there
+    fibres, obstacles = dome_sheet(radius=16.384067, sphere=2.3038352, spacing=1.6299381)
+    res = solve_equilibrium(fibres, obstacles=obstacles, tol=1e-6)
+    _certified(res)
+    assert res.energy <= 272.2

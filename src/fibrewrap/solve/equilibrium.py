@@ -432,12 +432,20 @@ def _solve_ipm(S: ChainSystem, X, cs, X_cs, gaps, *, tol, max_iterations, warm, 
     )  # fmt: skip
 
 
+# an escape move that overlaps an obstacle deeper than this times the smallest radius is
+# skipped; a shallower one is lifted out (the lift's shallow push covers a quarter radius)
+_ESCAPE_DEPTH = 0.25
+
+
 def _escape(S: ChainSystem, st, v, tol: float, max_iterations: int):
     """Leave the saddle ``st`` along the eigenvector ``v`` (band order of the free nodes).
 
     Tries both signs and shrinking lengths (from three mean radii: far enough off the saddle
-    for the solve to leave it in a few steps, down to a tenth); each feasible
-    move (every gap positive, a fresh search) is lifted and solved again warm. Returns the
+    for the solve to leave it in a few steps, down to a tenth); each move that overlaps
+    nothing by more than _ESCAPE_DEPTH of the smallest radius (a fresh search) is lifted
+    and solved again warm (a move along the tangent space leaves a curved contact at second
+    order: skipping every overlapping move left a dome's saddle, -1.82 N/mm, with no
+    candidate at all). Returns the
     first solve that converges to a lower energy than the saddle's, with the iterations,
     cycles and inertia retries it spent, or None.
     """
@@ -452,7 +460,9 @@ def _escape(S: ChainSystem, st, v, tol: float, max_iterations: int):
             X = st.X.copy()
             X[S.free] += sign * length * d
             g = S.all_gaps(X, S.candidates(X, 0.0))
-            if g.size and g.min() <= 0:
+            if g.size and g.min() <= -_ESCAPE_DEPTH * float(S.radii.min()):
+                # deep in an obstacle (the move may have carried a node through it); a
+                # shallow overlap (the tangent move leaving a curved contact) is lifted
                 continue
             X, cs, X_cs = S.lift(X, trigger=0.0, target=lift_to, margin=margin, shell=shell)
             new = interior_point(S, X, cs, X_cs, tol=tol, max_iterations=max_iterations,
