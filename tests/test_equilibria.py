@@ -491,3 +491,17 @@ def test_a_saddle_whose_escape_moves_touch_the_obstacles_is_still_left():
     res = solve_equilibrium(fibres, obstacles=obstacles, tol=1e-6)
     _certified(res)
     assert res.energy <= 272.2
+
+
+def test_two_fibres_whose_straight_lines_intersect_exactly_are_parted():
+    # no obstacles: the lift's pushes between the two fibres lie in the plane of the two
+    # lines, where no push can part them (the node went along its own fibre, the segment
+    # sideways in the plane: 400 iterations to a knot of 5e6 N); they are tilted out of it
+    law = Funk(A=5.0, B=40.0)
+    a = Fibre(origin=(-30, 0, 0), insertion=(30, 0, 0), n_spheres=40, radius=0.5,
+              material=law, rest_length=58.0)  # fmt: skip
+    b = Fibre(origin=(0, -30, 0), insertion=(0, 30, 0), n_spheres=40, radius=0.5,
+              material=law, rest_length=58.0)  # fmt: skip
+    res = solve_equilibrium([a, b], obstacles=(np.zeros((0, 3)), np.zeros(0)))
+    _certified(res)
+    assert res.energy == pytest.approx(23.2003, rel=1e-4)

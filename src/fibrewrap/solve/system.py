@@ -996,7 +996,8 @@ class ChainSystem:
         if len(bad) == 0:
             return False
         if joint is None or len(bad) > JOINT_ROWS:
-            self.push_segment_rows(X, seg, bad, sv[bad], n[bad], target - gap[bad])
+            normal = self._out_of_plane(X, seg, bad, n[bad])
+            self.push_segment_rows(X, seg, bad, sv[bad], normal, target - gap[bad])
             return True
         rows, geo = joint
         delta = rows.segment_correction(geo, bad, 1.01 * (target - gap[bad])).reshape(-1, 3)
@@ -1004,6 +1005,33 @@ class ChainSystem:
         cap = 0.5 * float(self.radii.min())
         X[rows.free] += delta * (min(1.0, cap / longest) if longest > 0 else 1.0)
         return True
+
+    def _out_of_plane(self, X, seg: SegmentSet, rows, normal) -> np.ndarray:
+        """The push directions (r, 3) of the violated segment rows ``rows`` (r,): their
+        normals, except for a node of one fibre against a segment of another that cross in
+        one plane with the normal in it (two straight lines that intersect exactly): there
+        no push within the plane can part them, and the normal is tilted out of it, by the
+        cross product of the two fibres' directions (the node goes one way, the segment the
+        other)."""
+        p = seg.p[rows]
+        fibre = np.flatnonzero(p >= 0)
+        if len(fibre) == 0:
+            return normal
+        a, q = seg.a[rows][fibre], p[fibre]
+        t_seg = X[a + 1] - X[a]
+        t_node = X[np.minimum(q + 1, self.n_nodes - 1)] - X[np.maximum(q - 1, 0)]
+        b = np.cross(t_seg, t_node)
+        size = np.sqrt(np.einsum("ij,ij->i", b, b))
+        scale = np.sqrt(np.einsum("ij,ij->i", t_seg, t_seg) * np.einsum("ij,ij->i", t_node, t_node))
+        b_hat = b / np.maximum(size, 1e-300)[:, None]
+        n = normal[fibre]
+        flat = (size > 0.1 * scale) & (np.abs(np.einsum("ij,ij->i", n, b_hat)) < 1e-9)
+        if not flat.any():
+            return normal
+        out = normal.copy()
+        tilted = n[flat] + 0.5 * b_hat[flat]
+        out[fibre[flat]] = tilted / np.linalg.norm(tilted, axis=1)[:, None]
+        return out
 
     def push_segment_rows(self, X, seg: SegmentSet, rows, s, normal, need) -> None:
         """Open the segment rows ``rows`` (r,) of ``seg`` by ``need`` (r,), moving X in place.
