@@ -505,3 +505,32 @@ def test_two_fibres_whose_straight_lines_intersect_exactly_are_parted():
     res = solve_equilibrium([a, b], obstacles=(np.zeros((0, 3)), np.zeros(0)))
     _certified(res)
     assert res.energy == pytest.approx(23.2003, rel=1e-4)
+
+
+def test_a_straight_start_through_the_centres_of_a_ball_does_not_divide_by_zero():
+    # a fibre of radius 14.3 along the body diagonal of a 125-sphere ball: its straight
+    # start puts nodes exactly on sphere centres, where a node row's normal was 0 / 0
+    g = (np.arange(5) - 2.0) * 8.0
+    C = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    R = np.full(len(C), 8.0 * np.sqrt(3.0) / 2.0)
+    d = np.ones(3) / np.sqrt(3.0)
+    o, i = -50.0 * d, 50.0 * d
+    fib = Fibre(origin=o, insertion=i, n_spheres=29, radius=14.3175, material=Funk(A=5.0, B=40.0),
+                rest_length=0.98546 * 100.0)  # fmt: skip
+    res = solve_equilibrium([fib], obstacles=(C, R), presolve=False)
+    _certified(res)
+
+
+def test_ends_that_touch_are_refused_against_obstacles_and_exempt_between_fibres():
+    # an end sphere exactly tangent to an obstacle: its end segment starts on the sphere and
+    # no lift can move it off (it took 1000 lifting rounds to say so); refused at once
+    law = Funk(A=5.0, B=40.0)
+    fib = Fibre(origin=(-30, 0, 0), insertion=(30, 0, 0), n_spheres=20, radius=0.5,
+                material=law, rest_length=59.0)  # fmt: skip
+    c = np.array([[-30.0, 0.0, -10.5]])
+    with pytest.raises(InputError, match=r"fibres\[0\]\.origin: .*overlaps or touches"):
+        solve_equilibrium([fib], obstacles=(c, np.array([10.0])))
+    # two fibres whose ends touch (r_a + r_b apart) are exempt from each other there
+    other = Fibre(origin=(-30, 1.0, 0), insertion=(30, 1.0, 0), n_spheres=20, radius=0.5,
+                  material=law, rest_length=59.0)  # fmt: skip
+    _certified(solve_equilibrium([fib, other], obstacles=(np.zeros((0, 3)), np.zeros(0))))

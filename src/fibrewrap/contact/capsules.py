@@ -317,8 +317,13 @@ def _row_geometry(X, a, p_body, bf, rsum, s_a, s_p, p_seg_body, s_rsum,
             v[k] = X[i, k] - (p_body[r, k] if r < nb else X[bf[r - nb], k])
         d = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
         dist[r], gap[r] = d, d - rsum[r]
-        for k in range(3):
-            normal[r, k] = v[k] / d
+        if d > 0.0:
+            for k in range(3):
+                normal[r, k] = v[k] / d
+        else:
+            # a node on the centre (a straight start through the centres): any direction;
+            # the lift pushes such a node to its fibre's side
+            normal[r, 0], normal[r, 1], normal[r, 2] = 1.0, 0.0, 0.0
     snb = p_seg_body.shape[0]
     y = np.empty(3)
     for r in range(s_a.shape[0]):

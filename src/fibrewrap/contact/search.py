@@ -119,7 +119,7 @@ def shared_attachment_mask(
                 d0 = end_point[a, ea, 0] - end_point[b, eb, 0]
                 d1 = end_point[a, ea, 1] - end_point[b, eb, 1]
                 d2 = end_point[a, ea, 2] - end_point[b, eb, 2]
-                if np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) < reach:
+                if np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) <= reach:  # touching counts
                     out[j] = True
     return out
 

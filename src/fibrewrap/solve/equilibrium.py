@@ -135,7 +135,7 @@ def _check_ends(fibres, centers, radii, body, S: ChainSystem | None = None) -> N
         # no other sphere can have reached it since (each moved less than that)
         hit_p, hit_k = S._ends_near[1]
         d = points[hit_p] - centers[hit_k]
-        inside = np.einsum("ij,ij->i", d, d) < (radii[hit_k] + r_end[hit_p]) ** 2
+        inside = np.einsum("ij,ij->i", d, d) <= (radii[hit_k] + r_end[hit_p]) ** 2
         hit_p, hit_k = hit_p[inside], hit_k[inside]
     else:
         # squared distances of every attachment point to every centre, as one product
@@ -144,7 +144,8 @@ def _check_ends(fibres, centers, radii, body, S: ChainSystem | None = None) -> N
         d2 += np.einsum("ij,ij->i", points, points)[:, None]
         d2 += np.einsum("ij,ij->i", centers, centers)
         reach = radii[None, :] + r_end[:, None]
-        hit_p, hit_k = np.nonzero(d2 < reach * reach)
+        # touching counts: a fixed end's segment that starts on a sphere cannot be lifted off
+        hit_p, hit_k = np.nonzero(d2 <= reach * reach * (1.0 + 1e-12))
         if index is not None and index.covers(points):
             grow = reach + 2.0 * index.drift_limit + index.drift
             S._ends_near = (index, np.nonzero(d2 < grow * grow))
@@ -158,11 +159,11 @@ def _check_ends(fibres, centers, radii, body, S: ChainSystem | None = None) -> N
             tri = mesh.vertices[mesh.faces[mesh.face_body == body[k]]]
             inside = winding_numbers(points[j][None], tri)[0] > 0.5
         else:
-            inside = np.linalg.norm(centers[k] - points[j]) < radii[k] + r_end[j]
+            inside = np.linalg.norm(centers[k] - points[j]) <= (radii[k] + r_end[j]) * (1.0 + 1e-12)
         if inside:
             i, which = divmod(int(j), 2)
             which = ("origin", "insertion")[which]
-            what = "point lies inside" if mesh is not None else "end sphere overlaps"
+            what = "point lies inside" if mesh is not None else "end sphere overlaps or touches"
             raise InputError(
                 f"fibres[{i}].{which}: no feasible start: the {what} obstacle "
                 f"sphere {int(k)} of body {int(body[k])}, which it is not attached to "
