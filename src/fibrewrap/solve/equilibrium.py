@@ -14,7 +14,7 @@ from .ipm import candidate_margin, candidate_shell, carry_candidates, interior_p
 from .result import EquilibriumResult, make_result
 from .second_order import CURVATURE_TOL, second_order
 from .start import sweep_start
-from .system import ChainSystem
+from .system import SHALLOW_DEPTH, ChainSystem
 
 __all__ = ["solve_equilibrium", "EquilibriumResult", "ChainSystem"]
 
@@ -110,6 +110,11 @@ def _warm_multipliers(S: ChainSystem, c: Contacts):
     return key[order], np.asarray(c.force, float)[order]
 
 
+# an end sphere within this factor of an obstacle's reach touches it (the squared distances
+# are expanded as |c|^2 - 2 c.p + |p|^2: round-off must not let a touching end through)
+_TOUCH = 1.0 + 1e-12
+
+
 def _check_ends(fibres, centers, radii, body, S: ChainSystem | None = None) -> None:
     """Refuse an end sphere (an attachment point and the fibre's radius there) that overlaps
     an obstacle sphere of a body the end is not attached to (with a mesh: an attachment
@@ -135,7 +140,7 @@ def _check_ends(fibres, centers, radii, body, S: ChainSystem | None = None) -> N
         # no other sphere can have reached it since (each moved less than that)
         hit_p, hit_k = S._ends_near[1]
         d = points[hit_p] - centers[hit_k]
-        inside = np.einsum("ij,ij->i", d, d) <= (radii[hit_k] + r_end[hit_p]) ** 2
+        inside = np.einsum("ij,ij->i", d, d) <= ((radii[hit_k] + r_end[hit_p]) * _TOUCH) ** 2
         hit_p, hit_k = hit_p[inside], hit_k[inside]
     else:
         # squared distances of every attachment point to every centre, as one product
@@ -145,7 +150,7 @@ def _check_ends(fibres, centers, radii, body, S: ChainSystem | None = None) -> N
         d2 += np.einsum("ij,ij->i", centers, centers)
         reach = radii[None, :] + r_end[:, None]
         # touching counts: a fixed end's segment that starts on a sphere cannot be lifted off
-        hit_p, hit_k = np.nonzero(d2 <= reach * reach * (1.0 + 1e-12))
+        hit_p, hit_k = np.nonzero(d2 <= (reach * _TOUCH) ** 2)
         if index is not None and index.covers(points):
             grow = reach + 2.0 * index.drift_limit + index.drift
             S._ends_near = (index, np.nonzero(d2 < grow * grow))
@@ -159,7 +164,7 @@ def _check_ends(fibres, centers, radii, body, S: ChainSystem | None = None) -> N
             tri = mesh.vertices[mesh.faces[mesh.face_body == body[k]]]
             inside = winding_numbers(points[j][None], tri)[0] > 0.5
         else:
-            inside = np.linalg.norm(centers[k] - points[j]) <= (radii[k] + r_end[j]) * (1.0 + 1e-12)
+            inside = np.linalg.norm(centers[k] - points[j]) <= (radii[k] + r_end[j]) * _TOUCH
         if inside:
             i, which = divmod(int(j), 2)
             which = ("origin", "insertion")[which]
@@ -433,17 +438,12 @@ def _solve_ipm(S: ChainSystem, X, cs, X_cs, gaps, *, tol, max_iterations, warm, 
     )  # fmt: skip
 
 
-# an escape move that overlaps an obstacle deeper than this times the smallest radius is
-# skipped; a shallower one is lifted out (the lift's shallow push covers a quarter radius)
-_ESCAPE_DEPTH = 0.25
-
-
 def _escape(S: ChainSystem, st, v, tol: float, max_iterations: int):
     """Leave the saddle ``st`` along the eigenvector ``v`` (band order of the free nodes).
 
     Tries both signs and shrinking lengths (from three mean radii: far enough off the saddle
     for the solve to leave it in a few steps, down to a tenth); each move that overlaps
-    nothing by more than _ESCAPE_DEPTH of the smallest radius (a fresh search) is lifted
+    nothing by more than SHALLOW_DEPTH of the smallest radius (a fresh search) is lifted
     and solved again warm (a move along the tangent space leaves a curved contact at second
     order: skipping every overlapping move left a dome's saddle, -1.82 N/mm, with no
     candidate at all). Returns the
@@ -461,7 +461,7 @@ def _escape(S: ChainSystem, st, v, tol: float, max_iterations: int):
             X = st.X.copy()
             X[S.free] += sign * length * d
             g = S.all_gaps(X, S.candidates(X, 0.0))
-            if g.size and g.min() <= -_ESCAPE_DEPTH * float(S.radii.min()):
+            if g.size and g.min() <= -SHALLOW_DEPTH * float(S.radii.min()):
                 # deep in an obstacle (the move may have carried a node through it); a
                 # shallow overlap (the tangent move leaving a curved contact) is lifted
                 continue

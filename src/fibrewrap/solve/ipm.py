@@ -652,9 +652,9 @@ def _barrier_floor(S: ChainSystem, gap, tol: float, scale) -> float:
     push), each against its force scale ``scale`` (N: per row (n_rows,), or one for all):
     mu = 0.1 tol min_j scale_j min(g_j, r) over those rows (at g = r when every row is a
     contact)."""
-    scale = np.broadcast_to(np.asarray(scale, dtype=float), gap.shape)
     if not gap.size:
-        return 0.1 * tol * float(np.max(scale, initial=S.f_ref)) * S.r_ref
+        return 0.1 * tol * S.f_ref * S.r_ref  # no rows, no barrier
+    scale = np.broadcast_to(np.asarray(scale, dtype=float), gap.shape)
     far = gap > _CONTACT_GAP * S.r_ref
     if not far.any():
         return 0.1 * tol * float(scale.min()) * S.r_ref

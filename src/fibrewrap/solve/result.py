@@ -161,15 +161,12 @@ def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, st
     """
     sp = S.springs(X) if springs is None else springs
     d, L, e, F, _ = sp
-    if gaps is None or gaps[1] is None:
-        gap, geo = ContactRows(S, cs).gaps(X)
-    else:
-        gap, geo = gaps
-    Fc = contact_forces(S, X, cs, lam, geo)
-    max_pen, kkt, n_pierced, link = _certificate(S, X, cs, sp, gap, geo, Fc, complete, kkt)
-    rows = getattr(candidates, "rows", None)
+    rows = getattr(candidates, "rows", None)  # the rows of cs, in S's order, if the solve has them
     if rows is None or rows.m + rows.q != len(lam):
         rows = ContactRows(S, cs)
+    gap, geo = rows.gaps(X) if gaps is None or gaps[1] is None else gaps
+    Fc = contact_forces(S, X, cs, lam, geo)
+    max_pen, kkt, n_pierced, link = _certificate(S, X, cs, sp, gap, geo, Fc, complete, kkt)
     row_scale = force_scales(S, sp, rows, geo, lam)[1]
     if converged and tol is not None:
         if n_pierced or max_pen > max(tol, 1e-8) * S.r_ref:

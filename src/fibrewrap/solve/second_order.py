@@ -117,12 +117,7 @@ def _smallest(K, shift: float, vector: bool):
     Shift-invert Lanczos with the factor of K + shift I where that is positive definite,
     else (or when ``vector`` is asked for) the banded, dense or sparse eigensolver."""
     if K.mode == SPARSE:
-        value, v = _sparse_smallest(K, shift)
-        if vector and v is None:
-            A, back = K.permuted(), K.pattern.position
-            w, u = eigsh(A, k=1, which="SA", v0=np.ones(K.n), tol=1e-10, maxiter=100 * K.n)
-            value, v = float(w[0]), u[back, 0]
-        return value, v
+        return _sparse_smallest(K, shift, vector)
     if K.banded:
         value = None if vector else _inverse_iteration(K, shift)
         if value is not None:
@@ -133,13 +128,13 @@ def _smallest(K, shift: float, vector: bool):
     return float(w[0]), u[:, 0]
 
 
-def _sparse_smallest(K, shift: float):
-    """(value, vector or None) of :func:`second_order` for a sparse K: shift-invert Lanczos
-    with the factor of K + shift I where that is positive definite (no vector needed),
-    else Lanczos for the smallest algebraic eigenvalue and its vector."""
+def _sparse_smallest(K, shift: float, vector: bool):
+    """(value, vector or None) of :func:`_smallest` for a sparse K: shift-invert Lanczos
+    with the factor of K + shift I where that is positive definite and no vector is
+    wanted, else Lanczos for the smallest algebraic eigenvalue and its vector."""
     # in the pattern's order (the same eigenvalues; the vector is mapped back)
     A, back = K.permuted(), K.pattern.position
-    lu = sparse_ldu(K.permuted(shift))
+    lu = None if vector else sparse_ldu(K.permuted(shift))
     if lu is not None:
         op = LinearOperator(A.shape, matvec=lu.solve, dtype=float)
         try:
@@ -149,7 +144,7 @@ def _sparse_smallest(K, shift: float):
         except ArpackError:
             pass
     w, v = eigsh(A, k=1, which="SA", v0=np.ones(K.n), tol=1e-10, maxiter=100 * K.n)
-    return float(w[0]), (v[back, 0] if float(w[0]) < -shift else None)
+    return float(w[0]), v[back, 0]
 
 
 def _inverse_iteration(K, shift: float):

@@ -133,6 +133,9 @@ def _perpendicular(t: np.ndarray) -> np.ndarray:
 # overlap, so a pile of overlaps clears a layer a round)
 LIFT_ROUNDS = 1000
 JOINT_ROWS = 200  # a joint lift round solves a (rows, rows) system: at most this many
+# overlaps shallower than this times the smallest radius are pushed straight out in a lift
+# round; deeper ones take the run-by-run push (and a saddle escape skips a move that deep)
+SHALLOW_DEPTH = 0.25
 
 
 class ChainSystem:
@@ -870,7 +873,7 @@ class ChainSystem:
                 if not return_gaps:
                     return X, found, X_found
                 return X, found, X_found, rows.gaps(X)
-            if gap[bad].min() > -0.25 * r_min:
+            if gap[bad].min() > -SHALLOW_DEPTH * r_min:
                 self._push_shallow(X, rows, np.flatnonzero(bad), gap, normal, target, prev, nxt)
             else:
                 cs = self.subset(found, np.concatenate((bad, np.zeros(len(found.seg), bool))))
