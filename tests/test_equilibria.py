@@ -534,3 +534,29 @@ def test_ends_that_touch_are_refused_against_obstacles_and_exempt_between_fibres
     other = Fibre(origin=(-30, 1.0, 0), insertion=(30, 1.0, 0), n_spheres=20, radius=0.5,
                   material=law, rest_length=59.0)  # fmt: skip
     _certified(solve_equilibrium([fib, other], obstacles=(np.zeros((0, 3)), np.zeros(0))))
+
+
+@pytest.mark.parametrize(
+    ("R", "r", "n", "B", "step", "cx", "cy", "tol", "s"),
+    [
+        (12.339600334661368, 1.0, 20, 40.0, 0.38331157385138986, 0.0, -0.23494544663370043,
+         1e-8, 10),
+        (10.933910107549583, 0.5, 26, 200.0, 0.4096441445826275, 2.6198655166342633, 0.0,
+         1e-10, 15),
+    ],
+)  # fmt: skip
+def test_a_fibre_going_slack_by_a_sphere_is_not_held_by_the_proximal_term(
+    R, r, n, B, step, cx, cy, tol, s
+):
+    # a tension-only fibre 2 % longer than its chord, by a sphere that has just stopped
+    # pressing it (poses of a fuzzed sweep): its lateral stiffness is its vanishing tension,
+    # and a fixed proximal term on every node (1e-8 of the nominal stiffness) shrank the
+    # Newton steps with it, 200 iterations to a tension of 1e-6 N from a cold start
+    fib = Fibre(origin=(-30.0, 0.0, 0.0), insertion=(30.0, 0.0, 0.0), n_spheres=n, radius=r,
+                material=Funk(A=5.0, B=B), reference_strain=-0.02)  # fmt: skip
+    c = np.array([[cx, cy, (s - 30) * step]])
+    res = solve_equilibrium([fib], obstacles=(c, np.array([R])), tol=tol)
+    _certified(res)
+    assert res.iterations < 60
+    # slack: no tension left beyond the tolerance on the force at 1 % strain
+    assert res.tensions[0].max() <= 10 * tol * float(fib.material.force(np.array([0.01]))[0])

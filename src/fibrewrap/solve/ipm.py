@@ -33,7 +33,7 @@ between iterates;
 candidate contacts are refreshed inside the loop when a fresh set, or a wider search shell
 (for a long slide), would allow a much longer step (a refresh is a "cycle"), and a warm
 step of the same fibres starts from the previous step's set (:func:`carry_candidates`); rho is a
-proximal-point term (Rockafellar 1976) centred at the current iterate, larger on nodes whose
+proximal-point term (Rockafellar 1976) centred at the current iterate, on the nodes whose
 springs are all slack, so a slack tension-only fibre stays near its start shape. rho only
 damps the step: it does not change the stationary points.
 """
@@ -76,9 +76,14 @@ _ENDGAME = 10.0
 _MARGIN_COLD, _MARGIN_WARM = 1.2, 0.5  # candidate margins, in units of the largest radius
 _SHELL_COLD, _SHELL_WARM = 4.0, 0.75  # search reach for the move budgets, same unit
 _SHELL_CAP = 8.0  # the reach may grow up to this for long steps, same unit
-# the proximal term rho, times the nominal stiffness: on every node, and on a node whose two
-# springs are slack (their stiffness below _SLACK of the nominal one)
-_RHO_TAUT, _RHO_SLACK, _SLACK = 1e-8, 1e-2, 1e-3
+# the proximal term rho, times the nominal stiffness, on a node whose two springs are slack
+# (their stiffness below _SLACK of the nominal one); none on the others: a taut fibre's
+# lateral stiffness is its tension over the segment length, and a fibre going slack (a
+# tension-only fibre just past its rest length, floating by a sphere) has too little of it
+# for any fixed term (at 1e-8 of the nominal stiffness the Newton steps shrank with the
+# tension, and such solves crawled for 200 iterations to a tension of 1e-6 N; the inertia
+# correction covers a matrix that is singular there)
+_RHO_SLACK, _SLACK = 1e-2, 1e-3
 # a grown shell covers the step: each node may move MOVE_FRACTION of its clearance, so
 # 1 / MOVE_FRACTION (rounded up)
 _SHELL_GROWTH = 2.3
@@ -701,15 +706,14 @@ def _newton_matrix(S: ChainSystem, it: _Iterate):
 
 
 def _proximal(S: ChainSystem, sp) -> np.ndarray:
-    """(n_free,) the proximal term rho: stronger on nodes whose springs are all slack (the
-    trace of a spring block is F'/l0 + 2 F / L, summed over the node's two springs)."""
-    rho_taut = np.full(S.n_free, _RHO_TAUT * S.k_ref)
+    """(n_free,) the proximal term rho: on the nodes whose springs are all slack (the trace
+    of a spring block is F'/l0 + 2 F / L, summed over the node's two springs), else 0."""
     tr = sp[4] / S.seg_l0 + 2.0 * sp[3] / sp[1]
     if tr.min() >= _SLACK * S.k_ref:
-        return rho_taut  # no node can be slack
+        return np.zeros(S.n_free)  # no node can be slack
     s_in, s_out = S.node_springs()
     stiff = tr.take(s_in) + tr.take(s_out)
-    return np.where(stiff < _SLACK * S.k_ref, _RHO_SLACK * S.k_ref, 0.0) + rho_taut
+    return np.where(stiff < _SLACK * S.k_ref, _RHO_SLACK * S.k_ref, 0.0)
 
 
 def _direction(it: _Iterate, M, sigma, comp, mu_min: float, err_d: float, tol: float,
