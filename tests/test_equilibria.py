@@ -560,3 +560,37 @@ def test_a_fibre_going_slack_by_a_sphere_is_not_held_by_the_proximal_term(
     assert res.iterations < 60
     # slack: no tension left beyond the tolerance on the force at 1 % strain
     assert res.tensions[0].max() <= 10 * tol * float(fib.material.force(np.array([0.01]))[0])
+
+
+def test_a_taut_fibre_grazing_a_sphere_does_not_cycle_on_the_barrier_floor():
+    # a tension-only fibre at its rest length, dented 0.2 mm by a sphere off its line (a pose
+    # of a fuzzed sweep): the contact's force is 1e-4 of the force at 1 % strain, so its gap
+    # opened past the contact gap and closed again; the barrier floor followed it (a far
+    # row's 2e-10 against the others' 1e-7), mu with it, for 200 iterations
+    fib = Fibre(origin=(-30.0, 0.0, 0.0), insertion=(30.0, 0.0, 0.0), n_spheres=21,
+                radius=0.5, material=Polynomial((200.0,), tension_only=True))  # fmt: skip
+    c = np.array([[0.0, -0.4727568020942592, -22 * 0.2536759741212315]])
+    res = solve_equilibrium([fib], obstacles=(c, np.array([5.329513459505883])), tol=1e-6)
+    _certified(res)
+    assert res.iterations < 40
+    # the sphere still dents the line: the fibre is taut and touches it
+    assert res.tensions[0].min() > 0 and len(res.contacts.force) >= 1
+
+
+def test_a_stiff_fibre_rolling_off_a_sphere_is_not_cut_short_by_its_springs():
+    # a sphere crossing a taut stiff fibre's line 0.024 mm off it (a pose of a fuzzed sweep):
+    # the warm step must roll the fibre round the sphere; the Newton step is the tangent of
+    # that roll, which stretches every spring at second order, and the line search cut each
+    # step tenfold (200 iterations); the spring-corrected trial takes the roll
+    fib = Fibre(origin=(-30.0, 0.0, 0.0), insertion=(30.0, 0.0, 0.0), n_spheres=42,
+                radius=1.0, material=Polynomial((1000.0,), tension_only=True),
+                reference_strain=0.01)  # fmt: skip
+    step, R, cy = 0.35470694019314397, 7.248607042554944, 0.024184681805514918
+    prev = solve_equilibrium([fib], obstacles=(np.array([[0.0, cy, -step]]), np.array([R])),
+                             tol=1e-8)  # fmt: skip
+    _certified(prev)
+    res = solve_equilibrium([fib], obstacles=(np.array([[0.0, cy, 0.0]]), np.array([R])),
+                            tol=1e-8, x0=prev.nodes, warm=prev.contacts)  # fmt: skip
+    _certified(res)
+    assert res.iterations < 60
+    assert res.energy < 69.64  # the stalled iterate had 69.708

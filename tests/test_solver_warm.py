@@ -699,3 +699,32 @@ def test_compiled_ride_and_carry_kernels_match_their_numpy_definitions():
     shift, extent = _translation_fit(P, Q, d, c)
     assert shift == pytest.approx(np.linalg.norm(P + d - Q, axis=1).max(), rel=1e-14)
     assert extent == np.abs(P - c).max()
+
+
+def test_spring_correction_puts_each_spring_at_its_linearised_length():
+    from fibrewrap.solve.ipm import _correct_springs
+
+    rng = np.random.default_rng(3)
+    law = Funk(A=5.0, B=40.0)
+    fibres = [Fibre(origin=(-10, y, 0), insertion=(10, y, 1), n_spheres=12, radius=0.4,
+                    material=law) for y in (0.0, 3.0)]  # fmt: skip
+    S = ChainSystem(fibres, np.zeros((0, 3)), np.zeros(0), np.zeros(0, int))
+    X = np.concatenate([f.straight_nodes() for f in fibres]) + 0.3 * rng.normal(size=(24, 3))
+    X[~S.is_free] = np.concatenate([[f.origin, f.insertion] for f in fibres])
+    dX = np.where(S.is_free[:, None], rng.normal(size=X.shape), 0.0)
+    d0 = X[S.seg_b] - X[S.seg_a]
+    L0 = np.linalg.norm(d0, axis=1)
+    ratios = []
+    for alpha in (0.03, 0.01, 0.003):
+        L_pred = L0 + alpha * np.einsum("ij,ij->i", d0, dX[S.seg_b] - dX[S.seg_a]) / L0
+        Xt = X + alpha * dX
+        before = np.abs(np.linalg.norm(Xt[S.seg_b] - Xt[S.seg_a], axis=1) - L_pred).max()
+        assert _correct_springs(S, X, dX, alpha, Xt)
+        after = np.abs(np.linalg.norm(Xt[S.seg_b] - Xt[S.seg_a], axis=1) - L_pred).max()
+        assert before > 1e-3 * alpha**2  # the straight step's error is second order
+        ratios.append(after / before)
+        # the ends stay where they are
+        assert np.array_equal(Xt[~S.is_free], X[~S.is_free])
+    # one Gauss-Newton step on the lengths: the second-order error becomes fourth order
+    assert ratios[0] < 0.05
+    assert ratios[1] < 0.2 * ratios[0] and ratios[2] < 0.2 * ratios[1]

@@ -45,6 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
+from scipy.linalg import solve_banded
 
 from ..contact.capsules import SegmentSet
 from ..contact.pairs import MOVE_FRACTION, ContactSet
@@ -68,6 +69,8 @@ _TAU_MIN = 0.99  # fraction to the boundary, tau_min of Waechter & Biegler (2006
 _TAU_MAX = 1.0 - 1e-12
 _KAPPA_SIGMA = 1e10  # multipliers stay within [mu/(k g), k mu/g]
 _ARMIJO = 1e-4
+_SPRING_TRIAL = 0.9  # the spring-corrected trial of a failed line search step, times its alpha
+_SPRING_ROUNDS = 5  # turns of the springs' and the segment rows' corrections in that trial
 _MAX_CORRECTED = 200  # rows a second-order correction restores at most (else: backtrack)
 _CONTACT_GAP = 1e-3  # rows with a gap below this times the mean radius count as contacts
 # mean complementarity below this times its floor, and stationarity below 1000 tol (the end
@@ -416,6 +419,7 @@ class _Iterate:
     # the barrier floor from each row's own force scale (set once the largest force's is met)
     local_floor: bool = False
     retries: int = 0  # failed factorisations (inertia corrections)
+    floor: float = float("inf")  # the barrier floor so far (see interior_point)
 
     def set_candidates(self, S: ChainSystem, cs, X_ref, rows, st) -> None:
         """Take the candidate set ``cs`` found at ``X_ref``, with its rows and scatter."""
@@ -485,7 +489,10 @@ def interior_point(
         elif max(glob) <= tol:
             # met against the largest force only: the floor goes down to each row's own scale
             it.local_floor = True
-        mu_min = _barrier_floor(S, it.gap, tol, row if it.local_floor else f_scale)
+        # the floor never rises within a solve (see _barrier_floor)
+        mu_min = it.floor = min(
+            it.floor, _barrier_floor(S, it.gap, tol, row if it.local_floor else f_scale)
+        )
         if converged or k == max_iterations:
             # max |grad E - J^T lam| at the final iterate, N
             kkt = float(np.abs(r_d).max()) if r_d.size else 0.0
@@ -656,7 +663,10 @@ def _barrier_floor(S: ChainSystem, gap, tol: float, scale) -> float:
     not a contact (a slack fibre near an obstacle has nothing to balance the barrier's
     push), each against its force scale ``scale`` (N: per row (n_rows,), or one for all):
     mu = 0.1 tol min_j scale_j min(g_j, r) over those rows (at g = r when every row is a
-    contact)."""
+    contact). :func:`interior_point` keeps the lowest floor so far: a weak contact that opens
+    past the contact gap and closes again would switch it between a far row's (low) and the
+    others' (high), and mu with it, a limit cycle (a taut fibre grazing a sphere alternated
+    between 1e-7 and 2e-10 for 200 iterations)."""
     if not gap.size:
         return 0.1 * tol * S.f_ref * S.r_ref  # no rows, no barrier
     scale = np.broadcast_to(np.asarray(scale, dtype=float), gap.shape)
@@ -798,10 +808,10 @@ def _step(S: ChainSystem, it: _Iterate, dx, alpha: float, sigma, target, slope: 
     found = _line_search(S, it, dx, Jdx, alpha, slope, tau)
     if found is None:
         return False
-    Xt, trial, sp_t, energy_t, log_t, alpha = found
+    Xt, trial, sp_t, energy_t, log_t, alpha, off_line = found
     # the step taken (a correction may have moved the trial point off the line)
     free = S.free
-    it.moved += (Xt.take(free, axis=0) - it.X.take(free, axis=0) if rows.q
+    it.moved += (Xt.take(free, axis=0) - it.X.take(free, axis=0) if rows.q or off_line
                  else alpha * dx.reshape(-1, 3))  # fmt: skip
     it.X, it.sp, it.energy, it.log_sum = Xt, sp_t, energy_t, log_t
     it.room = it.budget - np.sqrt(np.einsum("ij,ij->i", it.moved, it.moved))
@@ -819,12 +829,15 @@ def _line_search(S: ChainSystem, it: _Iterate, dx, Jdx, alpha: float, slope: flo
                  tau: float):  # fmt: skip
     """Backtracking on phi_mu from ``alpha``, every gap kept above (1 - tau) of its value.
 
-    Returns (nodes, (gaps, geometry), springs, energy, log barrier sum, alpha) of the
+    The first trial that fails the Armijo test is tried again with its springs corrected
+    (:func:`_correct_springs`) before the step is cut. Returns (nodes, (gaps, geometry),
+    springs, energy, log barrier sum, alpha, off_line: the springs were corrected) of the
     accepted trial point, or None after 60 tries.
     """
     rows, gap, mu = it.rows, it.gap, it.mu
     floor = (1.0 - tau) * gap
     phi0 = it.energy - mu * it.log_sum
+    spring_tried = False
     for _ in range(60):
         Xt = it.X.copy()
         # the free nodes' coordinates in the flat array (a 1-d index is the fast path)
@@ -839,7 +852,15 @@ def _line_search(S: ChainSystem, it: _Iterate, dx, Jdx, alpha: float, slope: flo
             phit = energy_t - mu * log_t
             tiny = abs(slope) * alpha <= 1e-15 * max(1.0, abs(phi0))
             if phit <= phi0 + _ARMIJO * alpha * slope or tiny:
-                return Xt, trial, sp_t, energy_t, log_t, alpha
+                return Xt, trial, sp_t, energy_t, log_t, alpha, False
+            if not spring_tried:
+                spring_tried = True
+                # a little short of alpha: the correction's own move (second order) must
+                # fit in the move budgets that alpha used up
+                a_c = _SPRING_TRIAL * alpha
+                found = _spring_trial(S, it, dx, Jdx, a_c, floor, phi0 + _ARMIJO * a_c * slope)
+                if found is not None:
+                    return (*found, a_c, True)
             # the minimiser of the quadratic through phi0, slope and phit, kept within
             # [0.1, 0.5] of the step (Nocedal & Wright, sec. 3.5)
             excess = phit - phi0 - slope * alpha
@@ -849,6 +870,76 @@ def _line_search(S: ChainSystem, it: _Iterate, dx, Jdx, alpha: float, slope: flo
                 continue
         alpha *= 0.5
     return None
+
+
+def _spring_trial(S: ChainSystem, it: _Iterate, dx, Jdx, alpha: float, floor, accept: float):
+    """The trial point ``it.X + alpha dx`` with its springs corrected, when it is feasible,
+    within the move budgets and phi_mu there is <= ``accept``: (nodes, (gaps, geometry),
+    springs, energy, log barrier sum), else None.
+
+    A long step along a rotation (a fibre rolling round a sphere, whose Newton step is the
+    tangent of its roll) stretches every spring at second order; with stiff springs that
+    stretch costs more than the roll gains, and the line search cut such steps tenfold, so a
+    long slide crawled (a taut fibre rolling off a sphere that passed through its line: 200
+    iterations). The correction (:func:`_correct_springs`) takes the trial back to the
+    springs' linearised lengths, as the second-order correction of the segment rows does for
+    their gaps; the two take turns (_SPRING_ROUNDS), the segment rows last.
+    """
+    X, rows = it.X, it.rows
+    dX = np.zeros_like(X)
+    dX.ravel()[it.free3] = dx
+    Xt = X + alpha * dX
+    planned = np.maximum(it.gap + alpha * Jdx, floor)
+    for _ in range(_SPRING_ROUNDS):
+        if not _correct_springs(S, X, dX, alpha, Xt):
+            return None
+        trial = rows.gaps(Xt)
+        if rows.q:
+            trial = _correct_segments(rows, Xt, it.free3, trial, planned, floor)
+    if not np.all(trial[0] >= floor):
+        return None
+    free = S.free
+    moved = it.moved + (Xt.take(free, axis=0) - X.take(free, axis=0))
+    if np.any(np.einsum("ij,ij->i", moved, moved) > it.budget * it.budget):
+        return None  # a node would leave the region where the candidates are complete
+    sp_t, energy_t = S.springs_energy(Xt)
+    log_t = float(np.sum(np.log(trial[0])))
+    if energy_t - it.mu * log_t > accept:
+        return None
+    return Xt, trial, sp_t, energy_t, log_t
+
+
+def _correct_springs(S: ChainSystem, X, dX, alpha: float, Xt) -> bool:
+    """Move the free nodes of the trial point ``Xt`` (N, 3), in place, by the least-norm
+    change that gives each spring its linearised length from ``X`` along the step
+    ``alpha * dX`` (N, 3): L + alpha u . (dX_b - dX_a), u the spring's direction at X.
+
+    Each spring is one row, ut . (D_b - D_a) = need (ut its direction at the trial point);
+    the rows of a fibre share a node each, so J J^T is tridiagonal and
+    D = J^T (J J^T)^-1 need costs one banded solve. False (Xt unchanged) where a predicted
+    length is not positive.
+    """
+    a, b = S.seg_a, S.seg_b
+    d0 = X[b] - X[a]
+    L0 = np.sqrt(np.einsum("ij,ij->i", d0, d0))
+    L_pred = L0 + alpha * np.einsum("ij,ij->i", d0, dX[b] - dX[a]) / L0
+    dt = Xt[b] - Xt[a]
+    Lt = np.sqrt(np.einsum("ij,ij->i", dt, dt))
+    if len(a) == 0 or L_pred.min() <= 0.0 or Lt.min() <= 0.0:
+        return False
+    ut = dt / Lt[:, None]
+    fa, fb = S.is_free[a].astype(float), S.is_free[b].astype(float)
+    # springs k and k + 1 of a fibre share node b_k = a_(k+1)
+    shared = (b[:-1] == a[1:]) & S.is_free[b[:-1]]
+    off = np.where(shared, -np.einsum("ij,ij->i", ut[:-1], ut[1:]), 0.0)
+    ab = np.zeros((3, len(a)))
+    ab[0, 1:], ab[1], ab[2, :-1] = off, fa + fb, off
+    if ab[1].min() <= 0.0:
+        return False  # a spring with no free node (a fibre of two spheres)
+    t = solve_banded((1, 1), ab, L_pred - Lt)
+    np.add.at(Xt, a, -(t * fa)[:, None] * ut)
+    np.add.at(Xt, b, (t * fb)[:, None] * ut)
+    return True
 
 
 def _correct_segments(rows: ContactRows, Xt, free3, trial, target, floor, rounds: int = 3):
