@@ -916,16 +916,19 @@ def _correct_springs(S: ChainSystem, X, dX, alpha: float, Xt) -> bool:
 
     Each spring is one row, ut . (D_b - D_a) = need (ut its direction at the trial point);
     the rows of a fibre share a node each, so J J^T is tridiagonal and
-    D = J^T (J J^T)^-1 need costs one banded solve. False (Xt unchanged) where a predicted
-    length is not positive.
+    D = J^T (J J^T)^-1 need costs one banded solve (a spring with no free node, were there
+    one, is left as it is). False (Xt unchanged) where a predicted length
+    is not positive.
     """
     a, b = S.seg_a, S.seg_b
+    if len(a) == 0:
+        return False
     d0 = X[b] - X[a]
     L0 = np.sqrt(np.einsum("ij,ij->i", d0, d0))
     L_pred = L0 + alpha * np.einsum("ij,ij->i", d0, dX[b] - dX[a]) / L0
     dt = Xt[b] - Xt[a]
     Lt = np.sqrt(np.einsum("ij,ij->i", dt, dt))
-    if len(a) == 0 or L_pred.min() <= 0.0 or Lt.min() <= 0.0:
+    if L_pred.min() <= 0.0 or Lt.min() <= 0.0:
         return False
     ut = dt / Lt[:, None]
     fa, fb = S.is_free[a].astype(float), S.is_free[b].astype(float)
@@ -933,10 +936,9 @@ def _correct_springs(S: ChainSystem, X, dX, alpha: float, Xt) -> bool:
     shared = (b[:-1] == a[1:]) & S.is_free[b[:-1]]
     off = np.where(shared, -np.einsum("ij,ij->i", ut[:-1], ut[1:]), 0.0)
     ab = np.zeros((3, len(a)))
-    ab[0, 1:], ab[1], ab[2, :-1] = off, fa + fb, off
-    if ab[1].min() <= 0.0:
-        return False  # a spring with no free node (a fibre of two spheres)
-    t = solve_banded((1, 1), ab, L_pred - Lt)
+    fixed = fa + fb == 0.0  # no free node: its row is t = 0
+    ab[0, 1:], ab[1], ab[2, :-1] = off, np.where(fixed, 1.0, fa + fb), off
+    t = solve_banded((1, 1), ab, np.where(fixed, 0.0, L_pred - Lt))
     np.add.at(Xt, a, -(t * fa)[:, None] * ut)
     np.add.at(Xt, b, (t * fb)[:, None] * ut)
     return True
