@@ -719,7 +719,7 @@ def test_spring_correction_puts_each_spring_at_its_linearised_length():
         L_pred = L0 + alpha * np.einsum("ij,ij->i", d0, dX[S.seg_b] - dX[S.seg_a]) / L0
         Xt = X + alpha * dX
         before = np.abs(np.linalg.norm(Xt[S.seg_b] - Xt[S.seg_a], axis=1) - L_pred).max()
-        assert _correct_springs(S, X, dX, alpha, Xt)
+        assert _correct_springs(S, X, dX, alpha, Xt) is not None
         after = np.abs(np.linalg.norm(Xt[S.seg_b] - Xt[S.seg_a], axis=1) - L_pred).max()
         assert before > 1e-3 * alpha**2  # the straight step's error is second order
         ratios.append(after / before)

@@ -45,7 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from scipy.linalg import solve_banded
+from scipy.linalg.lapack import dgtsv
 
 from ..contact.capsules import SegmentSet
 from ..contact.pairs import MOVE_FRACTION, ContactSet
@@ -883,33 +883,43 @@ def _spring_trial(S: ChainSystem, it: _Iterate, dx, Jdx, alpha: float, floor, ac
     long slide crawled (a taut fibre rolling off a sphere that passed through its line: 200
     iterations). The correction (:func:`_correct_springs`) takes the trial back to the
     springs' linearised lengths, as the second-order correction of the segment rows does for
-    their gaps; the two take turns (_SPRING_ROUNDS), the segment rows last.
+    their gaps; the two take turns (at most _SPRING_ROUNDS, the segment rows last) until
+    the trial passes.
     """
     X, rows = it.X, it.rows
     dX = np.zeros_like(X)
     dX.ravel()[it.free3] = dx
     Xt = X + alpha * dX
     planned = np.maximum(it.gap + alpha * Jdx, floor)
+    free = S.free
     for _ in range(_SPRING_ROUNDS):
-        if not _correct_springs(S, X, dX, alpha, Xt):
+        if _correct_springs(S, X, dX, alpha, Xt) is None:
             return None
         trial = rows.gaps(Xt)
         if rows.q:
             trial = _correct_segments(rows, Xt, it.free3, trial, planned, floor)
-    if not np.all(trial[0] >= floor):
-        return None
-    free = S.free
-    moved = it.moved + (Xt.take(free, axis=0) - X.take(free, axis=0))
-    if np.any(np.einsum("ij,ij->i", moved, moved) > it.budget * it.budget):
-        return None  # a node would leave the region where the candidates are complete
-    sp_t, energy_t = S.springs_energy(Xt)
-    log_t = float(np.sum(np.log(trial[0])))
-    if energy_t - it.mu * log_t > accept:
-        return None
-    return Xt, trial, sp_t, energy_t, log_t
+        if not np.all(trial[0] >= floor):
+            continue
+        moved = it.moved + (Xt.take(free, axis=0) - X.take(free, axis=0))
+        if np.any(np.einsum("ij,ij->i", moved, moved) > it.budget * it.budget):
+            return None  # a node would leave the region where the candidates are complete
+        phi, sp_t, energy_t, log_t = _phi(S, it.mu, Xt, trial)
+        if phi <= accept:
+            return Xt, trial, sp_t, energy_t, log_t
+    return None
 
 
-def _correct_springs(S: ChainSystem, X, dX, alpha: float, Xt) -> bool:
+def _phi(S: ChainSystem, mu: float, Xt, trial):
+    """(phi_mu, springs, energy, log barrier sum) at the trial nodes ``Xt`` with ``trial``
+    = (gaps, geometry); phi_mu = inf where a gap is not positive."""
+    sp, energy = S.springs_energy(Xt)
+    if trial[0].size and trial[0].min() <= 0.0:
+        return float("inf"), sp, energy, float("-inf")
+    log_sum = float(np.sum(np.log(trial[0])))
+    return energy - mu * log_sum, sp, energy, log_sum
+
+
+def _correct_springs(S: ChainSystem, X, dX, alpha: float, Xt) -> float | None:
     """Move the free nodes of the trial point ``Xt`` (N, 3), in place, by the least-norm
     change that gives each spring its linearised length from ``X`` along the step
     ``alpha * dX`` (N, 3): L + alpha u . (dX_b - dX_a), u the spring's direction at X.
@@ -917,31 +927,35 @@ def _correct_springs(S: ChainSystem, X, dX, alpha: float, Xt) -> bool:
     Each spring is one row, ut . (D_b - D_a) = need (ut its direction at the trial point);
     the rows of a fibre share a node each, so J J^T is tridiagonal and
     D = J^T (J J^T)^-1 need costs one banded solve (a spring with no free node, were there
-    one, is left as it is). False (Xt unchanged) where a predicted length
-    is not positive.
+    one, is left as it is). Returns the largest |need| (length unit), or None (Xt
+    unchanged) where a predicted length is not positive.
     """
     a, b = S.seg_a, S.seg_b
     if len(a) == 0:
-        return False
+        return None
     d0 = X[b] - X[a]
     L0 = np.sqrt(np.einsum("ij,ij->i", d0, d0))
     L_pred = L0 + alpha * np.einsum("ij,ij->i", d0, dX[b] - dX[a]) / L0
     dt = Xt[b] - Xt[a]
     Lt = np.sqrt(np.einsum("ij,ij->i", dt, dt))
     if L_pred.min() <= 0.0 or Lt.min() <= 0.0:
-        return False
+        return None
     ut = dt / Lt[:, None]
     fa, fb = S.is_free[a].astype(float), S.is_free[b].astype(float)
     # springs k and k + 1 of a fibre share node b_k = a_(k+1)
     shared = (b[:-1] == a[1:]) & S.is_free[b[:-1]]
     off = np.where(shared, -np.einsum("ij,ij->i", ut[:-1], ut[1:]), 0.0)
-    ab = np.zeros((3, len(a)))
     fixed = fa + fb == 0.0  # no free node: its row is t = 0
-    ab[0, 1:], ab[1], ab[2, :-1] = off, np.where(fixed, 1.0, fa + fb), off
-    t = solve_banded((1, 1), ab, np.where(fixed, 0.0, L_pred - Lt))
-    np.add.at(Xt, a, -(t * fa)[:, None] * ut)
-    np.add.at(Xt, b, (t * fb)[:, None] * ut)
-    return True
+    need = np.where(fixed, 0.0, L_pred - Lt)
+    # LAPACK's tridiagonal solver (J J^T is positive definite: dgtsv's pivoting is not needed
+    # but costs nothing), without solve_banded's checks
+    t, info = dgtsv(off, np.where(fixed, 1.0, fa + fb), off.copy(), need)[3:]
+    if info != 0:
+        return None
+    # a node is the first node of one spring at most, and the second of one at most
+    Xt[a] -= (t * fa)[:, None] * ut
+    Xt[b] += (t * fb)[:, None] * ut
+    return float(np.abs(need).max())
 
 
 def _correct_segments(rows: ContactRows, Xt, free3, trial, target, floor, rounds: int = 3):

@@ -344,6 +344,13 @@ def _crossing_segments(S: ChainSystem, X) -> np.ndarray:
     keep = ~(S._shared_attachment(a, b) | S._shared_attachment(a + 1, b)
              | S._shared_attachment(a, b + 1) | S._shared_attachment(a + 1, b + 1))  # fmt: skip
     i, j, a, b = i[keep], j[keep], a[keep], b[keep]
+    # the axes of i and j are at least |m_i - m_j| - h_i - h_j apart (m the midpoints, h the
+    # half lengths): most pairs of the query are farther than that
+    m, h = 0.5 * (P + Q), 0.5 * np.sqrt(np.einsum("ij,ij->i", Q - P, Q - P))
+    dm = m[i] - m[j]
+    reach = h[i] + h[j] + np.maximum(r[i], r[j])
+    keep = np.einsum("ij,ij->i", dm, dm) < reach * reach
+    i, j, a, b = i[keep], j[keep], a[keep], b[keep]
     if len(i) == 0:
         return np.zeros(0, np.intp)
     s, t = closest_points_segments(P[i], Q[i], P[j], Q[j])
