@@ -8,7 +8,7 @@ the physics from the output: no pierced segment, no penetration, a local minimum
 import numpy as np
 import pytest
 
-from fibrewrap import Fibre, Funk, InputError, Polynomial, certify, solve_equilibrium
+from fibrewrap import Blankevoort, Fibre, Funk, InputError, Polynomial, certify, solve_equilibrium
 from fibrewrap.solve.examples import bed_of_spheres, dome_sheet, octree_ball, sphere_sweep
 from fibrewrap.solve.result import pierced_segments
 from fibrewrap.solve.system import ChainSystem
@@ -594,3 +594,16 @@ def test_a_stiff_fibre_rolling_off_a_sphere_is_not_cut_short_by_its_springs():
     _certified(res)
     assert res.iterations < 60
     assert res.energy < 69.64  # the stalled iterate had 69.708
+
+
+def test_a_blankevoort_fibre_in_its_toe_region_is_not_held_as_slack():
+    # a Blankevoort fibre at its rest length over a sphere that barely dents it (a pose of a
+    # fuzzed sweep, tol 1e-10): in the toe region F' = k e / e_t vanishes with the strain, the
+    # springs counted as slack, and the slack nodes' proximal term (1e-2 of the nominal
+    # stiffness) damped every Newton step: 200 iterations
+    fib = Fibre(origin=(-30.0, 0.0, 0.0), insertion=(30.0, 0.0, 0.0), n_spheres=27,
+                radius=0.5, material=Blankevoort(stiffness=1000.0))  # fmt: skip
+    c = np.array([[0.0, 0.0, -26 * 0.48635618866221697]])
+    res = solve_equilibrium([fib], obstacles=(c, np.array([12.220870110785304])), tol=1e-10)
+    _certified(res)
+    assert res.iterations < 80

@@ -80,12 +80,12 @@ _MARGIN_COLD, _MARGIN_WARM = 1.2, 0.5  # candidate margins, in units of the larg
 _SHELL_COLD, _SHELL_WARM = 4.0, 0.75  # search reach for the move budgets, same unit
 _SHELL_CAP = 8.0  # the reach may grow up to this for long steps, same unit
 # the proximal term rho, times the nominal stiffness, on a node whose two springs are slack
-# (their stiffness below _SLACK of the nominal one); none on the others: a taut fibre's
-# lateral stiffness is its tension over the segment length, and a fibre going slack (a
-# tension-only fibre just past its rest length, floating by a sphere) has too little of it
-# for any fixed term (at 1e-8 of the nominal stiffness the Newton steps shrank with the
-# tension, and such solves crawled for 200 iterations to a tension of 1e-6 N; the inertia
-# correction covers a matrix that is singular there)
+# (their stiffness below _SLACK of the nominal one, and no tension); none on the others: a
+# taut fibre's lateral stiffness is its tension over the segment length, and a fibre going
+# slack (a tension-only fibre just past its rest length, floating by a sphere) has too
+# little of it for any fixed term (at 1e-8 of the nominal stiffness the Newton steps shrank
+# with the tension, and such solves crawled for 200 iterations to a tension of 1e-6 N; the
+# inertia correction covers a matrix that is singular there)
 _RHO_SLACK, _SLACK = 1e-2, 1e-3
 # a grown shell covers the step: each node may move MOVE_FRACTION of its clearance, so
 # 1 / MOVE_FRACTION (rounded up)
@@ -717,13 +717,19 @@ def _newton_matrix(S: ChainSystem, it: _Iterate):
 
 def _proximal(S: ChainSystem, sp) -> np.ndarray:
     """(n_free,) the proximal term rho: on the nodes whose springs are all slack (the trace
-    of a spring block is F'/l0 + 2 F / L, summed over the node's two springs), else 0."""
+    of a spring block is F'/l0 + 2 F / L, summed over the node's two springs, is below
+    _SLACK of the nominal stiffness, and neither carries tension), else 0."""
     tr = sp[4] / S.seg_l0 + 2.0 * sp[3] / sp[1]
     if tr.min() >= _SLACK * S.k_ref:
         return np.zeros(S.n_free)  # no node can be slack
     s_in, s_out = S.node_springs()
     stiff = tr.take(s_in) + tr.take(s_out)
-    return np.where(stiff < _SLACK * S.k_ref, _RHO_SLACK * S.k_ref, 0.0)
+    # a spring under tension is not slack however soft: in Blankevoort's toe F' = k e / e_t
+    # vanishes with the strain, and the slack term made such a fibre crawl (1e-10 tol, 200
+    # iterations; 24 without it)
+    F = sp[3]
+    slack = (stiff < _SLACK * S.k_ref) & (F.take(s_in) <= 0.0) & (F.take(s_out) <= 0.0)
+    return np.where(slack, _RHO_SLACK * S.k_ref, 0.0)
 
 
 def _direction(it: _Iterate, M, sigma, comp, mu_min: float, err_d: float, tol: float,
