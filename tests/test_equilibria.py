@@ -607,3 +607,20 @@ def test_a_blankevoort_fibre_in_its_toe_region_is_not_held_as_slack():
     res = solve_equilibrium([fib], obstacles=(c, np.array([12.220870110785304])), tol=1e-10)
     _certified(res)
     assert res.iterations < 80
+
+
+def test_a_soft_thick_fibre_rolling_off_a_sphere_converges_warm():
+    # a soft Blankevoort fibre of thick, long segments (r = 2, 20 spheres) that a sphere
+    # crosses 0.023 mm off its line (a pose of a fuzzed sweep): the roll's steps were cut
+    # twice, the spring-corrected trial tried on the first cut only, for 200 iterations
+    fib = Fibre(origin=(-30.0, 0.0, 0.0), insertion=(30.0, 0.0, 0.0), n_spheres=20,
+                radius=2.0, material=Blankevoort(stiffness=50.0),
+                reference_strain=0.01)  # fmt: skip
+    step, R, cy = 0.4611550208811013, 12.97021235686396, 0.023311826665049162
+    prev = solve_equilibrium([fib], obstacles=(np.array([[0.0, cy, -step]]), np.array([R])),
+                             tol=1e-8)  # fmt: skip
+    _certified(prev)
+    res = solve_equilibrium([fib], obstacles=(np.array([[0.0, cy, 0.0]]), np.array([R])),
+                            tol=1e-8, warm=prev)  # fmt: skip
+    _certified(res)
+    assert res.iterations < 120

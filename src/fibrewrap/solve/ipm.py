@@ -71,6 +71,9 @@ _KAPPA_SIGMA = 1e10  # multipliers stay within [mu/(k g), k mu/g]
 _ARMIJO = 1e-4
 _SPRING_TRIAL = 0.9  # the spring-corrected trial of a failed line search step, times its alpha
 _SPRING_ROUNDS = 5  # turns of the springs' and the segment rows' corrections in that trial
+# failed trials of one line search tried so (one: a soft, thick fibre rolling off a sphere
+# that crossed its line still crawled, each step cut twice, by 0.1 and then again)
+_SPRING_TRIES = 3
 _MAX_CORRECTED = 200  # rows a second-order correction restores at most (else: backtrack)
 _CONTACT_GAP = 1e-3  # rows with a gap below this times the mean radius count as contacts
 # mean complementarity below this times its floor, and stationarity below 1000 tol (the end
@@ -835,15 +838,15 @@ def _line_search(S: ChainSystem, it: _Iterate, dx, Jdx, alpha: float, slope: flo
                  tau: float):  # fmt: skip
     """Backtracking on phi_mu from ``alpha``, every gap kept above (1 - tau) of its value.
 
-    The first trial that fails the Armijo test is tried again with its springs corrected
-    (:func:`_correct_springs`) before the step is cut. Returns (nodes, (gaps, geometry),
-    springs, energy, log barrier sum, alpha, off_line: the springs were corrected) of the
-    accepted trial point, or None after 60 tries.
+    The first _SPRING_TRIES trials that fail the Armijo test are tried again with their
+    springs corrected (:func:`_correct_springs`) before the step is cut. Returns (nodes,
+    (gaps, geometry), springs, energy, log barrier sum, alpha, off_line: the springs were
+    corrected) of the accepted trial point, or None after 60 tries.
     """
     rows, gap, mu = it.rows, it.gap, it.mu
     floor = (1.0 - tau) * gap
     phi0 = it.energy - mu * it.log_sum
-    spring_tried = False
+    spring_tries = _SPRING_TRIES
     for _ in range(60):
         Xt = it.X.copy()
         # the free nodes' coordinates in the flat array (a 1-d index is the fast path)
@@ -859,8 +862,8 @@ def _line_search(S: ChainSystem, it: _Iterate, dx, Jdx, alpha: float, slope: flo
             tiny = abs(slope) * alpha <= 1e-15 * max(1.0, abs(phi0))
             if phit <= phi0 + _ARMIJO * alpha * slope or tiny:
                 return Xt, trial, sp_t, energy_t, log_t, alpha, False
-            if not spring_tried:
-                spring_tried = True
+            if spring_tries > 0:
+                spring_tries -= 1
                 # a little short of alpha: the correction's own move (second order) must
                 # fit in the move budgets that alpha used up
                 a_c = _SPRING_TRIAL * alpha
