@@ -577,6 +577,20 @@ def test_a_taut_fibre_grazing_a_sphere_does_not_cycle_on_the_barrier_floor():
     assert res.tensions[0].min() > 0 and len(res.contacts.force) >= 1
 
 
+def _step_onto_the_line(fib, R, cy, step, by_contacts):
+    """A sphere of radius R, cy off the line of ``fib`` (along x at z = 0), solved cold one
+    ``step`` below the line, then warm with its centre on z = 0 (from the nodes and contacts,
+    or from the result); both certified. Returns the warm result."""
+    prev = solve_equilibrium([fib], obstacles=(np.array([[0.0, cy, -step]]), np.array([R])),
+                             tol=1e-8)  # fmt: skip
+    _certified(prev)
+    warm = dict(x0=prev.nodes, warm=prev.contacts) if by_contacts else dict(warm=prev)
+    res = solve_equilibrium([fib], obstacles=(np.array([[0.0, cy, 0.0]]), np.array([R])),
+                            tol=1e-8, **warm)  # fmt: skip
+    _certified(res)
+    return res
+
+
 def test_a_stiff_fibre_rolling_off_a_sphere_is_not_cut_short_by_its_springs():
     # a sphere crossing a taut stiff fibre's line 0.024 mm off it (a pose of a fuzzed sweep):
     # the warm step must roll the fibre round the sphere; the Newton step is the tangent of
@@ -585,13 +599,8 @@ def test_a_stiff_fibre_rolling_off_a_sphere_is_not_cut_short_by_its_springs():
     fib = Fibre(origin=(-30.0, 0.0, 0.0), insertion=(30.0, 0.0, 0.0), n_spheres=42,
                 radius=1.0, material=Polynomial((1000.0,), tension_only=True),
                 reference_strain=0.01)  # fmt: skip
-    step, R, cy = 0.35470694019314397, 7.248607042554944, 0.024184681805514918
-    prev = solve_equilibrium([fib], obstacles=(np.array([[0.0, cy, -step]]), np.array([R])),
-                             tol=1e-8)  # fmt: skip
-    _certified(prev)
-    res = solve_equilibrium([fib], obstacles=(np.array([[0.0, cy, 0.0]]), np.array([R])),
-                            tol=1e-8, x0=prev.nodes, warm=prev.contacts)  # fmt: skip
-    _certified(res)
+    res = _step_onto_the_line(fib, 7.248607042554944, 0.024184681805514918,
+                              0.35470694019314397, by_contacts=True)  # fmt: skip
     assert res.iterations < 60
     assert res.energy < 69.64  # the stalled iterate had 69.708
 
@@ -616,11 +625,6 @@ def test_a_soft_thick_fibre_rolling_off_a_sphere_converges_warm():
     fib = Fibre(origin=(-30.0, 0.0, 0.0), insertion=(30.0, 0.0, 0.0), n_spheres=20,
                 radius=2.0, material=Blankevoort(stiffness=50.0),
                 reference_strain=0.01)  # fmt: skip
-    step, R, cy = 0.4611550208811013, 12.97021235686396, 0.023311826665049162
-    prev = solve_equilibrium([fib], obstacles=(np.array([[0.0, cy, -step]]), np.array([R])),
-                             tol=1e-8)  # fmt: skip
-    _certified(prev)
-    res = solve_equilibrium([fib], obstacles=(np.array([[0.0, cy, 0.0]]), np.array([R])),
-                            tol=1e-8, warm=prev)  # fmt: skip
-    _certified(res)
+    res = _step_onto_the_line(fib, 12.97021235686396, 0.023311826665049162,
+                              0.4611550208811013, by_contacts=False)  # fmt: skip
     assert res.iterations < 120
