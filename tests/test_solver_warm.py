@@ -702,7 +702,7 @@ def test_compiled_ride_and_carry_kernels_match_their_numpy_definitions():
 
 
 def test_spring_correction_puts_each_spring_at_its_linearised_length():
-    from fibrewrap.solve.ipm import _correct_springs
+    from fibrewrap.solve.ipm import _correct_springs, _linearised_lengths
 
     rng = np.random.default_rng(3)
     law = Funk(A=5.0, B=40.0)
@@ -719,7 +719,8 @@ def test_spring_correction_puts_each_spring_at_its_linearised_length():
         L_pred = L0 + alpha * np.einsum("ij,ij->i", d0, dX[S.seg_b] - dX[S.seg_a]) / L0
         Xt = X + alpha * dX
         before = np.abs(np.linalg.norm(Xt[S.seg_b] - Xt[S.seg_a], axis=1) - L_pred).max()
-        assert _correct_springs(S, X, dX, alpha, Xt) is not None
+        assert np.allclose(_linearised_lengths(S, X, dX, alpha), L_pred, rtol=1e-14, atol=0)
+        assert _correct_springs(S, L_pred, Xt)
         after = np.abs(np.linalg.norm(Xt[S.seg_b] - Xt[S.seg_a], axis=1) - L_pred).max()
         assert before > 1e-3 * alpha**2  # the straight step's error is second order
         ratios.append(after / before)

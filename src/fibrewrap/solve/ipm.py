@@ -856,9 +856,7 @@ def _line_search(S: ChainSystem, it: _Iterate, dx, Jdx, alpha: float, slope: flo
             planned = np.maximum(gap + alpha * Jdx, floor)
             trial = _correct_segments(rows, Xt, it.free3, trial, planned, floor)
         if np.all(trial[0] >= floor):
-            sp_t, energy_t = S.springs_energy(Xt)
-            log_t = float(np.sum(np.log(trial[0])))
-            phit = energy_t - mu * log_t
+            phit, sp_t, energy_t, log_t = _phi(S, mu, Xt, trial)
             tiny = abs(slope) * alpha <= 1e-15 * max(1.0, abs(phi0))
             if phit <= phi0 + _ARMIJO * alpha * slope or tiny:
                 return Xt, trial, sp_t, energy_t, log_t, alpha, False
@@ -900,9 +898,10 @@ def _spring_trial(S: ChainSystem, it: _Iterate, dx, Jdx, alpha: float, floor, ac
     dX.ravel()[it.free3] = dx
     Xt = X + alpha * dX
     planned = np.maximum(it.gap + alpha * Jdx, floor)
+    L_pred = _linearised_lengths(S, X, dX, alpha)
     free = S.free
     for _ in range(_SPRING_ROUNDS):
-        if _correct_springs(S, X, dX, alpha, Xt) is None:
+        if not _correct_springs(S, L_pred, Xt):
             return None
         trial = rows.gaps(Xt)
         if rows.q:
@@ -920,35 +919,38 @@ def _spring_trial(S: ChainSystem, it: _Iterate, dx, Jdx, alpha: float, floor, ac
 
 def _phi(S: ChainSystem, mu: float, Xt, trial):
     """(phi_mu, springs, energy, log barrier sum) at the trial nodes ``Xt`` with ``trial``
-    = (gaps, geometry); phi_mu = inf where a gap is not positive."""
+    = (gaps, geometry), every gap above its fraction-to-boundary floor (so positive)."""
     sp, energy = S.springs_energy(Xt)
-    if trial[0].size and trial[0].min() <= 0.0:
-        return float("inf"), sp, energy, float("-inf")
     log_sum = float(np.sum(np.log(trial[0])))
     return energy - mu * log_sum, sp, energy, log_sum
 
 
-def _correct_springs(S: ChainSystem, X, dX, alpha: float, Xt) -> float | None:
+def _linearised_lengths(S: ChainSystem, X, dX, alpha: float) -> np.ndarray:
+    """(n_springs,) each spring's length at ``X`` (N, 3) moved by ``alpha * dX`` (N, 3),
+    to first order: L + alpha u . (dX_b - dX_a), u the spring's direction at X."""
+    a, b = S.seg_a, S.seg_b
+    d0 = X[b] - X[a]
+    L0 = np.sqrt(np.einsum("ij,ij->i", d0, d0))
+    return L0 + alpha * np.einsum("ij,ij->i", d0, dX[b] - dX[a]) / L0
+
+
+def _correct_springs(S: ChainSystem, L_pred, Xt) -> bool:
     """Move the free nodes of the trial point ``Xt`` (N, 3), in place, by the least-norm
-    change that gives each spring its linearised length from ``X`` along the step
-    ``alpha * dX`` (N, 3): L + alpha u . (dX_b - dX_a), u the spring's direction at X.
+    change that gives each spring its length ``L_pred`` (n_springs,)
+    (:func:`_linearised_lengths`).
 
     Each spring is one row, ut . (D_b - D_a) = need (ut its direction at the trial point);
     the rows of a fibre share a node each, so J J^T is tridiagonal and
     D = J^T (J J^T)^-1 need costs one banded solve (a spring with no free node, were there
-    one, is left as it is). Returns the largest |need| (length unit), or None (Xt
-    unchanged) where a predicted length is not positive.
+    one, is left as it is). False (Xt unchanged) where a length is not positive.
     """
     a, b = S.seg_a, S.seg_b
     if len(a) == 0:
-        return None
-    d0 = X[b] - X[a]
-    L0 = np.sqrt(np.einsum("ij,ij->i", d0, d0))
-    L_pred = L0 + alpha * np.einsum("ij,ij->i", d0, dX[b] - dX[a]) / L0
+        return False
     dt = Xt[b] - Xt[a]
     Lt = np.sqrt(np.einsum("ij,ij->i", dt, dt))
     if L_pred.min() <= 0.0 or Lt.min() <= 0.0:
-        return None
+        return False
     ut = dt / Lt[:, None]
     fa, fb = S.is_free[a].astype(float), S.is_free[b].astype(float)
     # springs k and k + 1 of a fibre share node b_k = a_(k+1)
@@ -960,11 +962,11 @@ def _correct_springs(S: ChainSystem, X, dX, alpha: float, Xt) -> float | None:
     # but costs nothing), without solve_banded's checks
     t, info = dgtsv(off, np.where(fixed, 1.0, fa + fb), off.copy(), need)[3:]
     if info != 0:
-        return None
+        return False
     # a node is the first node of one spring at most, and the second of one at most
     Xt[a] -= (t * fa)[:, None] * ut
     Xt[b] += (t * fb)[:, None] * ut
-    return float(np.abs(need).max())
+    return True
 
 
 def _correct_segments(rows: ContactRows, Xt, free3, trial, target, floor, rounds: int = 3):

@@ -335,8 +335,9 @@ def _crossing_segments(S: ChainSystem, X) -> np.ndarray:
         return np.zeros(0, np.intp)
     P, Q = X[sa], X[sa + 1]
     r = np.maximum(S.radii[sa], S.radii[sa + 1])
-    half = 0.5 * float(np.sqrt(np.einsum("ij,ij->i", Q - P, Q - P)).max())
-    pairs = cKDTree(0.5 * (P + Q)).query_pairs(2.0 * half + float(r.max()), output_type="ndarray")
+    # midpoints and half lengths
+    m, h = 0.5 * (P + Q), 0.5 * np.sqrt(np.einsum("ij,ij->i", Q - P, Q - P))
+    pairs = cKDTree(m).query_pairs(2.0 * float(h.max()) + float(r.max()), output_type="ndarray")
     i, j = pairs[:, 0], pairs[:, 1]
     a, b = sa[i], sa[j]
     keep = S.fibre_of[a] != S.fibre_of[b]
@@ -344,9 +345,8 @@ def _crossing_segments(S: ChainSystem, X) -> np.ndarray:
     keep = ~(S._shared_attachment(a, b) | S._shared_attachment(a + 1, b)
              | S._shared_attachment(a, b + 1) | S._shared_attachment(a + 1, b + 1))  # fmt: skip
     i, j, a, b = i[keep], j[keep], a[keep], b[keep]
-    # the axes of i and j are at least |m_i - m_j| - h_i - h_j apart (m the midpoints, h the
-    # half lengths): most pairs of the query are farther than that
-    m, h = 0.5 * (P + Q), 0.5 * np.sqrt(np.einsum("ij,ij->i", Q - P, Q - P))
+    # the axes of i and j are at least |m_i - m_j| - h_i - h_j apart: most pairs of the
+    # query are farther than that
     dm = m[i] - m[j]
     reach = h[i] + h[j] + np.maximum(r[i], r[j])
     keep = np.einsum("ij,ij->i", dm, dm) < reach * reach
