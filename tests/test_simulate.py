@@ -168,3 +168,37 @@ def test_cli_run_prints_table_and_resume_refuses_other_scene(finished_run, tmp_p
     )
     assert proc.returncode == 2
     assert "--resume" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_secant_predictor_is_exact_for_a_steady_motion():
+    """The warm start of a step moves on by the last step's motion beyond the attachments'
+    carry: a fibre whose ends and middle move at constant speeds is predicted exactly, and
+    the motion survives the saved state (a resumed run starts where the uninterrupted one
+    did)."""
+    from fibrewrap.simulate import _CONTACT_FIELDS, WarmState, carry_nodes, secant_motion
+
+    base = np.stack([np.linspace(0.0, 10.0, 6), np.zeros(6), np.zeros(6)], axis=1)
+    bump = np.sin(np.linspace(0.0, np.pi, 6))[:, None] * np.array([0.0, 0.3, 0.1])
+    d_origin, d_insertion = np.array([0.2, 0.0, 0.1]), np.array([-0.1, 0.3, 0.0])
+
+    def at(k):  # nodes and ends after k steps of the steady motion
+        t = np.linspace(0.0, 1.0, 6)[:, None]
+        x = base + k * ((1.0 - t) * d_origin + t * d_insertion) + k * bump
+        return x, (x[[0]], x[[-1]])
+
+    x0, ends0 = at(0)
+    x1, ends1 = at(1)
+    x2, ends2 = at(2)
+    none = {k: np.zeros(0) for k in _CONTACT_FIELDS}
+    first = WarmState(step=0, nodes=(x0,), origins=ends0[0], insertions=ends0[1],
+                      poses=np.eye(4)[None], contacts=none)  # fmt: skip
+    motion = secant_motion([x1], first, ends1)
+    np.testing.assert_allclose(motion[0], bump, atol=1e-12)
+    second = WarmState(step=1, nodes=(x1,), origins=ends1[0], insertions=ends1[1],
+                       poses=np.eye(4)[None], contacts=none, motion=motion)  # fmt: skip
+    back = WarmState.from_arrays(second.to_arrays())
+    predicted = carry_nodes(back.nodes, (back.origins, back.insertions), ends2)[0] + back.motion[0]
+    np.testing.assert_allclose(predicted, x2, atol=1e-12)
+    # without the step before there is no motion: the start is the carried nodes alone
+    assert secant_motion([x1], None, ends1) is None
+    assert WarmState.from_arrays(first.to_arrays()).motion is None

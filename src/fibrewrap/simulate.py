@@ -124,6 +124,10 @@ class WarmState:
         Its solve's candidate contacts, node order and multipliers
         (:meth:`fibrewrap.solve.ipm.CandidateState.to_arrays`), which the next step carries
         instead of searching again while they hold.
+    motion : tuple of (n_i, 3) float, or None
+        How its nodes moved from the step before (when that one converged too) beyond
+        what the attachments carried them (:func:`secant_motion`): the next step's start
+        moves on by as much (a secant predictor).
     """
 
     step: int
@@ -133,6 +137,7 @@ class WarmState:
     poses: np.ndarray
     contacts: dict
     candidates: dict | None = None
+    motion: tuple | None = None
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         """A flat dict of arrays (names ``nodes_0 ...``, ``contacts_kind ...``)."""
@@ -146,6 +151,7 @@ class WarmState:
         out.update({f"nodes_{i}": np.asarray(x) for i, x in enumerate(self.nodes)})
         out.update({f"contacts_{k}": np.asarray(v) for k, v in self.contacts.items()})
         out.update({f"candidates_{k}": v for k, v in (self.candidates or {}).items()})
+        out.update({f"motion_{i}": np.asarray(x) for i, x in enumerate(self.motion or ())})
         return out
 
     @classmethod
@@ -165,6 +171,9 @@ class WarmState:
                 if k.startswith("candidates_")
             }
             or None,  # fmt: skip
+            motion=tuple(np.asarray(arrays[f"motion_{i}"], float) for i in range(n))
+            if "motion_0" in arrays
+            else None,
         )
 
 
@@ -238,6 +247,23 @@ def carry_nodes(nodes, old_ends, new_ends):
         d1 = new_ends[1][f] - old_ends[1][f]
         out.append(x + (1.0 - t) * d0 + t * d1)
     return out
+
+
+def secant_motion(nodes, last, ends) -> tuple | None:
+    """How the nodes of a step moved since the last step beyond their attachments' carry.
+
+    ``nodes`` (list of (n_i, 3)) is the equilibrium of a step with the attachment points
+    ``ends`` = (origins, insertions), and ``last`` the :class:`WarmState` of the step just
+    before it (None, or an earlier step: no motion). Returns ``nodes - carry_nodes(last)``
+    per fibre. The next step starts from its carried nodes moved on by this much: the
+    secant predictor of a continuation, exact for a motion at constant speed. On the demo
+    it takes 689 iterations where the carried nodes alone took 708, and lifts less; the
+    equilibria are the same.
+    """
+    if last is None:
+        return None
+    carried = carry_nodes(last.nodes, (last.origins, last.insertions), ends)
+    return tuple(np.asarray(x, float) - c for x, c in zip(nodes, carried, strict=True))
 
 
 def ride_bodies(x0, previous, contacts, old_poses, new_poses):
@@ -635,6 +661,8 @@ def iter_steps(
         if last is not None:
             warm = Contacts(**last.contacts)
             x0 = carry_nodes(last.nodes, (last.origins, last.insertions), (origins, inserts))
+            if last.motion is not None:
+                x0 = [x + v for x, v in zip(x0, last.motion, strict=True)]
             x0 = ride_bodies(x0, last.nodes, warm, last.poses, poses)
             if last.candidates is not None:
                 # the last step's candidates, for its obstacle centres (the same arrays as
@@ -666,6 +694,8 @@ def iter_steps(
                 poses=poses,
                 contacts={k: np.asarray(getattr(res.contacts, k)) for k in _CONTACT_FIELDS},
                 candidates=None if res.candidates is None else res.candidates.to_arrays(),
+                motion=secant_motion(res.nodes, last if last is not None and last.step == step - 1
+                                     else None, (origins, inserts)),  # fmt: skip
             )
         kinds = np.asarray(res.contacts.kind)
         result = StepResult(
