@@ -438,8 +438,8 @@ def test_shallow_overlaps_are_lifted_straight_out():
 
 
 def test_an_attachment_swallowed_by_a_moving_sphere_is_refused_on_a_warm_step():
-    # the spheres near the attachment points are remembered while the obstacle index serves;
-    # a sphere of another body that moves over an origin (less than the index's drift limit,
+    # a warm step finds the spheres near the attachment points with the obstacle index; a
+    # sphere of another body that moves over an origin (less than the index's drift limit,
     # so the index still serves) is still caught
     fib = Fibre(origin=(-10, 0, 0), insertion=(10, 0, 0), n_spheres=30, radius=0.5,
                 material=Funk(A=2.0, B=20.0), reference_strain=0.01)  # fmt: skip
@@ -451,7 +451,8 @@ def test_an_attachment_swallowed_by_a_moving_sphere_is_refused_on_a_warm_step():
                                 obstacle_body=body, warm=res)  # fmt: skip
         assert res.converged
     index = res.system.index
-    assert res.system._ends_near[0] is index  # the warm steps test the remembered spheres
+    # the warm steps search the index for the spheres near the ends
+    assert index.covers(np.array([fib.origin, fib.insertion]))
     moved = centers - [[0, 0, 0.04], [0, 0, 0.84]]
     assert index.update(moved, radii)  # within the drift limit: the index still serves
     with pytest.raises(InputError, match=r"fibres\[0\]\.origin: no feasible start"):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .._validation import check_obstacles, check_solve_options
 from ..contact.keys import SEG_KEY_OFFSET, body_keys, pair_keys
@@ -122,9 +123,9 @@ def _check_ends(fibres, centers, radii, body, S: ChainSystem | None = None) -> N
 
     A fixed end cannot be lifted, and a fibre starting inside another body has no
     non-penetrating configuration at all; say so at once instead of iterating to the limit.
-    With ``S`` (the solve's system, its obstacle index up to date), the spheres near the
-    attachment points are remembered for as long as that index serves: a later step tests
-    only those.
+    With ``S`` (the solve's system) and its obstacle index covering the attachment points,
+    the spheres near them come from the index's KD-trees (a quasi-static step: the
+    attachments lie among the fibre nodes it was built around); else from every sphere.
     """
     if len(radii) == 0:
         return
@@ -135,13 +136,11 @@ def _check_ends(fibres, centers, radii, body, S: ChainSystem | None = None) -> N
     r_end = (np.zeros(len(points)) if S is not None and S.mesh is not None
              else np.array([r for f in fibres for r in (f.radii[0], f.radii[-1])]))  # fmt: skip
     index = None if S is None else S.index
-    if index is not None and S._ends_near is not None and S._ends_near[0] is index:
-        # spheres that were within 2 drift limits of a point when the index was new enough:
-        # no other sphere can have reached it since (each moved less than that)
-        hit_p, hit_k = S._ends_near[1]
-        d = points[hit_p] - centers[hit_k]
-        inside = np.einsum("ij,ij->i", d, d) <= ((radii[hit_k] + r_end[hit_p]) * _TOUCH) ** 2
-        hit_p, hit_k = hit_p[inside], hit_k[inside]
+    if index is not None and index.covers(points):
+        # every sphere within its radius and the end's of a point (the index lists pairs
+        # within R_k + reach, and some farther); hits are checked exactly below
+        reach = float(r_end.max()) + (_TOUCH - 1.0) * (index.max_radius + float(r_end.max()))
+        hit_p, hit_k = index.near_tree(cKDTree(points), 2.0 * reach)
     else:
         # squared distances of every attachment point to every centre, as one product
         # (|c|^2 - 2 c.p + |p|^2); hits are checked again exactly below
@@ -149,11 +148,11 @@ def _check_ends(fibres, centers, radii, body, S: ChainSystem | None = None) -> N
         d2 += np.einsum("ij,ij->i", points, points)[:, None]
         d2 += np.einsum("ij,ij->i", centers, centers)
         reach = radii[None, :] + r_end[:, None]
-        # touching counts: a fixed end's segment that starts on a sphere cannot be lifted off
-        hit_p, hit_k = np.nonzero(d2 <= (reach * _TOUCH) ** 2)
-        if index is not None and index.covers(points):
-            grow = reach + 2.0 * index.drift_limit + index.drift
-            S._ends_near = (index, np.nonzero(d2 < grow * grow))
+        hit_p, hit_k = np.nonzero(d2 <= (reach * _TOUCH) ** 2 + 1e-9 * reach * reach)
+    # touching counts: a fixed end's segment that starts on a sphere cannot be lifted off
+    d = points[hit_p] - centers[hit_k]
+    inside = np.einsum("ij,ij->i", d, d) <= ((radii[hit_k] + r_end[hit_p]) * _TOUCH) ** 2
+    hit_p, hit_k = hit_p[inside], hit_k[inside]
     # inside an obstacle sphere of another body (or of any body for an unattached end);
     # the first offender, fibre by fibre, origin first
     bad = (own[hit_p] < 0) | (body[hit_k] != own[hit_p])

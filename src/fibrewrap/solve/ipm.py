@@ -71,6 +71,10 @@ _KAPPA_SIGMA = 1e10  # multipliers stay within [mu/(k g), k mu/g]
 _ARMIJO = 1e-4
 _SPRING_TRIAL = 0.9  # the spring-corrected trial of a failed line search step, times its alpha
 _SPRING_ROUNDS = 5  # turns of the springs' and the segment rows' corrections in that trial
+# ... given up when a turn leaves phi_mu's excess over the Armijo bound above this fraction
+# of the last turn's: on the demo 50 of 57 such trials failed, and after their first turn
+# or two the excess stayed where it was (3.8 turns a trial, 1.9 ms)
+_SPRING_PROGRESS = 0.9
 # failed trials of one line search tried so (one: a soft, thick fibre rolling off a sphere
 # that crossed its line still crawled, each step cut twice, by 0.1 and then again)
 _SPRING_TRIES = 3
@@ -891,7 +895,8 @@ def _spring_trial(S: ChainSystem, it: _Iterate, dx, Jdx, alpha: float, floor, ac
     iterations). The correction (:func:`_correct_springs`) takes the trial back to the
     springs' linearised lengths, as the second-order correction of the segment rows does for
     their gaps; the two take turns (at most _SPRING_ROUNDS, the segment rows last) until
-    the trial passes.
+    the trial passes, or until a turn no longer lowers phi_mu's excess over ``accept``
+    below _SPRING_PROGRESS of the last.
     """
     X, rows = it.X, it.rows
     dX = np.zeros_like(X)
@@ -900,6 +905,7 @@ def _spring_trial(S: ChainSystem, it: _Iterate, dx, Jdx, alpha: float, floor, ac
     planned = np.maximum(it.gap + alpha * Jdx, floor)
     L_pred = _linearised_lengths(S, X, dX, alpha)
     free = S.free
+    excess = np.inf
     for _ in range(_SPRING_ROUNDS):
         if not _correct_springs(S, L_pred, Xt):
             return None
@@ -914,6 +920,9 @@ def _spring_trial(S: ChainSystem, it: _Iterate, dx, Jdx, alpha: float, floor, ac
         phi, sp_t, energy_t, log_t = _phi(S, it.mu, Xt, trial)
         if phi <= accept:
             return Xt, trial, sp_t, energy_t, log_t
+        if phi - accept > _SPRING_PROGRESS * excess:
+            return None  # the turns have stalled short of the bound
+        excess = phi - accept
     return None
 
 

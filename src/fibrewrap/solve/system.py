@@ -218,7 +218,6 @@ class ChainSystem:
         self._free0, self._pos0 = self.free.copy(), self.pos.copy()
         self._clearance_arg = attachment_clearance
         self._side = None  # each node's fibre's fixed side for the lift (see lift)
-        self._ends_near = None  # (index, spheres near the attachment points), see solve
         self._grad_free = None  # the node order free_gradient's spring indices are for
         self._signature = None  # carry_signature, once computed
 
