@@ -686,6 +686,7 @@ def iter_steps(
         flags_f, flags_b = _contact_flags(res, sizes)
         state = None
         if res.converged:
+            follows = last is not None and last.step == step - 1  # the step just before
             state = WarmState(
                 step=step,
                 nodes=tuple(np.array(x, float) for x in res.nodes),
@@ -694,8 +695,7 @@ def iter_steps(
                 poses=poses,
                 contacts={k: np.asarray(getattr(res.contacts, k)) for k in _CONTACT_FIELDS},
                 candidates=None if res.candidates is None else res.candidates.to_arrays(),
-                motion=secant_motion(res.nodes, last if last is not None and last.step == step - 1
-                                     else None, (origins, inserts)),  # fmt: skip
+                motion=secant_motion(res.nodes, last if follows else None, (origins, inserts)),
             )
         kinds = np.asarray(res.contacts.kind)
         result = StepResult(
