@@ -370,3 +370,31 @@ def test_cold_start_through_a_ridge_converges_with_the_linear_presolve(height):
         direct = solve_equilibrium(fibres, obstacles=obstacles, presolve=False, max_iterations=300)
         assert direct.converged
         assert direct.energy == pytest.approx(res.energy, rel=1e-7)
+
+
+@pytest.mark.parametrize("smallest", [1e-6, 0.3, -1e-9])
+def test_banded_lanczos_finds_the_smallest_eigenvalue(smallest):
+    # the second-order test's shift-invert Lanczos (compiled, on LAPACK's banded Cholesky
+    # factor) against LAPACK's dense symmetric eigensolver, on banded matrices whose
+    # smallest eigenvalue is tiny, moderate, or just below zero (still above -shift)
+    from types import SimpleNamespace
+
+    from fibrewrap.solve.second_order import _inverse_iteration
+
+    rng = np.random.default_rng(7)
+    n, u = 90, 7
+    A = np.zeros((n, n))
+    for k in range(u + 1):
+        v = rng.normal(size=n - k)
+        A += np.diag(v, k) + (np.diag(v, -k) if k else 0.0)
+    A += (smallest - np.linalg.eigvalsh(A)[0]) * np.eye(n)  # the spectrum shifted into place
+    ab = np.zeros((u + 1, n), order="F")
+    for k in range(u + 1):
+        ab[u - k, k:] = np.diag(A, k)
+    K = SimpleNamespace(ab=ab, u=u, n=n)
+    value = _inverse_iteration(K, 1e-6)
+    assert value == pytest.approx(np.linalg.eigvalsh(A)[0], rel=1e-8, abs=1e-12)
+    # an eigenvalue below -shift (-1e-5 < -1e-6): K + shift I is not positive definite
+    below = ab.copy(order="F")
+    below[u] -= smallest + 1e-5
+    assert _inverse_iteration(SimpleNamespace(ab=below, u=u, n=n), 1e-6) is None

@@ -16,9 +16,9 @@ and 2 rho to remove the penalty's bias (see :func:`second_order`).
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from scipy.linalg import eig_banded, eigh
-from scipy.linalg.blas import dsbmv
-from scipy.linalg.lapack import dpbtrf, dpbtrs
+from scipy.linalg.lapack import dpbtrf
 from scipy.sparse.linalg import ArpackError, LinearOperator, eigsh
 
 from ..contact.rows import ContactRows
@@ -36,6 +36,8 @@ CURVATURE_TOL = 1e-7
 SHIFT = 1e-6  # the shift-invert Lanczos about -this * that entry (K + shift I is factored)
 ACTIVE = 1e-6  # strongly active: lam_j > this * the row's force scale (solve.scales)
 FAR_WEIGHT = 1e-10  # segment rows whose weights are below this times k_ref are left out
+LANCZOS_TOL = 1e-10  # the shift-invert Lanczos's residual test, relative to its eigenvalue
+LANCZOS_STEPS = 60  # its most steps (the demo's steps take 14 on average)
 
 
 def second_order(S: ChainSystem, X, cs, lam, rows: ContactRows | None = None,
@@ -151,8 +153,9 @@ def _inverse_iteration(K, shift: float):
     """The smallest eigenvalue of the banded K, or None when K + shift I is not positive
     definite (an eigenvalue below -shift).
 
-    Shift-invert Lanczos (ARPACK through ``scipy.sparse.linalg.eigsh``) about -shift, with
-    the banded Cholesky factor of K + shift I as the inverse and BLAS dsbmv as the product.
+    Shift-invert Lanczos about -shift (:func:`_lanczos_largest` on (K + shift I)^-1, with the
+    banded Cholesky factor of LAPACK's dpbtrf), or LAPACK's banded eigensolver where that does
+    not converge.
     """
     ab, n, u = K.ab, K.n, K.u
     fac = ab.copy(order="F")
@@ -162,13 +165,63 @@ def _inverse_iteration(K, shift: float):
         return None
     if n <= 2:
         return float(eig_banded(ab, lower=False, eigvals_only=True)[0])
-    op = LinearOperator((n, n), matvec=lambda x: dpbtrs(c, x, lower=0)[0], dtype=float)
-    A = LinearOperator((n, n), matvec=lambda x: dsbmv(u, 1.0, ab, x, lower=0), dtype=float)
-    try:
-        w = eigsh(A, k=1, sigma=-shift, which="LM", OPinv=op, return_eigenvectors=False,
-                  v0=np.ones(n), tol=1e-10)  # fmt: skip
-    except ArpackError:
-        # no convergence (or a breakdown on extreme entries): the banded eigensolver decides
+    theta = _lanczos_largest(c, u, LANCZOS_TOL, min(n, LANCZOS_STEPS))
+    if theta <= 0.0:
+        # no convergence: the banded eigensolver decides
         return float(eig_banded(ab, lower=False, select="i", select_range=(0, 0),
                                 eigvals_only=True)[0])  # fmt: skip
-    return float(w[0])
+    return 1.0 / theta - shift
+
+
+@njit(cache=True)
+def _band_cholesky_solve(c, u, x):  # pragma: no cover - compiled
+    """(U^T U)^-1 x for the upper banded Cholesky factor ``c`` ((u + 1, n), LAPACK's
+    storage: c[u + i - j, j] = U[i, j]): a forward and a back substitution, O(n u)."""
+    n = x.shape[0]
+    y = x.copy()
+    for j in range(n):
+        acc = y[j]
+        for i in range(max(0, j - u), j):
+            acc -= c[u + i - j, j] * y[i]
+        y[j] = acc / c[u, j]
+    # U y = z column by column (each column of the band is contiguous in LAPACK's storage)
+    for j in range(n - 1, -1, -1):
+        y[j] /= c[u, j]
+        yj = y[j]
+        for i in range(max(0, j - u), j):
+            y[i] -= c[u + i - j, j] * yj
+    return y
+
+
+@njit(cache=True)
+def _lanczos_largest(c, u, tol, steps):  # pragma: no cover - compiled
+    """The largest eigenvalue theta of (U^T U)^-1 (``c`` as in :func:`_band_cholesky_solve`),
+    by Lanczos with full reorthogonalisation from the vector of ones (as ARPACK was started),
+    or 0 when it has not converged in ``steps`` steps.
+
+    Converged when the residual of the Ritz pair, |beta_j s_j|, is at most ``tol`` theta
+    (Golub & Van Loan, Matrix Computations, 4th ed., sec. 10.1.4): the test ARPACK applies.
+    Shift-invert makes the wanted eigenvalue the dominant one, so a few tens of steps do.
+    """
+    n = c.shape[1]
+    Q = np.zeros((steps + 1, n))
+    Q[0] = 1.0 / np.sqrt(n)
+    alpha = np.zeros(steps)
+    beta = np.zeros(steps)
+    for j in range(steps):
+        w = _band_cholesky_solve(c, u, Q[j])
+        alpha[j] = w @ Q[j]
+        # full reorthogonalisation: two passes of classical Gram-Schmidt
+        for _ in range(2):
+            for i in range(j + 1):
+                w -= (w @ Q[i]) * Q[i]
+        beta[j] = np.sqrt(w @ w)
+        T = np.diag(alpha[: j + 1])
+        for i in range(j):
+            T[i, i + 1] = beta[i]
+            T[i + 1, i] = beta[i]
+        theta, S = np.linalg.eigh(T)
+        if abs(beta[j] * S[j, j]) <= tol * theta[j] or beta[j] == 0.0:
+            return theta[j]
+        Q[j + 1] = w / beta[j]
+    return 0.0
