@@ -398,3 +398,35 @@ def test_banded_lanczos_finds_the_smallest_eigenvalue(smallest):
     below = ab.copy(order="F")
     below[u] -= smallest + 1e-5
     assert _inverse_iteration(SimpleNamespace(ab=below, u=u, n=n), 1e-6) is None
+
+
+@pytest.mark.parametrize("rows", ["some far", "all contacts", "none"])
+def test_kkt_measures_are_the_numpy_reductions(rows):
+    # the interior-point loop's compiled stopping measures and barrier-floor bases, against
+    # the numpy expressions they replace
+    from fibrewrap.solve.ipm import _kkt_measures
+
+    rng = np.random.default_rng(3)
+    n, m = 12, {"some far": 30, "all contacts": 8, "none": 0}[rows]
+    r_d, node = rng.normal(size=3 * n), rng.uniform(0.5, 2.0, n)
+    row, comp = rng.uniform(0.5, 3.0, m), rng.uniform(0.0, 1e-3, m)
+    gap = rng.uniform(0.0, 2.0, m) if rows == "some far" else rng.uniform(0.0, 1e-4, m)
+    f_scale, r_ref, far_gap, f_ref = 4.0, 0.8, 1e-3, 0.05
+    got = _kkt_measures(r_d, node, row, comp, gap, f_scale, r_ref, far_gap, f_ref)
+    abs_d = np.abs(r_d).reshape(-1, 3).max(axis=1)
+    far = gap > far_gap
+    if m == 0:
+        bases = (f_ref * r_ref, f_ref * r_ref)
+    elif far.any():
+        g = np.minimum(gap[far], r_ref)
+        bases = ((row[far] * g).min(), (f_scale * g).min())
+    else:
+        bases = (row.min() * r_ref, f_scale * r_ref)
+    err_c = (comp / row).max() / r_ref if m else 0.0
+    glob_c = comp.max() / (f_scale * r_ref) if m else 0.0
+    want = ((abs_d / node).max(), err_c, abs_d.max() / f_scale, glob_c, *bases)
+    np.testing.assert_allclose(got, want, rtol=1e-15)
+    # a NaN in the residual reads as not converged, and leaves the floor bases as they are
+    r_d[4] = np.nan
+    got = _kkt_measures(r_d, node, row, comp, gap, f_scale, r_ref, far_gap, f_ref)
+    assert all(np.isnan(got[:4])) and got[4:] == pytest.approx(want[4:])

@@ -490,16 +490,14 @@ def interior_point(
         f_scale = max(float(np.abs(it.sp[3]).max()), S.f_ref)
         c_scale = f_scale * S.r_ref
         comp = it.lam * it.gap
-        r_d, (err_d, err_c), glob, row = _kkt_errors(S, it, comp, f_scale)
+        r_d, (err_d, err_c), glob, floors = _kkt_errors(S, it, comp, f_scale)
         if max(err_d, err_c) <= tol:
             status, message, converged = 0, "converged", True
         elif max(glob) <= tol:
             # met against the largest force only: the floor goes down to each row's own scale
             it.local_floor = True
         # the floor never rises within a solve (see _barrier_floor)
-        mu_min = it.floor = min(
-            it.floor, _barrier_floor(S, it.gap, tol, row if it.local_floor else f_scale)
-        )
+        mu_min = it.floor = min(it.floor, _barrier_floor(floors, tol, it.local_floor))
         if converged or k == max_iterations:
             # max |grad E - J^T lam| at the final iterate, N
             kkt = float(np.abs(r_d).max()) if r_d.size else 0.0
@@ -647,40 +645,78 @@ def _initial_multipliers(S: ChainSystem, it: _Iterate, carried, lam0, warm: bool
 def _kkt_errors(S: ChainSystem, it: _Iterate, comp, f_scale: float):
     """The KKT residuals of ``it``: (r_d (3 n_free,) = grad E - J^T lam, N; (stationarity,
     complementarity) each node and row against its own force scale; the same two against
-    the largest force ``f_scale`` alone; the rows' scales (n_rows,), N).
+    the largest force ``f_scale`` alone; the bases of :func:`_barrier_floor`, against the
+    rows' own scales and against ``f_scale``).
 
     The local measures are the stopping test (:mod:`fibrewrap.solve.scales`: a global scale
     would pass a part of the fibres whose forces lie orders of magnitude below the largest);
     the global ones set the barrier floor and the end game until they are met, so that the
-    path is the one a single force scale takes until then.
+    path is the one a single force scale takes until then. The reductions are one compiled
+    pass (:func:`_kkt_measures`).
     """
     node, row = force_scales(S, it.sp, it.rows, it.geo, it.lam)
     r_d = it.G - it.rows.jt(it.geo, it.lam)
-    if not r_d.size:
-        return r_d, (0.0, 0.0), (0.0, 0.0), row
-    abs_d = np.abs(r_d).reshape(-1, 3).max(axis=1)
-    err_c = float((comp / row).max()) / S.r_ref if comp.size else 0.0
-    glob_c = float(comp.max()) / (f_scale * S.r_ref) if comp.size else 0.0
-    return (r_d, (float((abs_d / node).max()), err_c), (float(abs_d.max()) / f_scale, glob_c),
-            row)  # fmt: skip
+    err_d, err_c, glob_d, glob_c, base_local, base_global = _kkt_measures(
+        r_d, node, row, comp, it.gap, f_scale, S.r_ref, _CONTACT_GAP * S.r_ref, S.f_ref
+    )
+    return r_d, (err_d, err_c), (glob_d, glob_c), (base_local, base_global)
 
 
-def _barrier_floor(S: ChainSystem, gap, tol: float, scale) -> float:
+@njit(cache=True)
+def _kkt_measures(r_d, node, row, comp, gap, f_scale, r_ref, far_gap, f_ref):  # pragma: no cover
+    """(err_d, err_c, glob_d, glob_c, floor base against ``row``, against ``f_scale``).
+
+    err_d = max over free nodes of max_k |r_d| / node, glob_d the same over ``f_scale``;
+    err_c = max comp / row / r_ref, glob_c = max comp / (f_scale r_ref) (0 without rows).
+    The floor bases are min over the rows with gap > ``far_gap`` of scale * min(gap, r_ref)
+    (scale = row, or f_scale), or min scale * r_ref when every row is a contact, or
+    f_ref * r_ref without rows (see :func:`_barrier_floor`). NaNs propagate.
+    """
+    err_d = glob_d = 0.0
+    nan = False
+    for i in range(node.shape[0]):
+        x, y, z = abs(r_d[3 * i]), abs(r_d[3 * i + 1]), abs(r_d[3 * i + 2])
+        nan |= (x != x) or (y != y) or (z != z)
+        a = max(x, y, z)
+        err_d = max(err_d, a / node[i])
+        glob_d = max(glob_d, a)
+    err_c = glob_c = 0.0
+    far_local = far_global = near_local = np.inf
+    any_far = False
+    for j in range(comp.shape[0]):
+        c = comp[j]
+        nan |= c != c
+        err_c = max(err_c, c / row[j])
+        glob_c = max(glob_c, c)
+        near_local = min(near_local, row[j])
+        if gap[j] > far_gap:
+            any_far = True
+            g = min(gap[j], r_ref)
+            far_local = min(far_local, row[j] * g)
+            far_global = min(far_global, f_scale * g)
+    if comp.shape[0] == 0:
+        base_local = base_global = f_ref * r_ref
+    elif any_far:
+        base_local, base_global = far_local, far_global
+    else:
+        base_local, base_global = near_local * r_ref, f_scale * r_ref
+    if nan:
+        return np.nan, np.nan, np.nan, np.nan, base_local, base_global
+    return (err_d, err_c / r_ref, glob_d / f_scale, glob_c / (f_scale * r_ref), base_local,
+            base_global)  # fmt: skip
+
+
+def _barrier_floor(bases, tol: float, local: bool) -> float:
     """The smallest mu: lam = mu / g must fall below the stopping test on every row that is
     not a contact (a slack fibre near an obstacle has nothing to balance the barrier's
-    push), each against its force scale ``scale`` (N: per row (n_rows,), or one for all):
+    push), each against its force scale (its own, with ``local``, else the largest force's):
     mu = 0.1 tol min_j scale_j min(g_j, r) over those rows (at g = r when every row is a
-    contact). :func:`interior_point` keeps the lowest floor so far: a weak contact that opens
-    past the contact gap and closes again would switch it between a far row's (low) and the
-    others' (high), and mu with it, a limit cycle (a taut fibre grazing a sphere alternated
-    between 1e-7 and 2e-10 for 200 iterations)."""
-    if not gap.size:
-        return 0.1 * tol * S.f_ref * S.r_ref  # no rows, no barrier
-    scale = np.broadcast_to(np.asarray(scale, dtype=float), gap.shape)
-    far = gap > _CONTACT_GAP * S.r_ref
-    if not far.any():
-        return 0.1 * tol * float(scale.min()) * S.r_ref
-    return 0.1 * tol * float((scale[far] * np.minimum(gap[far], S.r_ref)).min())
+    contact), from the ``bases`` min_j scale_j min(g_j, r) of :func:`_kkt_errors`.
+    :func:`interior_point` keeps the lowest floor so far: a weak contact that opens past the
+    contact gap and closes again would switch it between a far row's (low) and the others'
+    (high), and mu with it, a limit cycle (a taut fibre grazing a sphere alternated between
+    1e-7 and 2e-10 for 200 iterations)."""
+    return 0.1 * tol * (bases[0] if local else bases[1])
 
 
 def _newton_matrix(S: ChainSystem, it: _Iterate):
