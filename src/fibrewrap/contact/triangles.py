@@ -173,6 +173,13 @@ def _closest_on_segments(p0, u, q0, v):  # pragma: no cover - compiled
 def closest_points_segments(P0, P1, Q0, Q1):
     """Closest-point parameters of segment pairs: (s (q,), t (q,)) on [P0, P1] and [Q0, Q1]
     (each (q, 3) float), in [0, 1]."""
+    args = (np.ascontiguousarray(v, dtype=float).reshape(-1, 3) for v in (P0, P1, Q0, Q1))
+    return _closest_points_segments(*args)
+
+
+@njit(cache=True)
+def _closest_points_segments(P0, P1, Q0, Q1):  # pragma: no cover - compiled
+    """The loop of :func:`closest_points_segments`."""
     s, t = np.empty(len(P0)), np.empty(len(P0))
     for i in range(len(P0)):
         s[i], t[i] = _closest_on_segments(P0[i], P1[i] - P0[i], Q0[i], Q1[i] - Q0[i])[:2]
