@@ -730,3 +730,36 @@ def test_spring_correction_puts_each_spring_at_its_linearised_length():
     # one Gauss-Newton step on the lengths: the second-order error becomes fourth order
     assert ratios[0] < 0.05
     assert ratios[1] < 0.2 * ratios[0] and ratios[2] < 0.2 * ratios[1]
+
+
+def test_a_system_for_moved_attachments_is_the_one_built_afresh():
+    # a simulation's step reuses the last step's ChainSystem for fibres that differ only in
+    # their attachment points (ChainSystem.with_ends): it must be the system built afresh,
+    # and the solve through it the same to the last bit
+    def fibres(shift, **change):
+        kw = dict(n_spheres=24, radius=0.5, material=Funk(A=2.0, B=20.0), rest_length=19.6,
+                  origin_body=1) | change  # fmt: skip
+        return [Fibre(origin=np.array([-10.0, y, 0.0]) + shift, insertion=(10.0, y, 0.0), **kw)
+                for y in (-0.6, 0.6)]  # fmt: skip
+
+    centers, radii, body = np.array([[0.0, 0.0, -2.5]]), np.array([2.4]), np.zeros(1, int)
+    first = solve_equilibrium(fibres(0.0), obstacles=(centers, radii), obstacle_body=body)
+    moved, centers2 = fibres(np.array([0.3, 0.1, 0.2])), centers + [0.0, 0.0, 0.1]
+    S0 = first.system
+    assert S0.same_topology(moved) and not S0.same_fibres(moved)
+    reused = S0.with_ends(moved, centers2, radii, body)
+    fresh = ChainSystem(moved, centers2, radii, body)
+    for name in ("_ends", "end_point", "exempt_end", "end_body", "seg_l0", "radii", "free",
+                 "pos"):  # fmt: skip
+        np.testing.assert_array_equal(getattr(reused, name), getattr(fresh, name), err_msg=name)
+    assert reused.carry_signature() == fresh.carry_signature() and reused.k_ref == fresh.k_ref
+    kw = dict(obstacles=(centers2, radii), obstacle_body=body, x0=first.nodes,
+              warm=first.contacts)  # fmt: skip
+    a = solve_equilibrium(moved, system=S0, **kw)
+    b = solve_equilibrium(moved, **kw)
+    assert a.converged and b.converged and a.iterations == b.iterations
+    np.testing.assert_array_equal(np.concatenate(a.nodes), np.concatenate(b.nodes))
+    # other spheres, another law or another body are another topology
+    for change in (dict(n_spheres=25), dict(material=Funk(A=2.0, B=21.0)), dict(origin_body=0),
+                   dict(radius=0.6), dict(rest_length=19.7)):  # fmt: skip
+        assert not S0.same_topology(fibres(0.3, **change))

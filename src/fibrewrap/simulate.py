@@ -626,6 +626,7 @@ def iter_steps(
     meshes = [getattr(b, "mesh", None) for b in bodies]
     names = [b.name for b in bodies]
     last = start_warm  # what the next step starts from: the last converged step's state
+    system = None  # the last solve's ChainSystem: a cache, as the index
     index = None  # the last solve's obstacle index: a cache, the results do not depend on it
     for step in range(start_step, scene.motion.n_steps):
         poses = body_poses(scene, step)
@@ -675,9 +676,10 @@ def iter_steps(
             solve = functools.partial(_solve_checked, fibres, (centers, radii), owner, via,
                                       options, (meshes, poses, names))  # fmt: skip
             res = _solve_pose(functools.partial(solve, mesh=mesh), x0,
-                              dict(warm=warm, obstacle_index=index, candidates=carried),
+                              dict(warm=warm, obstacle_index=index, candidates=carried,
+                                   system=system),
                               (meshes, poses), via)  # fmt: skip
-            index = res.obstacle_index
+            index, system = res.obstacle_index, res.system
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
             # A failed step is recorded with its reason; the run goes on.
             yield _failed_step(step, time.perf_counter() - t0, str(exc), n_bodies, sizes)

@@ -179,7 +179,8 @@ def _check_ends(fibres, centers, radii, body, S: ChainSystem | None = None) -> N
 def solve_equilibrium(fibres, obstacles=None, obstacle_body=None, x0=None, tol: float = 1e-8,
                       max_iterations: int = 200, attachment_clearance=None, method: str = "ipm",
                       warm=None, presolve: bool = True, via=None, obstacle_index=None,
-                      candidates=None, mesh=None, outside=None) -> EquilibriumResult:  # fmt: skip
+                      candidates=None, mesh=None, outside=None,
+                      system=None) -> EquilibriumResult:  # fmt: skip
     """Frictionless equilibrium of fibres with fixed ends over obstacle spheres or meshes.
 
     Minimises the fibres' elastic energy with every node and segment outside the obstacles
@@ -217,6 +218,9 @@ def solve_equilibrium(fibres, obstacles=None, obstacle_body=None, x0=None, tol: 
         ``contact = "mesh"``: exact distances to the bone meshes (the spheres find them).
     outside : callable or None
         ``outside(S, f, P)``: (c,) bool, the chains P (c, n, 3) of fibre f a sweep may take.
+    system : ChainSystem or None
+        An earlier result's ``system`` (a cache), reused where ``fibres`` differ from its
+        own only in their attachment points (a quasi-static step; default ``warm.system``).
 
     Returns
     -------
@@ -233,7 +237,7 @@ def solve_equilibrium(fibres, obstacles=None, obstacle_body=None, x0=None, tol: 
     (True, True)
     """
     args = (fibres, obstacles, obstacle_body, tol, max_iterations, attachment_clearance, method,
-            presolve, via, obstacle_index, mesh, outside)  # fmt: skip
+            presolve, via, obstacle_index, mesh, outside, system)  # fmt: skip
     res = _solve(*args, x0=x0, warm=warm, candidates=candidates)
     if res.converged or method != "ipm" or (x0 is None and warm is None):
         return res
@@ -244,7 +248,8 @@ def solve_equilibrium(fibres, obstacles=None, obstacle_body=None, x0=None, tol: 
 
 
 def _solve(fibres, obstacles, obstacle_body, tol, max_iterations, attachment_clearance, method,
-           presolve, via, obstacle_index, mesh, outside, *, x0, warm, candidates):  # fmt: skip
+           presolve, via, obstacle_index, mesh, outside, system, *, x0, warm,
+           candidates):  # fmt: skip
     """One solve of :func:`solve_equilibrium` from the given start (no cold retry)."""
     fibres, tol, max_iterations, attachment_clearance = _check_arguments(
         fibres, method, tol, max_iterations, attachment_clearance)  # fmt: skip
@@ -255,8 +260,9 @@ def _solve(fibres, obstacles, obstacle_body, tol, max_iterations, attachment_cle
         pre = _presolve(fibres, (centers, radii, body), tol, max_iterations,
                         attachment_clearance, via, mesh, outside)  # fmt: skip
         x0 = None if pre is None else pre.nodes
-    S = _system(fibres, (centers, radii, body), attachment_clearance, warm, pre,
-                obstacle_index, mesh)  # fmt: skip
+    S = _system(fibres, (centers, radii, body), attachment_clearance,
+                getattr(warm, "system", None) if system is None else system, pre,
+                obstacle_index, warm, mesh)  # fmt: skip
     warm_contacts, x0 = _warm_start(S, warm, x0)
     _check_ends(fibres, centers, radii, body, S)
     if candidates is None:
@@ -321,23 +327,29 @@ def _warm_start(S: ChainSystem, warm, x0):
     return warm_contacts, x0
 
 
-def _system(fibres, obstacles, attachment_clearance, warm, pre, obstacle_index, mesh=None):
+def _system(fibres, obstacles, attachment_clearance, prev, pre, obstacle_index, warm,
+            mesh=None):  # fmt: skip
     """The ChainSystem of this solve.
 
-    A quasi-static step of the same fibres (``warm.system``) only takes the new obstacles;
-    otherwise a new system, searching with the obstacle index of the presolve, of ``warm``
-    or the one given (caches: the result does not depend on them).
+    The system ``prev`` of an earlier solve serves when it holds the same fibres (a
+    quasi-static step through the API: :meth:`ChainSystem.with_obstacles`) or fibres that
+    differ only in their attachment points (a simulation's step:
+    :meth:`ChainSystem.with_ends`); otherwise a new system, searching with the obstacle index
+    of the presolve, of ``warm`` or the one given (caches: the result does not depend on
+    them).
     """
     centers, radii, body = obstacles
-    prev = getattr(warm, "system", None)
-    same = isinstance(prev, ChainSystem) and prev.same_fibres(fibres, attachment_clearance)
-    if same and (prev.mesh is None) == (mesh is None):
-        S = prev.with_obstacles(centers, radii, body, mesh)
-    else:
+    S = None
+    if isinstance(prev, ChainSystem) and (prev.mesh is None) == (mesh is None):
+        if prev.same_fibres(fibres, attachment_clearance):
+            S = prev.with_obstacles(centers, radii, body, mesh)
+        elif prev.same_topology(fibres, attachment_clearance):
+            S = prev.with_ends(fibres, centers, radii, body, mesh)
+    if S is None:
         S = ChainSystem(fibres, centers, radii, body, attachment_clearance, mesh)
-        if pre is not None:
-            # the presolve searched the same obstacles: its index serves while it covers
-            S.reuse_index(pre.obstacle_index)
+    if pre is not None:
+        # the presolve searched the same obstacles: its index serves while it covers
+        S.reuse_index(pre.obstacle_index)
     if warm is not None:
         S.reuse_index(getattr(warm, "obstacle_index", None))
     if obstacle_index is not None and S.index is None:

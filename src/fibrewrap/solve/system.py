@@ -223,15 +223,50 @@ class ChainSystem:
 
     def same_fibres(self, fibres, attachment_clearance=None) -> bool:
         """True when ``fibres`` are this system's Fibre objects, with the same clearance."""
-        a, b = self._clearance_arg, attachment_clearance
-        same_clear = (a is None and b is None) or (
-            a is not None and b is not None and np.array_equal(np.asarray(a), np.asarray(b))
-        )
         return (
-            same_clear
+            self._same_clearance(attachment_clearance)
             and len(fibres) == len(self.fibres)
             and all(f is g for f, g in zip(fibres, self.fibres, strict=True))
         )
+
+    def _same_clearance(self, attachment_clearance) -> bool:
+        """Whether ``attachment_clearance`` is the one this system was built with."""
+        a, b = self._clearance_arg, attachment_clearance
+        return (a is None and b is None) or (
+            a is not None and b is not None and np.array_equal(np.asarray(a), np.asarray(b))
+        )
+
+    def same_topology(self, fibres, attachment_clearance=None) -> bool:
+        """True when ``fibres`` differ from this system's fibres at most in their attachment
+        points: the same sphere radii, materials, rest segment lengths and attachment bodies,
+        with the same clearance (see :meth:`with_ends`)."""
+        if len(fibres) != len(self.fibres) or not self._same_clearance(attachment_clearance):
+            return False
+        return all(
+            f.n_spheres == g.n_spheres
+            and np.array_equal(f.radii, g.radii)
+            and f.material == g.material
+            and f.rest_segment_length == g.rest_segment_length
+            and f.origin_body == g.origin_body
+            and f.insertion_body == g.insertion_body
+            for f, g in zip(fibres, self.fibres, strict=True)
+        )
+
+    def with_ends(self, fibres, centers, radii, body, mesh=None) -> ChainSystem:
+        """The same chains with the attachment points of ``fibres`` (of the same topology:
+        :meth:`same_topology`) over other obstacles, as :meth:`with_obstacles`.
+
+        A simulation's step moves the bodies and with them the attachment points; the
+        springs, exemptions (measured along the fibre at rest) and scales stay as they are;
+        the ends, the lift's sides (from the chords) and the carry signature (whether end
+        spheres overlap) are the new fibres'.
+        """
+        S = self.with_obstacles(centers, radii, body, mesh)
+        S.fibres = list(fibres)
+        S._ends = np.stack([[f.origin, f.insertion] for f in S.fibres])  # (nf, 2, 3)
+        S.end_point = S._ends[S.fibre_of]
+        S._side = None
+        return S
 
     def _exemptions(self, attachment_clearance, sizes, ends) -> None:
         """The attachment exemptions: ``exempt_end`` (N, 2), ``exempt_any`` (N,), the ends'
