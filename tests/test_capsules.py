@@ -150,6 +150,45 @@ def test_the_compiled_line_search_correction_gives_the_numpy_rounds():
         np.testing.assert_allclose(getattr(geo_c, f), getattr(geo_n, f), rtol=0, atol=1e-12)
 
 
+def test_the_compiled_trial_point_is_the_numpy_one():
+    # the line search's trial point in one compiled pass (ContactRows.trial_point: the move,
+    # the gaps, the segment rows' correction towards the planned gaps, the floor test)
+    # against the numpy path a mesh's rows take (fibrewrap.solve.ipm._trial_point)
+    import copy
+    from types import SimpleNamespace
+
+    from fibrewrap import Fibre, Funk
+    from fibrewrap.contact.rows import ContactRows
+    from fibrewrap.solve.ipm import _trial_point
+    from fibrewrap.solve.system import ChainSystem
+
+    kw = dict(n_spheres=15, radius=1.0, material=Funk(A=5.0, B=40.0), reference_strain=0.02)
+    a = Fibre(origin=(-7, 0, -0.6), insertion=(7, 0, -0.6), **kw)
+    b = Fibre(origin=(0, -7, 0.9), insertion=(0, 7, 0.9), **kw)
+    S = ChainSystem([a, b], np.array([[0.3, 0.2, -3.0]]), np.array([2.0]), np.zeros(1, int))
+    X, cs, _ = S.lift(S.straight(), 0.0, 1e-3, 1.2)
+    S.order_nodes(cs)
+    rows = ContactRows(S, cs)
+    free3 = (3 * S.free[:, None] + np.arange(3)).ravel()
+    rng = np.random.default_rng(5)
+    dx = rng.normal(scale=0.3, size=len(free3))
+    gap, geo = rows.gaps(X)
+    Jdx = rows.jdx(geo, dx)
+    it = SimpleNamespace(X=X, free3=free3, gap=gap)
+    for floor in (0.05 * gap, np.full_like(gap, -np.inf)):  # the floors of two tests
+        Xc, (gc, geo_c), ok_c = _trial_point(rows, it, dx, Jdx, 0.7, floor)
+        numpy_rows = copy.copy(rows)
+        numpy_rows.mesh = "numpy"  # any mesh takes the numpy path; these rows have none
+        numpy_rows.gaps = rows.gaps
+        Xn, (gn, geo_n), ok_n = _trial_point(numpy_rows, it, dx, Jdx, 0.7, floor)
+        assert ok_c == ok_n
+        np.testing.assert_array_equal(Xc, Xn)
+        np.testing.assert_array_equal(gc, gn)
+        for f in ("normal", "dist", "s", "u", "w"):
+            np.testing.assert_array_equal(getattr(geo_c, f), getattr(geo_n, f))
+    assert ok_c  # no floor at all passes the trial point
+
+
 def test_the_compiled_newton_stack_equals_the_numpy_blocks():
     # ChainSystem.newton_stack: the compiled pass (no mesh curvature) against the numpy
     # formula, which a mesh solve's curvature (kappa 1, no tangent: the same blocks) takes

@@ -288,6 +288,30 @@ class ContactRows:
                         gap, geo.dist, geo.normal, geo.s, geo.u, geo.w)  # fmt: skip
         return trial
 
+    def trial_point(self, X, free3, alpha: float, dx, gap, Jdx, floor, rounds: int,
+                    max_rows: int):  # fmt: skip
+        """The line search's trial point X + alpha dx, its segment rows corrected, in one
+        compiled pass (contact = "leaves"; None with a mesh's rows).
+
+        The same numbers as moving the free coordinates ``free3`` (3 n_free,) of ``X`` (N, 3)
+        by ``alpha * dx``, :meth:`gaps`, and :meth:`correct_segments` towards the planned
+        gaps max(``gap`` + alpha ``Jdx``, ``floor``) (n_rows,). Returns (nodes (N, 3),
+        (gaps, RowGeometry), whether every gap is at least its ``floor``).
+        """
+        if self.mesh is not None:
+            return None
+        m, q = self.m, self.q
+        Xt = np.array(X, dtype=float, order="C")
+        gap_t, dist = np.empty(m + q), np.empty(m + q)
+        normal = np.empty((m + q, 3))
+        s, u, w = np.empty(q), np.empty((q, 3)), np.empty((q, 3))
+        ok = _trial_point(Xt, free3, float(alpha), dx, gap, Jdx, floor, self.a,
+                          np.ascontiguousarray(self.p_body), self.bf, self.rsum, self.s_a,
+                          self.s_p, np.ascontiguousarray(self.p_seg_body), self.s_rsum,
+                          self.seg_cols, self._slot_free, rounds, max_rows, gap_t, dist, normal,
+                          s, u, w)  # fmt: skip
+        return Xt, (gap_t, RowGeometry(normal, dist, s, u, w)), ok
+
     def segment_terms(self, geo: RowGeometry, lam, sigma, floor: float = 0.0):
         """The segment rows' part of the Newton matrix, for :meth:`BlockScatter.assemble`
         (``segments=``): the blocks of :meth:`slot_blocks`, computed as they are added."""
@@ -452,3 +476,27 @@ def _correct_rounds(Xf, free3, a, p_body, bf, rsum, s_a, s_p, p_seg_body, s_rsum
             Xf[free3[i]] += move[i]
         _row_geometry(X, a, p_body, bf, rsum, s_a, s_p, p_seg_body, s_rsum, gap, dist, normal,
                       s, u, w)  # fmt: skip
+
+
+@njit(cache=True)
+def _trial_point(Xt, free3, alpha, dx, gap0, Jdx, floor, a, p_body, bf, rsum, s_a, s_p,
+                 p_seg_body, s_rsum, cols, slot_free, rounds, max_rows, gap, dist, normal, s,
+                 u, w):  # pragma: no cover - compiled  # fmt: skip
+    """:meth:`ContactRows.trial_point` on ``Xt`` (a copy of the nodes, moved in place):
+    True when every gap is at least its floor."""
+    Xf = Xt.reshape(-1)
+    for i in range(free3.shape[0]):
+        Xf[free3[i]] += alpha * dx[i]
+    _row_geometry(Xt, a, p_body, bf, rsum, s_a, s_p, p_seg_body, s_rsum, gap, dist, normal, s,
+                  u, w)  # fmt: skip
+    if s_a.shape[0]:
+        planned = np.empty(gap0.shape[0])
+        for j in range(gap0.shape[0]):
+            planned[j] = max(gap0[j] + alpha * Jdx[j], floor[j])
+        _correct_rounds(Xf, free3, a, p_body, bf, rsum, s_a, s_p, p_seg_body, s_rsum, cols,
+                        slot_free, planned, floor, rounds, max_rows, gap, dist, normal, s, u,
+                        w)  # fmt: skip
+    for j in range(gap.shape[0]):
+        if not gap[j] >= floor[j]:
+            return False
+    return True

@@ -888,14 +888,8 @@ def _line_search(S: ChainSystem, it: _Iterate, dx, Jdx, alpha: float, slope: flo
     phi0 = it.energy - mu * it.log_sum
     spring_tries = _SPRING_TRIES
     for _ in range(60):
-        Xt = it.X.copy()
-        # the free nodes' coordinates in the flat array (a 1-d index is the fast path)
-        Xt.ravel()[it.free3] += alpha * dx
-        trial = rows.gaps(Xt)
-        if rows.q:
-            planned = np.maximum(gap + alpha * Jdx, floor)
-            trial = _correct_segments(rows, Xt, it.free3, trial, planned, floor)
-        if np.all(trial[0] >= floor):
+        Xt, trial, feasible = _trial_point(rows, it, dx, Jdx, alpha, floor)
+        if feasible:
             phit, sp_t, energy_t, log_t = _phi(S, mu, Xt, trial)
             tiny = abs(slope) * alpha <= 1e-15 * max(1.0, abs(phi0))
             if phit <= phi0 + _ARMIJO * alpha * slope or tiny:
@@ -917,6 +911,23 @@ def _line_search(S: ChainSystem, it: _Iterate, dx, Jdx, alpha: float, slope: flo
                 continue
         alpha *= 0.5
     return None
+
+
+def _trial_point(rows: ContactRows, it: _Iterate, dx, Jdx, alpha: float, floor):
+    """(nodes, (gaps, geometry), feasible) at it.X + alpha dx, the segment rows corrected
+    (:func:`_correct_segments`) towards the planned gaps max(g + alpha J dx, ``floor``):
+    one compiled pass (:meth:`ContactRows.trial_point`), or numpy with a mesh's rows."""
+    found = rows.trial_point(it.X, it.free3, alpha, dx, it.gap, Jdx, floor, 3, _MAX_CORRECTED)
+    if found is not None:
+        return found
+    Xt = it.X.copy()
+    # the free nodes' coordinates in the flat array (a 1-d index is the fast path)
+    Xt.ravel()[it.free3] += alpha * dx
+    trial = rows.gaps(Xt)
+    if rows.q:
+        planned = np.maximum(it.gap + alpha * Jdx, floor)
+        trial = _correct_segments(rows, Xt, it.free3, trial, planned, floor)
+    return Xt, trial, bool(np.all(trial[0] >= floor))
 
 
 def _spring_trial(S: ChainSystem, it: _Iterate, dx, Jdx, alpha: float, floor, accept: float):
