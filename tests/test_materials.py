@@ -174,3 +174,42 @@ def test_spline_degree_one_is_the_chords():
     chords = 50.0 * np.array([0.05, 0.3, 1.0, 1.5 + 0.1 / 0.12])  # the last one continued
     np.testing.assert_allclose(s.force([0.015, 0.055, 0.14, 0.3]), chords, rtol=1e-12)
     assert s.linear_stiffness() == pytest.approx(50.0 * 1.0 / 0.12)
+
+
+@pytest.mark.parametrize(
+    "material",
+    [
+        Funk(A=1.0, B=10.0),
+        Funk(A=5.0, B=200.0, tension_only=False),
+        Blankevoort(stiffness=50.0),
+        Blankevoort(stiffness=80.0, transition_strain=0.03, tension_only=False),
+        Polynomial((3.0, 5.0, -1.0), tension_only=True),
+        Polynomial((2.0,)),
+    ],
+    ids=repr,
+)
+def test_the_compiled_springs_are_the_numpy_laws(material):
+    # fibrewrap.fibre.compiled: geometry, force, stiffness and energy density of every spring
+    # in one compiled pass, the same numbers as the numpy path of the ChainSystem (segment
+    # vectors, einsum lengths, the law's evaluate), over slack, toe, linear and huge strains
+    from fibrewrap.fibre.compiled import law_table, springs_kernel
+
+    rng = np.random.default_rng(1)
+    # springs at strains from -0.9 through the toe and linear regions to 100 (Funk's cap)
+    strain = np.concatenate((np.linspace(-0.9, 0.2, 300), np.geomspace(0.2, 100.0, 99)))
+    u = rng.normal(size=(399, 3))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    l0 = np.full(399, 1.7)
+    X = np.concatenate((np.zeros((1, 3)), np.cumsum(u * (l0 * (1 + strain))[:, None], axis=0)))
+    a = np.arange(399)
+    law = law_table([material], [399])
+    assert law is not None
+    d, L, e, F, dF, W = springs_kernel(X, a, l0, *law)
+    dn = (X[1:] - X[:-1]).take(a, axis=0)
+    Ln = np.sqrt(np.einsum("ij,ij->i", dn, dn))
+    en = Ln / l0 - 1.0
+    np.testing.assert_allclose(en, strain, atol=1e-9)
+    for got, want in zip((d, L, e, F, dF, W), (dn, Ln, en, *material.evaluate(en)), strict=True):
+        np.testing.assert_array_equal(got, want)
+    # a law without a kernel leaves the whole table to numpy
+    assert law_table([material, Spline([1.0, 1.1, 1.5], [0.0, 0.2, 2.0], 10.0)], [3, 3]) is None

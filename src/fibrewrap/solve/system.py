@@ -36,6 +36,7 @@ from ..contact.triangles import (
     winding_numbers,
 )
 from ..errors import InputError
+from ..fibre.compiled import law_table, springs_kernel
 from .linalg import SYM_DIAG, SYM_I, SYM_J, BlockScatter, NewtonStructure
 
 __all__ = ["ChainSystem"]
@@ -195,6 +196,8 @@ class ChainSystem:
             else:
                 self.groups.append([f.material, [sl]])
         self.groups = [(m, np.concatenate(s)) for m, s in self.groups]
+        # every spring's law for the compiled pass (None: a law without one, numpy per group)
+        self._laws = law_table([f.material for f in self.fibres], sizes - 1)
         if len(self.groups) == 1:
             # one material: evaluate it on all springs at once, without gathering
             self.groups = [(self.groups[0][0], slice(None))]
@@ -389,6 +392,8 @@ class ChainSystem:
 
     def springs(self, X):
         """Segment vectors d (S, 3), lengths L, strains e, forces F and stiffnesses dF (S,)."""
+        if self._laws is not None:
+            return springs_kernel(X, self.seg_a, self.seg_l0, *self._laws)[:5]
         d, L, e = self.spring_geometry(X)
         if len(self.groups) == 1:
             F, dF = self.groups[0][0].force_stiffness(e)
@@ -400,7 +405,11 @@ class ChainSystem:
         return d, L, e, F, dF
 
     def springs_energy(self, X):
-        """``springs(X)`` and the total elastic energy (N * length unit) in one evaluation."""
+        """``springs(X)`` and the total elastic energy (N * length unit) in one evaluation
+        (one compiled pass where every law has one: :mod:`fibrewrap.fibre.compiled`)."""
+        if self._laws is not None:
+            d, L, e, F, dF, W = springs_kernel(X, self.seg_a, self.seg_l0, *self._laws)
+            return (d, L, e, F, dF), float(W @ self.seg_l0)
         d, L, e = self.spring_geometry(X)
         if len(self.groups) == 1:
             F, dF, W = self.groups[0][0].evaluate(e)
