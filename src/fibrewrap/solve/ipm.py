@@ -1101,8 +1101,15 @@ def candidate_margin(S: ChainSystem, warm: bool = False) -> float:
     return (_MARGIN_WARM if warm else _MARGIN_COLD) * float(S.radii.max())
 
 
-def _max_step(v, dv, tau: float) -> float:
-    """The largest alpha <= 1 with v + alpha dv >= (1 - tau) v, for v > 0."""
+@njit(cache=True)
+def _max_step(v, dv, tau: float) -> float:  # pragma: no cover - compiled
+    """The largest alpha <= 1 with v + alpha dv >= (1 - tau) v, for v > 0 (NaN if a rate
+    is NaN)."""
     # the most negative relative change dv / v limits the step
-    rate = float((dv / v).min()) if len(v) else 0.0
+    rate = 0.0 if v.shape[0] == 0 else np.inf
+    for i in range(v.shape[0]):
+        r = dv[i] / v[i]
+        if r != r:
+            return np.nan
+        rate = min(rate, r)
     return 1.0 if rate >= -tau else -tau / rate
