@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .._validation import check_obstacles, check_solve_options
 from ..contact.keys import SEG_KEY_OFFSET, body_keys, pair_keys
@@ -124,8 +123,7 @@ def _check_ends(fibres, centers, radii, body, S: ChainSystem | None = None) -> N
     A fixed end cannot be lifted, and a fibre starting inside another body has no
     non-penetrating configuration at all; say so at once instead of iterating to the limit.
     With ``S`` (the solve's system) and its obstacle index covering the attachment points,
-    the spheres near them come from the index's KD-trees (a quasi-static step: the
-    attachments lie among the fibre nodes it was built around); else from every sphere.
+    only the spheres the index holds are tested; else every sphere.
     """
     if len(radii) == 0:
         return
@@ -136,19 +134,18 @@ def _check_ends(fibres, centers, radii, body, S: ChainSystem | None = None) -> N
     r_end = (np.zeros(len(points)) if S is not None and S.mesh is not None
              else np.array([r for f in fibres for r in (f.radii[0], f.radii[-1])]))  # fmt: skip
     index = None if S is None else S.index
-    if index is not None and index.covers(points):
-        # every sphere within its radius and the end's of a point (the index lists pairs
-        # within R_k + reach, and some farther); hits are checked exactly below
-        reach = float(r_end.max()) + (_TOUCH - 1.0) * (index.max_radius + float(r_end.max()))
-        hit_p, hit_k = index.near_tree(cKDTree(points), 2.0 * reach)
-    else:
-        # squared distances of every attachment point to every centre, as one product
-        # (|c|^2 - 2 c.p + |p|^2); hits are checked again exactly below
-        d2 = points @ (-2.0 * centers.T)
-        d2 += np.einsum("ij,ij->i", points, points)[:, None]
-        d2 += np.einsum("ij,ij->i", centers, centers)
-        reach = radii[None, :] + r_end[:, None]
-        hit_p, hit_k = np.nonzero(d2 <= (reach * _TOUCH) ** 2 + 1e-9 * reach * reach)
+    # with an index covering the attachment points (a quasi-static step: they lie among the
+    # fibre nodes it was built around), only the spheres it holds can reach them
+    near = index.index if index is not None and index.covers(points) else np.arange(len(radii))
+    # squared distances of every attachment point to every such centre, as one product
+    # (|c|^2 - 2 c.p + |p|^2); hits are checked again exactly below
+    C = centers[near]
+    d2 = points @ (-2.0 * C.T)
+    d2 += np.einsum("ij,ij->i", points, points)[:, None]
+    d2 += np.einsum("ij,ij->i", C, C)
+    reach = radii[near][None, :] + r_end[:, None]
+    hit_p, hit_k = np.nonzero(d2 <= (reach * _TOUCH) ** 2 + 1e-9 * reach * reach)
+    hit_k = near[hit_k]
     # touching counts: a fixed end's segment that starts on a sphere cannot be lifted off
     d = points[hit_p] - centers[hit_k]
     inside = np.einsum("ij,ij->i", d, d) <= ((radii[hit_k] + r_end[hit_p]) * _TOUCH) ** 2
