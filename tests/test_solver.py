@@ -430,3 +430,35 @@ def test_kkt_measures_are_the_numpy_reductions(rows):
     r_d[4] = np.nan
     got = _kkt_measures(r_d, node, row, comp, gap, f_scale, r_ref, far_gap, f_ref)
     assert all(np.isnan(got[:4])) and got[4:] == pytest.approx(want[4:])
+
+
+def test_the_compiled_step_updates_are_the_numpy_ones():
+    # the interior-point step's compiled updates (fibrewrap.solve.ipm._dual_step, _accept)
+    # against the numpy expressions they replace, bit for bit
+    from fibrewrap.solve.ipm import _accept, _dual_step
+
+    rng = np.random.default_rng(8)
+    n_free, N, m = 9, 14, 25
+    gap, lam = rng.uniform(1e-4, 1.0, m), rng.uniform(1e-3, 2.0, m)
+    target, sigma, Jdx = rng.uniform(0, 1e-3, m), lam / gap, rng.normal(size=m)
+    dlam, a_lam, a_gap = _dual_step(target, gap, lam, sigma, Jdx, 0.99)
+    want = target / gap - lam - sigma * Jdx
+    np.testing.assert_array_equal(dlam, want)
+    for got, v, dv in ((a_lam, lam, want), (a_gap, gap, Jdx)):
+        rate = (dv / v).min()
+        assert got == (1.0 if rate >= -0.99 else -0.99 / rate)
+    free = rng.permutation(N)[:n_free]
+    X, Xt, dx = rng.normal(size=(N, 3)), rng.normal(size=(N, 3)), rng.normal(size=3 * n_free)
+    budget, moved0 = rng.uniform(0.5, 1.0, n_free), rng.normal(size=(n_free, 3)) * 0.1
+    gap_t, mu, kappa = rng.uniform(1e-4, 1.0, m), 1e-3, 1e10
+    for off_line in (True, False):
+        moved, room, lam_c = moved0.copy(), np.empty(n_free), lam.copy()
+        _accept(moved, room, budget, Xt, X, free, off_line, 0.4, dx, lam_c, 0.7, dlam, gap_t,
+                mu, kappa)  # fmt: skip
+        step = Xt[free] - X[free] if off_line else 0.4 * dx.reshape(-1, 3)
+        np.testing.assert_array_equal(moved, moved0 + step)
+        np.testing.assert_array_equal(room, budget - np.sqrt(np.einsum("ij,ij->i", moved, moved)))
+        central = mu / gap_t
+        np.testing.assert_array_equal(lam_c, np.minimum(np.maximum(lam + 0.7 * dlam,
+                                                                   central * (1.0 / kappa)),
+                                                        central * kappa))  # fmt: skip

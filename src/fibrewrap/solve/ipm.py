@@ -851,27 +851,49 @@ def _step(S: ChainSystem, it: _Iterate, dx, alpha: float, sigma, target, slope: 
     rows, gap, mu = it.rows, it.gap, it.mu
     tau = min(max(_TAU_MIN, 1.0 - mu / c_scale), _TAU_MAX)
     Jdx = rows.jdx(it.geo, dx)
-    dlam = target / gap - it.lam - sigma * Jdx
-    alpha_lam = _max_step(it.lam, dlam, tau)
-    alpha = min(alpha, _max_step(gap, Jdx, tau))
+    dlam, alpha_lam, alpha_gap = _dual_step(target, gap, it.lam, sigma, Jdx, tau)
+    alpha = min(alpha, alpha_gap)
     found = _line_search(S, it, dx, Jdx, alpha, slope, tau)
     if found is None:
         return False
     Xt, trial, sp_t, energy_t, log_t, alpha, off_line = found
-    # the step taken (a correction may have moved the trial point off the line)
-    free = S.free
-    it.moved += (Xt.take(free, axis=0) - it.X.take(free, axis=0) if rows.q or off_line
-                 else alpha * dx.reshape(-1, 3))  # fmt: skip
+    # the step taken (a correction may have moved the trial point off the line), the room
+    # left in the move budgets, and the multipliers' step, kept within a factor of the
+    # central path (W&B eq. 16): one compiled pass
+    _accept(it.moved, it.room, it.budget, Xt, it.X, S.free, bool(rows.q or off_line), alpha,
+            dx, it.lam, alpha_lam, dlam, trial[0], mu, _KAPPA_SIGMA)  # fmt: skip
     it.X, it.sp, it.energy, it.log_sum = Xt, sp_t, energy_t, log_t
-    it.room = it.budget - np.sqrt(np.einsum("ij,ij->i", it.moved, it.moved))
-    it.lam += alpha_lam * dlam
     it.G = S.free_gradient(sp_t)
     it.gap, it.geo = trial
-    # keep the multipliers within a factor of the central path (W&B eq. 16)
-    central = mu / it.gap
-    np.maximum(it.lam, central * (1.0 / _KAPPA_SIGMA), out=it.lam)
-    np.minimum(it.lam, central * _KAPPA_SIGMA, out=it.lam)
     return True
+
+
+@njit(cache=True)
+def _dual_step(target, gap, lam, sigma, Jdx, tau):  # pragma: no cover - compiled
+    """(dlam = target / g - lam - sigma J dx, its fraction-to-the-boundary length, the gaps'
+    one for J dx)."""
+    dlam = np.empty(gap.shape[0])
+    for j in range(gap.shape[0]):
+        dlam[j] = (target[j] / gap[j] - lam[j]) - sigma[j] * Jdx[j]
+    return dlam, _max_step(lam, dlam, tau), _max_step(gap, Jdx, tau)
+
+
+@njit(cache=True)
+def _accept(moved, room, budget, Xt, X, free, off_line, alpha, dx, lam, alpha_lam, dlam, gap,
+            mu, kappa):  # pragma: no cover - compiled  # fmt: skip
+    """The updates of an accepted step, in place: ``moved`` (n_free, 3) += the nodes' move
+    (Xt - X at the free nodes, or alpha dx on the line), ``room`` = ``budget`` - |moved|,
+    ``lam`` += alpha_lam dlam, then clipped to [mu / (kappa g), kappa mu / g]."""
+    for i in range(free.shape[0]):
+        f = free[i]
+        for k in range(3):
+            moved[i, k] += Xt[f, k] - X[f, k] if off_line else alpha * dx[3 * i + k]
+        m0, m1, m2 = moved[i, 0], moved[i, 1], moved[i, 2]
+        # summed as numpy's einsum("ij,ij->i") sums three products: x z first, then y
+        room[i] = budget[i] - np.sqrt((m0 * m0 + m2 * m2) + m1 * m1)
+    for j in range(lam.shape[0]):
+        central = mu / gap[j]
+        lam[j] = min(max(lam[j] + alpha_lam * dlam[j], central * (1.0 / kappa)), central * kappa)
 
 
 def _line_search(S: ChainSystem, it: _Iterate, dx, Jdx, alpha: float, slope: float,

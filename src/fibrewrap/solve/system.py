@@ -109,6 +109,19 @@ def _stack_blocks(d, L, F, dF, l0, normal, dist, lam, sigma, out):  # pragma: no
         out[s, 5] = v2 * v2 * c + b
 
 
+@njit(cache=True)
+def _free_gradient(d, L, F, s_in, s_out):  # pragma: no cover - compiled
+    """(3 n_free,) the spring forces (F / L) d of each free node's spring in less the one
+    out (see :meth:`ChainSystem.free_gradient`)."""
+    out = np.empty(3 * s_in.shape[0])
+    for i in range(s_in.shape[0]):
+        a, b = s_in[i], s_out[i]
+        fa, fb = F[a] / L[a], F[b] / L[b]
+        for k in range(3):
+            out[3 * i + k] = fa * d[a, k] - fb * d[b, k]
+    return out
+
+
 def _csr(rows, cols, vals, shape) -> csr_matrix:
     """A CSR matrix from (row, col, value) triplets without duplicates, sorted by row.
 
@@ -458,9 +471,8 @@ class ChainSystem:
         of one spring and the a end of the next, so no scatter is needed.
         """
         d, L, _, F, _ = sp
-        f = (F / L)[:, None] * d
         s_in, s_out = self.node_springs()
-        return (f.take(s_in, axis=0) - f.take(s_out, axis=0)).ravel()
+        return _free_gradient(np.ascontiguousarray(d), L, F, s_in, s_out)
 
     # -- contacts --------------------------------------------------------------------------
     @property
