@@ -232,3 +232,28 @@ def test_opensim_vtp_geometry_loads(tmp_path):
     assert len(mesh.faces) == 12 and mesh.is_watertight
     assert mesh.volume == pytest.approx(20 * 10 * 10)
     assert "box.vtp" in report
+
+
+@pytest.mark.parametrize("shape", ["ball", "torus", "open bowl"])
+def test_contains_skips_the_points_outside_the_hull_without_changing_the_answer(shape):
+    # fibrewrap.mesh.winding.contains sums the winding number only inside the convex hull of
+    # the vertices; the answer is that of the winding number everywhere, for a convex, a
+    # concave (the torus's hole is in its hull) and an open surface
+    from fibrewrap.mesh.index import mesh_index
+    from fibrewrap.mesh.winding import INSIDE, contains, winding_number
+
+    if shape == "ball":
+        mesh = trimesh.creation.icosphere(subdivisions=2, radius=3.0)
+    elif shape == "torus":
+        mesh = trimesh.creation.torus(major_radius=4.0, minor_radius=1.5)
+    else:
+        ball = trimesh.creation.icosphere(subdivisions=3, radius=3.0)
+        mesh = trimesh.Trimesh(ball.vertices, ball.faces[ball.triangles_center[:, 2] < 0.5])
+    rng = np.random.default_rng(4)
+    points = rng.uniform(-7.0, 7.0, size=(4000, 3))
+    want = winding_number(mesh, points) >= INSIDE
+    np.testing.assert_array_equal(contains(mesh, points), want)
+    hull = mesh_index(mesh).hull
+    outside = np.any(points @ hull[:, :3].T + hull[:, 3] > 1e-9, axis=1)
+    assert outside.sum() > 1000 and want.sum() > 100  # both parts of the test are exercised
+    assert not want[outside].any()

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import igl
 import numpy as np
 import trimesh
+from scipy.spatial import ConvexHull, QhullError
 
 QUERY_CHUNK = 200_000
 """Query points handed to libigl at once: bounds the memory of a query to tens of MB."""
@@ -35,6 +36,15 @@ class MeshIndex:
         Bounding-volume hierarchy with the dipole expansions of the fast winding number.
     key : int
         Content hash of the mesh the index was built for.
+    hull : (h, 4) float or None
+        The facet planes (n, c) of the vertices' convex hull, n . x + c <= 0 inside (None
+        for a flat mesh): a point outside it is outside the mesh (see
+        :func:`fibrewrap.mesh.winding.contains`).
+    hull_tol : float
+        How far outside a hull plane a point must lie to count as outside (round-off of
+        the planes: 1e-9 of the largest coordinate, at least 1e-9).
+    lo, hi : (3,) float
+        The vertices' bounding box.
     """
 
     vertices: np.ndarray
@@ -42,6 +52,10 @@ class MeshIndex:
     aabb: object
     bvh: object
     key: int
+    hull: np.ndarray | None = None
+    hull_tol: float = 1e-9
+    lo: np.ndarray | None = None
+    hi: np.ndarray | None = None
 
 
 _INDEXES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -63,7 +77,13 @@ def mesh_index(mesh: trimesh.Trimesh) -> MeshIndex:
     aabb.init(vertices, faces)
     bvh = igl.FastWindingNumberBVH()
     bvh.init(vertices, faces, WINDING_ORDER)
-    index = MeshIndex(vertices, faces, aabb, bvh, key)
+    try:
+        hull = ConvexHull(vertices).equations if len(vertices) >= 4 else None
+    except QhullError:  # all vertices in a plane (or a line): no volume to bound
+        hull = None
+    tol = 1e-9 * max(1.0, float(np.abs(vertices).max())) if len(vertices) else 1e-9
+    lo, hi = (vertices.min(axis=0), vertices.max(axis=0)) if len(vertices) else (None, None)
+    index = MeshIndex(vertices, faces, aabb, bvh, key, hull, tol, lo, hi)
     _INDEXES[mesh] = index
     return index
 
@@ -125,11 +145,15 @@ def fast_winding_number(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray
     w : (n,) float
         About 1 inside a closed outward surface, 0 outside, smooth across holes.
     """
+    return winding_numbers_indexed(mesh_index(mesh), points)
+
+
+def winding_numbers_indexed(index: MeshIndex, points: np.ndarray) -> np.ndarray:
+    """:func:`fast_winding_number` with the mesh's :class:`MeshIndex` at hand."""
     points = _points(points)
     out = np.empty(len(points))
     if len(points) == 0:
         return out
-    index = mesh_index(mesh)
     for a in range(0, len(points), QUERY_CHUNK):
         b = min(len(points), a + QUERY_CHUNK)
         out[a:b] = index.bvh.winding_number(points[a:b], WINDING_ACCURACY)

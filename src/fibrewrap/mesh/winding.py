@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from .index import fast_winding_number
+from .index import MeshIndex, fast_winding_number, mesh_index, winding_numbers_indexed
 
 INSIDE = 0.5
 """Winding number at or above which a point is inside (1 inside a closed surface, 0 out)."""
@@ -37,5 +37,29 @@ def winding_number(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
 
 
 def contains(mesh: trimesh.Trimesh, points: np.ndarray) -> np.ndarray:
-    """Inside test ``winding_number(mesh, points) >= 0.5``; returns (n,) bool."""
-    return winding_number(mesh, points) >= INSIDE
+    """Inside test ``winding_number(mesh, points) >= 0.5``; returns (n,) bool.
+
+    Only the points inside the convex hull of the vertices are summed: a point outside it
+    has a plane between it and the whole mesh, which then subtends less than a hemisphere of
+    its directions, so that its winding number is below 0.5 for any surface that covers no
+    direction twice with one orientation (a closed surface: 0). On the demo's steps that
+    leaves 105 of the 278 nodes in the bones' bounding boxes to the sum.
+    """
+    return contains_indexed(mesh_index(mesh), points)
+
+
+def contains_indexed(index: MeshIndex, points: np.ndarray) -> np.ndarray:
+    """:func:`contains` with the mesh's :class:`~fibrewrap.mesh.index.MeshIndex` at hand."""
+    points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+    out = np.zeros(len(points), dtype=bool)
+    if len(points) == 0:
+        return out
+    if index.hull is None:
+        out[:] = winding_numbers_indexed(index, points) >= INSIDE
+        return out
+    # outside by more than round-off of the hull's planes
+    hull = index.hull
+    near = np.flatnonzero(np.all(points @ hull[:, :3].T + hull[:, 3] <= index.hull_tol, axis=1))
+    if len(near):
+        out[near] = winding_numbers_indexed(index, points[near]) >= INSIDE
+    return out

@@ -18,7 +18,8 @@ import numpy as np
 from .._validation import check_obstacles
 from ..errors import InputError
 from ..fibre.chain import Fibre
-from ..mesh.winding import contains
+from ..mesh.index import mesh_index
+from ..mesh.winding import contains_indexed
 from .result import pierced_segments
 from .system import ChainSystem
 
@@ -138,11 +139,11 @@ def inside_bones(X, meshes, poses, exempt_end=None, end_body=None) -> np.ndarray
         R, t = poses[b][:3, :3], poses[b][:3, 3]
         local = (X - t) @ R
         # only points within the mesh's bounding box can be inside it
-        lo, hi = mesh.bounds
-        check = (out < 0) & np.all((local >= lo) & (local <= hi), axis=1)
+        index = mesh_index(mesh)
+        check = (out < 0) & np.all((local >= index.lo) & (local <= index.hi), axis=1)
         if exempt_end is not None:
             check &= ~np.any(exempt_end & (end_body == b), axis=1)
         idx = np.flatnonzero(check)
         if len(idx):
-            out[idx[contains(mesh, local[idx])]] = b
+            out[idx[contains_indexed(index, local[idx])]] = b
     return out
