@@ -142,6 +142,17 @@ def _perpendicular(t: np.ndarray) -> np.ndarray:
     return p / np.linalg.norm(p)
 
 
+@njit(cache=True)
+def _beyond(X, X_ref, clearance, fraction) -> bool:  # pragma: no cover - compiled
+    """Whether a node of X (N, 3) lies ``fraction`` of its clearance (N,) or more from
+    X_ref: the candidates found at X_ref may then miss a pair (a fresh search is due)."""
+    for i in range(X.shape[0]):
+        d0, d1, d2 = X[i, 0] - X_ref[i, 0], X[i, 1] - X_ref[i, 1], X[i, 2] - X_ref[i, 2]
+        if np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) >= fraction * clearance[i]:
+            return True
+    return False
+
+
 # rounds of the lift before it gives up: crossing bundles of 64 fibres x 100 spheres, swept
 # out of a bumpy field into each other, took 307 (each round moves a node by its own
 # overlap, so a pile of overlaps clears a layer a round)
@@ -906,9 +917,7 @@ class ChainSystem:
         for _ in range(max_rounds):
             # a fresh search, unless the nodes moved so little since the last one that no
             # pair outside it can have closed (each node less than half its clearance)
-            if found is None or np.any(
-                np.linalg.norm(X - X_found, axis=1) >= MOVE_FRACTION * found.clearance
-            ):
+            if found is None or _beyond(X, X_found, found.clearance, MOVE_FRACTION):
                 found, X_found, rows = self.candidates(X, reach, shell), X.copy(), None
             if rows is None:
                 rows = ContactRows(self, found)
