@@ -109,13 +109,11 @@ def test_the_least_norm_move_equals_the_dense_formula():
     np.testing.assert_allclose(J @ move, need, rtol=1e-6, atol=1e-9)  # the gaps open by need
 
 
-def test_the_compiled_line_search_correction_gives_the_numpy_rounds():
-    # the segment rows' second-order correction of a trial point (fibrewrap.solve.ipm): the
-    # compiled rounds of ContactRows.correct_segments against the numpy ones, on two crossing
-    # fibres over a sphere, with targets that leave rows short for several rounds
+def _crossing_rows():
+    """Two crossing fibres over a sphere, lifted: (their ChainSystem, nodes, ContactRows in
+    the band order, the free coordinates' flat indices)."""
     from fibrewrap import Fibre, Funk
     from fibrewrap.contact.rows import ContactRows
-    from fibrewrap.solve.ipm import _correct_rounds_numpy
     from fibrewrap.solve.system import ChainSystem
 
     kw = dict(n_spheres=15, radius=1.0, material=Funk(A=5.0, B=40.0), reference_strain=0.02)
@@ -124,9 +122,17 @@ def test_the_compiled_line_search_correction_gives_the_numpy_rounds():
     S = ChainSystem([a, b], np.array([[0.3, 0.2, -3.0]]), np.array([2.0]), np.zeros(1, int))
     X, cs, _ = S.lift(S.straight(), 0.0, 1e-3, 1.2)
     S.order_nodes(cs)
-    rows = ContactRows(S, cs)
+    return S, X, ContactRows(S, cs), (3 * S.free[:, None] + np.arange(3)).ravel()
+
+
+def test_the_compiled_line_search_correction_gives_the_numpy_rounds():
+    # the segment rows' second-order correction of a trial point (fibrewrap.solve.ipm): the
+    # compiled rounds of ContactRows.correct_segments against the numpy ones, on two crossing
+    # fibres over a sphere, with targets that leave rows short for several rounds
+    from fibrewrap.solve.ipm import _correct_rounds_numpy
+
+    S, X, rows, free3 = _crossing_rows()
     assert rows.q > 10
-    free3 = (3 * S.free[:, None] + np.arange(3)).ravel()
     rng = np.random.default_rng(11)
     X = X + rng.normal(scale=0.05, size=X.shape) * S.is_free[:, None]
     gap = rows.gaps(X)[0]
@@ -157,19 +163,9 @@ def test_the_compiled_trial_point_is_the_numpy_one():
     import copy
     from types import SimpleNamespace
 
-    from fibrewrap import Fibre, Funk
-    from fibrewrap.contact.rows import ContactRows
     from fibrewrap.solve.ipm import _trial_point
-    from fibrewrap.solve.system import ChainSystem
 
-    kw = dict(n_spheres=15, radius=1.0, material=Funk(A=5.0, B=40.0), reference_strain=0.02)
-    a = Fibre(origin=(-7, 0, -0.6), insertion=(7, 0, -0.6), **kw)
-    b = Fibre(origin=(0, -7, 0.9), insertion=(0, 7, 0.9), **kw)
-    S = ChainSystem([a, b], np.array([[0.3, 0.2, -3.0]]), np.array([2.0]), np.zeros(1, int))
-    X, cs, _ = S.lift(S.straight(), 0.0, 1e-3, 1.2)
-    S.order_nodes(cs)
-    rows = ContactRows(S, cs)
-    free3 = (3 * S.free[:, None] + np.arange(3)).ravel()
+    _, X, rows, free3 = _crossing_rows()
     rng = np.random.default_rng(5)
     dx = rng.normal(scale=0.3, size=len(free3))
     gap, geo = rows.gaps(X)
