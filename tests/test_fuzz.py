@@ -394,3 +394,21 @@ def test_fuzz_api_arguments(fibre_kw, solve_kw, material):
         assert np.isfinite(res.energy) and np.isfinite(res.kkt_residual)
         assert res.pierced == 0 and res.max_penetration <= 1e-6 * fib.radius
         assert all(np.all(np.isfinite(x)) for x in res.nodes)
+
+
+def test_a_body_sphere_too_small_for_its_mesh_does_not_crash():
+    # found by the fuzzer on a fresh clone: a sphere body of radius 1e-123 has an icosphere
+    # of NaN vertices, and the bones' certificate built its mesh index (and convex hull)
+    # from them: exit 4, a crash. No point is inside such a mesh
+    scene = {
+        "units": "mm",
+        "body": [{"name": "ball", "spheres": "tree.sph"},
+                 {"name": "base", "sphere": {"center": [0.0, -40.0, 0.0],
+                                              "radius": 1.1148201286503039e-123}}],
+        "fibre": [{"name": "f1", "origin": {"body": "base", "point": [-6.0, 36.0, 0.0]},
+                   "insertion": {"body": "base", "point": [6.0, 36.0, 0.0]}, "spheres": 5,
+                   "radius": 0.5, "material": {"law": "funk", "A": 1.0, "B": 10.0},
+                   "reference_strain": 0.02}],
+        "solver": {"tolerance": 1e-08, "max_iterations": 100},
+    }  # fmt: skip
+    run_files(to_toml(scene), None, GOOD_SPH.encode(), False)

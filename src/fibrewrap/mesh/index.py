@@ -44,7 +44,10 @@ class MeshIndex:
         How far outside a hull plane a point must lie to count as outside (round-off of
         the planes: 1e-9 of the largest coordinate, at least 1e-9).
     lo, hi : (3,) float
-        The vertices' bounding box.
+        The vertices' bounding box (NaN for a mesh with a non-finite vertex).
+    finite : bool
+        Whether every vertex is finite (a sphere of radius 1e-123 has NaN vertices); no
+        point is inside a mesh that is not, and libigl is not asked.
     """
 
     vertices: np.ndarray
@@ -56,6 +59,7 @@ class MeshIndex:
     hull_tol: float = 1e-9
     lo: np.ndarray | None = None
     hi: np.ndarray | None = None
+    finite: bool = True
 
 
 _INDEXES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -77,13 +81,17 @@ def mesh_index(mesh: trimesh.Trimesh) -> MeshIndex:
     aabb.init(vertices, faces)
     bvh = igl.FastWindingNumberBVH()
     bvh.init(vertices, faces, WINDING_ORDER)
+    finite = bool(np.isfinite(vertices).all())
     try:
-        hull = ConvexHull(vertices).equations if len(vertices) >= 4 else None
-    except QhullError:  # all vertices in a plane (or a line): no volume to bound
+        hull = ConvexHull(vertices).equations if finite and len(vertices) >= 4 else None
+    except (QhullError, ValueError):  # all vertices in a plane or a line: no volume to bound
         hull = None
-    tol = 1e-9 * max(1.0, float(np.abs(vertices).max())) if len(vertices) else 1e-9
-    lo, hi = (vertices.min(axis=0), vertices.max(axis=0)) if len(vertices) else (None, None)
-    index = MeshIndex(vertices, faces, aabb, bvh, key, hull, tol, lo, hi)
+    lo = hi = np.full(3, np.nan)  # no box: no point is inside
+    tol = 1e-9
+    if finite and len(vertices):
+        lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+        tol = 1e-9 * max(1.0, float(np.abs(vertices).max()))
+    index = MeshIndex(vertices, faces, aabb, bvh, key, hull, tol, lo, hi, finite)
     _INDEXES[mesh] = index
     return index
 

@@ -52,8 +52,8 @@ def contains_indexed(index: MeshIndex, points: np.ndarray) -> np.ndarray:
     """:func:`contains` with the mesh's :class:`~fibrewrap.mesh.index.MeshIndex` at hand."""
     points = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
     out = np.zeros(len(points), dtype=bool)
-    if len(points) == 0:
-        return out
+    if len(points) == 0 or not index.finite:
+        return out  # nothing is inside a mesh whose vertices are not all finite
     if index.hull is None:
         out[:] = winding_numbers_indexed(index, points) >= INSIDE
         return out
