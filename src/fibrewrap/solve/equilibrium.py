@@ -420,6 +420,7 @@ def _solve_ipm(S: ChainSystem, X, cs, X_cs, gaps, *, tol, max_iterations, warm, 
         curvature, scale, v = second_order(
             S, st.X, st.cs, st.lam, rows=None if last is None else last.rows,
             scatter=None if last is None else last.scatter, vector=True,
+            geometry=None if last is None else (st.gaps, st.springs),
         )  # fmt: skip
         if curvature >= -CURVATURE_TOL * scale:
             break

@@ -41,7 +41,7 @@ LANCZOS_STEPS = 60  # its most steps (the demo's steps take 14 on average)
 
 
 def second_order(S: ChainSystem, X, cs, lam, rows: ContactRows | None = None,
-                 scatter=None, vector: bool = False):  # fmt: skip
+                 scatter=None, vector: bool = False, geometry=None):  # fmt: skip
     """Smallest eigenvalue of the Lagrangian's Hessian on the active tangent space.
 
     Parameters
@@ -57,6 +57,9 @@ def second_order(S: ChainSystem, X, cs, lam, rows: ContactRows | None = None,
     vector : bool
         Also return an eigenvector where the curvature is negative (else None), in the band
         order of the free coordinates (3 n_free,).
+    geometry : tuple, optional
+        ((gaps, RowGeometry) of ``rows`` at X, ``S.springs(X)``), if the caller has them
+        (the interior-point loop's final iterate); computed here when None.
 
     Returns
     -------
@@ -81,8 +84,7 @@ def second_order(S: ChainSystem, X, cs, lam, rows: ContactRows | None = None,
         return (0.0, 1.0, None) if vector else (0.0, 1.0)
     rows = ContactRows(S, cs) if rows is None else rows
     st = S.newton_scatter(cs) if scatter is None else scatter
-    gap, geo = rows.gaps(X)
-    sp = S.springs(X)
+    (gap, geo), sp = (rows.gaps(X), S.springs(X)) if geometry is None else geometry
     # strongly active against the forces at the row's own nodes (fibrewrap.solve.scales)
     active = (lam > ACTIVE * force_scales(S, sp, rows, geo, lam)[1]).astype(float)
     m = rows.m
