@@ -192,7 +192,7 @@ def test_secant_predictor_is_exact_for_a_steady_motion():
     none = {k: np.zeros(0) for k in _CONTACT_FIELDS}
     first = WarmState(step=0, nodes=(x0,), origins=ends0[0], insertions=ends0[1],
                       poses=np.eye(4)[None], contacts=none)  # fmt: skip
-    motion = secant_motion([x1], first, ends1)
+    motion = secant_motion([x1], carry_nodes(first.nodes, (first.origins, first.insertions), ends1))
     np.testing.assert_allclose(motion[0], bump, atol=1e-12)
     second = WarmState(step=1, nodes=(x1,), origins=ends1[0], insertions=ends1[1],
                        poses=np.eye(4)[None], contacts=none, motion=motion)  # fmt: skip
@@ -200,5 +200,5 @@ def test_secant_predictor_is_exact_for_a_steady_motion():
     predicted = carry_nodes(back.nodes, (back.origins, back.insertions), ends2)[0] + back.motion[0]
     np.testing.assert_allclose(predicted, x2, atol=1e-12)
     # without the step before there is no motion: the start is the carried nodes alone
-    assert secant_motion([x1], None, ends1) is None
+    assert secant_motion([x1], None) is None
     assert WarmState.from_arrays(first.to_arrays()).motion is None

@@ -249,20 +249,19 @@ def carry_nodes(nodes, old_ends, new_ends):
     return out
 
 
-def secant_motion(nodes, last, ends) -> tuple | None:
+def secant_motion(nodes, carried) -> tuple | None:
     """How the nodes of a step moved since the last step beyond their attachments' carry.
 
-    ``nodes`` (list of (n_i, 3)) is the equilibrium of a step with the attachment points
-    ``ends`` = (origins, insertions), and ``last`` the :class:`WarmState` of the step just
-    before it (None, or an earlier step: no motion). Returns ``nodes - carry_nodes(last)``
-    per fibre. The next step starts from its carried nodes moved on by this much: the
-    secant predictor of a continuation, exact for a motion at constant speed. On the demo
-    it takes 689 iterations where the carried nodes alone took 708, and lifts less; the
-    equilibria are the same.
+    ``nodes`` (list of (n_i, 3)) is the equilibrium of a step, ``carried`` the last step's
+    equilibrium moved with the attachments to this step's (:func:`carry_nodes`), or None
+    when the last converged step is not the one just before (no motion). Returns
+    ``nodes - carried`` per fibre. The next step starts from its carried nodes moved on by
+    this much: the secant predictor of a continuation, exact for a motion at constant speed.
+    On the demo it takes 689 iterations where the carried nodes alone took 708, and lifts
+    less; the equilibria are the same.
     """
-    if last is None:
+    if carried is None:
         return None
-    carried = carry_nodes(last.nodes, (last.origins, last.insertions), ends)
     return tuple(np.asarray(x, float) - c for x, c in zip(nodes, carried, strict=True))
 
 
@@ -658,10 +657,12 @@ def iter_steps(
             np.array([to_world(poses[b], p[None])[0] for b, p in f.via]).reshape(-1, 3)
             for f in scene.fibres
         ]
-        x0 = warm = carried = None
+        x0 = warm = carried = carried_nodes = None
         if last is not None:
             warm = Contacts(**last.contacts)
-            x0 = carry_nodes(last.nodes, (last.origins, last.insertions), (origins, inserts))
+            carried_nodes = carry_nodes(last.nodes, (last.origins, last.insertions),
+                                        (origins, inserts))  # fmt: skip
+            x0 = carried_nodes
             if last.motion is not None:
                 x0 = [x + v for x, v in zip(x0, last.motion, strict=True)]
             x0 = ride_bodies(x0, last.nodes, warm, last.poses, poses)
@@ -689,6 +690,7 @@ def iter_steps(
         state = None
         if res.converged:
             follows = last is not None and last.step == step - 1  # the step just before
+            motion = secant_motion(res.nodes, carried_nodes if follows else None)
             state = WarmState(
                 step=step,
                 nodes=tuple(np.array(x, float) for x in res.nodes),
@@ -697,7 +699,7 @@ def iter_steps(
                 poses=poses,
                 contacts={k: np.asarray(getattr(res.contacts, k)) for k in _CONTACT_FIELDS},
                 candidates=None if res.candidates is None else res.candidates.to_arrays(),
-                motion=secant_motion(res.nodes, last if follows else None, (origins, inserts)),
+                motion=motion,
             )
         kinds = np.asarray(res.contacts.kind)
         result = StepResult(
