@@ -54,12 +54,10 @@ def contains_indexed(index: MeshIndex, points: np.ndarray) -> np.ndarray:
     out = np.zeros(len(points), dtype=bool)
     if len(points) == 0 or not index.finite:
         return out  # nothing is inside a mesh whose vertices are not all finite
-    if index.hull is None:
-        out[:] = winding_numbers_indexed(index, points) >= INSIDE
-        return out
-    # outside by more than round-off of the hull's planes
     hull = index.hull
-    near = np.flatnonzero(np.all(points @ hull[:, :3].T + hull[:, 3] <= index.hull_tol, axis=1))
+    # all points of a flat mesh (no hull); else those not outside a plane by round-off
+    near = (np.arange(len(points)) if hull is None else np.flatnonzero(
+        np.all(points @ hull[:, :3].T + hull[:, 3] <= index.hull_tol, axis=1)))  # fmt: skip
     if len(near):
         out[near] = winding_numbers_indexed(index, points[near]) >= INSIDE
     return out
