@@ -432,6 +432,53 @@ def test_kkt_measures_are_the_numpy_reductions(rows):
     assert all(np.isnan(got[:4])) and got[4:] == pytest.approx(want[4:])
 
 
+def test_the_gap_floor_stays_above_round_off():
+    # a contact closing to its final gap (mu / lam, 4e-10 mm) from 4.5e-6 mm, a centre
+    # distance of 10.5 mm: (1 - tau) g with tau = 1 - 1e-12 is 4.5e-18, below the 1.8e-15 a
+    # double resolves at 10.5, and the demo's line search missed such floors by round-off
+    # and halved its step four times over; the floor keeps 8 ulps of the radius sum plus 2 of
+    # the coordinates, or half the gap when that is less
+    from fibrewrap.solve.ipm import _COORD_ROUNDOFF, _GAP_ROUNDOFF, _dual_step, _gap_floor
+
+    gap = np.array([4.467e-6, 1e-3, 1e-16])
+    eps = _GAP_ROUNDOFF * np.array([10.5, 10.5, 10.5]) + _COORD_ROUNDOFF * 40.0
+    floor = _gap_floor(gap, 1.0 - 1e-12, eps)
+    assert floor[0] == eps[0] and floor[0] > 10 * np.spacing(10.5)
+    assert floor[1] == eps[1]  # (1 - tau) g = 1e-15 is below it too
+    assert floor[2] == 0.5e-16  # a gap below the round-off may halve
+    assert _gap_floor(gap, 0.99, eps)[1] == (1.0 - 0.99) * gap[1]  # far above it: the fraction
+    Jdx = np.array([-4.635e-6, 0.0, 0.0])
+    ones = np.ones(3)
+    a_gap = _dual_step(ones, gap, ones, ones, Jdx, 1.0 - 1e-12, floor)[2]
+    assert gap[0] + a_gap * Jdx[0] == pytest.approx(eps[0], rel=1e-6)
+
+
+def test_a_sweep_never_misses_a_gap_floor_by_round_off(monkeypatch):
+    # the sphere sweep (a sphere crossing a fibre's line in 61 warm steps): before the floor
+    # kept above round-off, 9 line searches had a first trial point infeasible only because
+    # a segment row aimed at 1e-16 mm landed at -7e-16 (then the step was halved)
+    from fibrewrap.solve import ipm
+    from fibrewrap.solve.examples import sphere_sweep
+
+    misses = []
+    trial_point = ipm._trial_point
+
+    def counted(rows, it, dx, Jdx, alpha, floor):
+        found = trial_point(rows, it, dx, Jdx, alpha, floor)
+        low = found[1][0] < floor
+        if low.any() and found[1][0][low].min() > -1e-12:
+            misses.append(float(found[1][0][low].min()))
+        return found
+
+    monkeypatch.setattr(ipm, "_trial_point", counted)
+    fib, centers, R = sphere_sweep()
+    prev = None
+    for c in centers:
+        prev = solve_equilibrium([fib], obstacles=(c[None], np.array([R])), warm=prev)
+        assert prev.converged and prev.pierced == 0
+    assert misses == []
+
+
 def test_the_compiled_step_updates_are_the_numpy_ones():
     # the interior-point step's compiled updates (fibrewrap.solve.ipm._dual_step, _accept)
     # against the numpy expressions they replace, bit for bit
@@ -441,12 +488,16 @@ def test_the_compiled_step_updates_are_the_numpy_ones():
     n_free, N, m = 9, 14, 25
     gap, lam = rng.uniform(1e-4, 1.0, m), rng.uniform(1e-3, 2.0, m)
     target, sigma, Jdx = rng.uniform(0, 1e-3, m), lam / gap, rng.normal(size=m)
-    dlam, a_lam, a_gap = _dual_step(target, gap, lam, sigma, Jdx, 0.99)
+    floor = rng.uniform(0.0, 0.02, m) * gap
+    dlam, a_lam, a_gap = _dual_step(target, gap, lam, sigma, Jdx, 0.99, floor)
     want = target / gap - lam - sigma * Jdx
     np.testing.assert_array_equal(dlam, want)
-    for got, v, dv in ((a_lam, lam, want), (a_gap, gap, Jdx)):
-        rate = (dv / v).min()
-        assert got == (1.0 if rate >= -0.99 else -0.99 / rate)
+    rate = (want / lam).min()
+    assert a_lam == (1.0 if rate >= -0.99 else -0.99 / rate)
+    # the gaps' step: the longest one that keeps every gap above its floor
+    ahead = gap + a_gap * Jdx
+    assert a_gap < 1.0 and np.all(ahead >= floor * (1 - 1e-12) - 1e-15)
+    assert np.min(ahead - floor) == pytest.approx(0.0, abs=1e-15)
     free = rng.permutation(N)[:n_free]
     X, Xt, dx = rng.normal(size=(N, 3)), rng.normal(size=(N, 3)), rng.normal(size=3 * n_free)
     budget, moved0 = rng.uniform(0.5, 1.0, n_free), rng.normal(size=(n_free, 3)) * 0.1

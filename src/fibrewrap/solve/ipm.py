@@ -67,6 +67,15 @@ _TAU_MIN = 0.99  # fraction to the boundary, tau_min of Waechter & Biegler (2006
 # and at most this: a gap keeps a part of itself a double can resolve (1 - mu / c_scale rounds
 # to 1 where mu is far below the largest force's scale, and the gap would reach 0)
 _TAU_MAX = 1.0 - 1e-12
+# and no gap is aimed below what a double resolves: |x - c| - (R + r) is exact to about an
+# ulp of the centre distance and of the coordinates, so a floor of (1 - tau) g under that is
+# met or missed by round-off (a contact closing to its final gap of 4e-10 mm was aimed at
+# 1e-16, missed by 8e-16 at every full step, and halved four times over); the floor is at
+# least the smaller of half the gap and _GAP_ROUNDOFF (8 ulps) times the row's radius sum
+# plus _COORD_ROUNDOFF (2 ulps) times the nodes' largest coordinate (final contact gaps are
+# mu / lam, 1e-12 to 1e-10 mm in the demo: far above it)
+_GAP_ROUNDOFF = 8.0 * float(np.finfo(float).eps)
+_COORD_ROUNDOFF = 2.0 * float(np.finfo(float).eps)
 _KAPPA_SIGMA = 1e10  # multipliers stay within [mu/(k g), k mu/g]
 _ARMIJO = 1e-4
 _SPRING_TRIAL = 0.9  # the spring-corrected trial of a failed line search step, times its alpha
@@ -427,10 +436,16 @@ class _Iterate:
     local_floor: bool = False
     retries: int = 0  # failed factorisations (inertia corrections)
     floor: float = float("inf")  # the barrier floor so far (see interior_point)
+    x_scale: float = 0.0  # the nodes' largest coordinate at the start (round-off of the gaps)
+    gap_eps: np.ndarray = None  # (n_rows,) the gaps' round-off (see _GAP_ROUNDOFF)
 
     def set_candidates(self, S: ChainSystem, cs, X_ref, rows, st) -> None:
         """Take the candidate set ``cs`` found at ``X_ref``, with its rows and scatter."""
         self.cs, self.X_ref, self.rows, self.st = cs, X_ref, rows, st
+        self.gap_eps = (
+            _GAP_ROUNDOFF * np.concatenate((rows.rsum, rows.s_rsum))
+            + _COORD_ROUNDOFF * self.x_scale
+        )
         self.free3 = (3 * S.free[:, None] + np.arange(3)).ravel()
         self.G = S.free_gradient(self.sp)
         self.budget, self.fresh, self.moved, self.room = _budgets(
@@ -596,7 +611,7 @@ def _start(S: ChainSystem, X0, cs0, X_ref0, warm: bool, carried, gaps0) -> _Iter
     it = _Iterate(X=X, sp=sp, energy=energy, G=None, gap=gap, geo=geo,
                   log_sum=float(np.sum(np.log(gap))), lam=None, mu=0.0, cs=None, X_ref=None,
                   rows=None, st=None, free3=None, margin=margin, shell=shell,
-                  cycles=cycles, warm=warm)  # fmt: skip
+                  cycles=cycles, warm=warm, x_scale=float(np.abs(X).max()))  # fmt: skip
     it.set_candidates(S, cs, X_ref, rows, st)
     return it
 
@@ -851,9 +866,10 @@ def _step(S: ChainSystem, it: _Iterate, dx, alpha: float, sigma, target, slope: 
     rows, gap, mu = it.rows, it.gap, it.mu
     tau = min(max(_TAU_MIN, 1.0 - mu / c_scale), _TAU_MAX)
     Jdx = rows.jdx(it.geo, dx)
-    dlam, alpha_lam, alpha_gap = _dual_step(target, gap, it.lam, sigma, Jdx, tau)
+    floor = _gap_floor(gap, tau, it.gap_eps)
+    dlam, alpha_lam, alpha_gap = _dual_step(target, gap, it.lam, sigma, Jdx, tau, floor)
     alpha = min(alpha, alpha_gap)
-    found = _line_search(S, it, dx, Jdx, alpha, slope, tau)
+    found = _line_search(S, it, dx, Jdx, alpha, slope, floor)
     if found is None:
         return False
     Xt, trial, sp_t, energy_t, log_t, alpha, off_line = found
@@ -869,13 +885,28 @@ def _step(S: ChainSystem, it: _Iterate, dx, alpha: float, sigma, target, slope: 
 
 
 @njit(cache=True)
-def _dual_step(target, gap, lam, sigma, Jdx, tau):  # pragma: no cover - compiled
-    """(dlam = target / g - lam - sigma J dx, its fraction-to-the-boundary length, the gaps'
-    one for J dx)."""
+def _dual_step(target, gap, lam, sigma, Jdx, tau, floor):  # pragma: no cover - compiled
+    """(dlam = target / g - lam - sigma J dx, its fraction-to-the-boundary length, the
+    gaps' longest step along J dx that keeps each above its ``floor`` (:func:`_gap_floor`))."""
     dlam = np.empty(gap.shape[0])
+    alpha_gap = 1.0
     for j in range(gap.shape[0]):
         dlam[j] = (target[j] / gap[j] - lam[j]) - sigma[j] * Jdx[j]
-    return dlam, _max_step(lam, dlam, tau), _max_step(gap, Jdx, tau)
+        if Jdx[j] < 0.0 and gap[j] + Jdx[j] < floor[j]:
+            alpha_gap = min(alpha_gap, (gap[j] - floor[j]) / -Jdx[j])
+        elif Jdx[j] != Jdx[j]:
+            alpha_gap = np.nan
+    return dlam, _max_step(lam, dlam, tau), alpha_gap
+
+
+@njit(cache=True)
+def _gap_floor(gap, tau, eps):  # pragma: no cover - compiled
+    """(n_rows,) the lowest gap a step may leave: (1 - tau) g, but not below the round-off
+    ``eps`` (see _GAP_ROUNDOFF) where half the gap is above it."""
+    floor = np.empty(gap.shape[0])
+    for j in range(gap.shape[0]):
+        floor[j] = max((1.0 - tau) * gap[j], min(0.5 * gap[j], eps[j]))
+    return floor
 
 
 @njit(cache=True)
@@ -897,16 +928,15 @@ def _accept(moved, room, budget, Xt, X, free, off_line, alpha, dx, lam, alpha_la
 
 
 def _line_search(S: ChainSystem, it: _Iterate, dx, Jdx, alpha: float, slope: float,
-                 tau: float):  # fmt: skip
-    """Backtracking on phi_mu from ``alpha``, every gap kept above (1 - tau) of its value.
+                 floor):  # fmt: skip
+    """Backtracking on phi_mu from ``alpha``, every gap kept above its ``floor`` (n_rows,).
 
     The first _SPRING_TRIES trials that fail the Armijo test are tried again with their
     springs corrected (:func:`_correct_springs`) before the step is cut. Returns (nodes,
     (gaps, geometry), springs, energy, log barrier sum, alpha, off_line: the springs were
     corrected) of the accepted trial point, or None after 60 tries.
     """
-    rows, gap, mu = it.rows, it.gap, it.mu
-    floor = (1.0 - tau) * gap
+    rows, mu = it.rows, it.mu
     phi0 = it.energy - mu * it.log_sum
     spring_tries = _SPRING_TRIES
     for _ in range(60):
