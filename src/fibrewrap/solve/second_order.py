@@ -36,8 +36,12 @@ CURVATURE_TOL = 1e-7
 SHIFT = 1e-6  # the shift-invert Lanczos about -this * that entry (K + shift I is factored)
 ACTIVE = 1e-6  # strongly active: lam_j > this * the row's force scale (solve.scales)
 FAR_WEIGHT = 1e-10  # segment rows whose weights are below this times k_ref are left out
-LANCZOS_TOL = 1e-10  # the shift-invert Lanczos's residual test, relative to its eigenvalue
-LANCZOS_STEPS = 60  # its most steps (the demo's steps take 14 on average)
+# the shift-invert Lanczos's residual test |beta_j s_j| <= this * theta: a Ritz value's error
+# is at most the residual squared over the gap to the next eigenvalue (Parlett, The Symmetric
+# Eigenvalue Problem, sec. 11.7), so 1e-6 leaves it within 1e-12 of the value at 1e-13 over
+# the demo's 62 tests, in 739 Lanczos steps instead of 998 at 1e-10
+LANCZOS_TOL = 1e-6
+LANCZOS_STEPS = 60  # its most steps (the demo's steps take 12 on average)
 
 
 def second_order(S: ChainSystem, X, cs, lam, rows: ContactRows | None = None,
