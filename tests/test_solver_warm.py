@@ -748,11 +748,21 @@ def test_a_system_for_moved_attachments_is_the_one_built_afresh():
     S0 = first.system
     assert S0.same_topology(moved) and not S0.same_fibres(moved)
     reused = S0.with_ends(moved, centers2, radii, body)
+    assert S0._signature is not None and reused._signature is S0._signature  # not hashed again
     fresh = ChainSystem(moved, centers2, radii, body)
     for name in ("_ends", "end_point", "exempt_end", "end_body", "seg_l0", "radii", "free",
                  "pos"):  # fmt: skip
         np.testing.assert_array_equal(getattr(reused, name), getattr(fresh, name), err_msg=name)
     assert reused.carry_signature() == fresh.carry_signature() and reused.k_ref == fresh.k_ref
+    # origins moved until their end spheres overlap: the signature is the fresh one's, not
+    # the one kept (nodes next to both attachments are exempt from each other)
+    close = [Fibre(origin=(-10.0, y, 0.0), insertion=(10.0, 1.2 * y, 0.0), n_spheres=24,
+                   radius=0.5, material=Funk(A=2.0, B=20.0), rest_length=19.6, origin_body=1)
+             for y in (-0.1, 0.1)]  # fmt: skip
+    assert S0.same_topology(close)
+    kept = S0.with_ends(close, centers2, radii, body)
+    assert kept.carry_signature() == ChainSystem(close, centers2, radii, body).carry_signature()
+    assert kept.carry_signature() != S0.carry_signature()
     kw = dict(obstacles=(centers2, radii), obstacle_body=body, x0=first.nodes,
               warm=first.contacts)  # fmt: skip
     a = solve_equilibrium(moved, system=S0, **kw)

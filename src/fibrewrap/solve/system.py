@@ -247,6 +247,7 @@ class ChainSystem:
         self._side = None  # each node's fibre's fixed side for the lift (see lift)
         self._grad_free = None  # the node order free_gradient's spring indices are for
         self._signature = None  # carry_signature, once computed
+        self._shared = None  # its part the attachment points move (_shared_near_ends)
 
     def same_fibres(self, fibres, attachment_clearance=None) -> bool:
         """True when ``fibres`` are this system's Fibre objects, with the same clearance."""
@@ -293,6 +294,7 @@ class ChainSystem:
         S._ends = np.stack([[f.origin, f.insertion] for f in S.fibres])  # (nf, 2, 3)
         S.end_point = S._ends[S.fibre_of]
         S._side = None
+        self._keep_signature(S)
         return S
 
     def _exemptions(self, attachment_clearance, sizes, ends) -> None:
@@ -334,7 +336,7 @@ class ChainSystem:
         if self._signature is None:
             h = hashlib.blake2b(digest_size=16)
             near = np.flatnonzero(self.exempt_any)
-            pa, pb = np.repeat(near, len(near)), np.tile(near, len(near))
+            self._shared = self._shared_near_ends()
             for v in (
                 self.offsets,
                 self.radii,
@@ -344,7 +346,7 @@ class ChainSystem:
                 self.end_body,
                 self.clear,
                 near,
-                self._shared_attachment(pa, pb),
+                self._shared,
                 *(
                     ()
                     if self.mesh is None
@@ -354,6 +356,29 @@ class ChainSystem:
                 h.update(np.ascontiguousarray(v).tobytes())
             self._signature = f"{self.n_nodes}:{len(self.obst_radii)}:{h.hexdigest()}"
         return self._signature
+
+    def _shared_near_ends(self) -> np.ndarray:
+        """(p,) bool: :meth:`_shared_attachment` of every pair of exempt nodes (the part of
+        the carry signature that the attachment points move)."""
+        near = np.flatnonzero(self.exempt_any)
+        return self._shared_attachment(np.repeat(near, len(near)), np.tile(near, len(near)))
+
+    def _keep_signature(self, S: ChainSystem) -> None:
+        """Give ``S`` (this system with other attachment points and obstacle positions)
+        this system's carry signature where its inputs are the same: the obstacle radii and
+        bodies, the mesh's topology (the same arrays), and which end spheres overlap."""
+        if self._signature is None or (S.mesh is None) != (self.mesh is None):
+            return
+        if S.mesh is not None and not all(
+            getattr(S.mesh, k) is getattr(self.mesh, k) for k in ("faces", "edges", "face_body")
+        ):  # fmt: skip
+            return
+        same = np.array_equal(S.obst_radii, self.obst_radii) and np.array_equal(S.body, self.body)
+        if not same:
+            return
+        shared = S._shared_near_ends()
+        if np.array_equal(shared, self._shared):
+            S._signature, S._shared = self._signature, shared
 
     def with_obstacles(self, centers, radii, body, mesh=None) -> ChainSystem:
         """The same fibres over other obstacle spheres (M, 3), (M,), (M,) int, in the start order.
