@@ -437,6 +437,43 @@ def test_shallow_overlaps_are_lifted_straight_out():
     assert step.max() <= 2 * 0.0505 and np.count_nonzero(step) >= 2
 
 
+@pytest.mark.parametrize("rise", [0.05, 0.3])
+def test_compiled_lift_rounds_move_the_nodes_as_the_python_rounds(monkeypatch, rise):
+    # a warm start's lift (joint segment rounds) runs its rounds compiled
+    # (fibrewrap.solve.lifting.lift_rounds) until a search or a deep push is due; with the
+    # compiled rounds turned off the same rounds run in Python: the lifted nodes, the
+    # candidates and their gaps must be the same to the last bit. Three fibres over a bumpy
+    # field that rose by `rise` (0.3: deeper than a quarter radius, the Python deep push)
+    from fibrewrap.solve import lifting, system
+
+    fibres, obstacles = _scene()
+    res = solve_equilibrium(fibres, obstacles=obstacles)
+    centers, radii = obstacles
+    X = np.concatenate(res.nodes)
+    kw = dict(trigger=0.0, target=5e-3, margin=0.5, shell=0.75, return_gaps=True, joint=True)
+
+    def lift():
+        S = _system(fibres, (centers + [0.0, 0.0, rise], radii))
+        assert S.all_gaps(X, S.candidates(X, 0.0)).min() < -0.8 * rise  # it overlaps
+        return S.lift(X, **kw)
+
+    taken, compiled = [], system.lift_rounds
+
+    def counted(*args):
+        taken.append(compiled(*args))
+        return taken[-1]
+
+    monkeypatch.setattr(system, "lift_rounds", counted)
+    got = lift()
+    assert sum(k for _, k in taken) > 0 and taken[-1][0] == lifting.DONE  # it ran compiled
+    monkeypatch.setattr(system, "lift_rounds", lambda *args: (lifting.PYTHON, 0))
+    want = lift()
+    np.testing.assert_array_equal(got[0], want[0])
+    np.testing.assert_array_equal(got[1].keys, want[1].keys)
+    np.testing.assert_array_equal(got[3][0], want[3][0])
+    assert got[3][0].min() > 0.0
+
+
 def test_an_attachment_swallowed_by_a_moving_sphere_is_refused_on_a_warm_step():
     # a warm step finds the spheres near the attachment points with the obstacle index; a
     # sphere of another body that moves over an origin (less than the index's drift limit,

@@ -182,6 +182,18 @@ class ContactRows:
                 data[end:].reshape(-1, 3, 3)[...] = w[:, :, None] * normal[m:, None, :]
             self._shared["holds"] = geo
 
+    @property
+    def geometry_arrays(self) -> tuple:
+        """The arguments of :func:`~fibrewrap.contact.capsules.row_geometry` after the nodes:
+        (a, p_body, bf, rsum, s_a, s_p, p_seg_body, s_rsum), for compiled callers."""
+        return (self.a, self.p_body, self.bf, self.rsum, self.s_a, self.s_p, self.p_seg_body,
+                self.s_rsum)  # fmt: skip
+
+    @property
+    def slot_free(self) -> np.ndarray:
+        """(q, 3) float: 1 where a segment row's slot (point, x_a, x_{a+1}) is a free node."""
+        return self._slot_free
+
     def gaps(self, X, normals: bool = True):
         """Gaps (n_rows,) and, unless ``normals`` is False, their :class:`RowGeometry`."""
         gap, dist, normal, s, u, w = row_geometry(

@@ -37,6 +37,7 @@ from ..contact.triangles import (
 )
 from ..errors import InputError
 from ..fibre.compiled import law_table, springs_kernel
+from .lifting import DONE, PYTHON, SEARCH, beyond, lift_rounds, shallow_pushes
 from .linalg import SYM_DIAG, SYM_I, SYM_J, BlockScatter, NewtonStructure
 
 __all__ = ["ChainSystem"]
@@ -48,42 +49,6 @@ def _scatter(index, values, n: int) -> np.ndarray:
     for c in range(3):
         out[:, c] = np.bincount(index, weights=values[:, c], minlength=n)
     return out
-
-
-@njit(cache=True)
-def _shallow_pushes(X, bad, a, bf, nb, is_free, gap, normal, target, prev, nxt,
-                    move):  # pragma: no cover - compiled  # fmt: skip
-    """The moves of :meth:`ChainSystem._push_shallow` into ``move`` (N, 3): node a of every
-    row of ``bad`` along +n, then the free node b of every fibre row along -n (half the
-    need each when both are free), in that order."""
-    for side in range(2):
-        for r in bad:
-            i, sign = a[r], 1.0
-            both = r >= nb and is_free[bf[r - nb]]
-            if side == 1:
-                if not both:
-                    continue
-                i, sign = bf[r - nb], -1.0
-            need = (target - gap[r]) * 1.01
-            if both:
-                need *= 0.5
-            t0 = X[nxt[i], 0] - X[prev[i], 0]
-            t1 = X[nxt[i], 1] - X[prev[i], 1]
-            t2 = X[nxt[i], 2] - X[prev[i], 2]
-            tl = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
-            t0, t1, t2 = t0 / tl, t1 / tl, t2 / tl
-            n0, n1, n2 = sign * normal[r, 0], sign * normal[r, 1], sign * normal[r, 2]
-            nt = n0 * t0 + n1 * t1 + n2 * t2
-            p0, p1, p2 = n0 - nt * t0, n1 - nt * t1, n2 - nt * t2
-            cos2 = p0 * p0 + p1 * p1 + p2 * p2
-            if np.sqrt(cos2) > 0.5:
-                move[i, 0] += need * (p0 / cos2)
-                move[i, 1] += need * (p1 / cos2)
-                move[i, 2] += need * (p2 / cos2)
-            else:
-                move[i, 0] += need * n0
-                move[i, 1] += need * n1
-                move[i, 2] += need * n2
 
 
 @njit(cache=True)
@@ -140,17 +105,6 @@ def _perpendicular(t: np.ndarray) -> np.ndarray:
     e = np.eye(3)[np.argmin(np.abs(t))]
     p = e - (e @ t) * t
     return p / np.linalg.norm(p)
-
-
-@njit(cache=True)
-def _beyond(X, X_ref, clearance, fraction) -> bool:  # pragma: no cover - compiled
-    """Whether a node of X (N, 3) lies ``fraction`` of its clearance (N,) or more from
-    X_ref: the candidates found at X_ref may then miss a pair (a fresh search is due)."""
-    for i in range(X.shape[0]):
-        d0, d1, d2 = X[i, 0] - X_ref[i, 0], X[i, 1] - X_ref[i, 1], X[i, 2] - X_ref[i, 2]
-        if np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) >= fraction * clearance[i]:
-            return True
-    return False
 
 
 # rounds of the lift before it gives up: crossing bundles of 64 fibres x 100 spheres, swept
@@ -925,7 +879,9 @@ class ChainSystem:
         (:meth:`ContactRows.segment_correction`) instead of each node taking the mean of its
         rows' moves: about 5 segment rounds a demo step instead of 9. A cold start keeps the
         mean move: from the straight start of crossing bundles the joint move led to another
-        minimum, 25 % higher in energy (benchmarks/scale.py, 16 x 100).
+        minimum, 25 % higher in energy (benchmarks/scale.py, 16 x 100). A warm start's rounds
+        (``joint``, contact = "leaves") run compiled between searches
+        (:func:`~fibrewrap.solve.lifting.lift_rounds`), with the same numbers.
         """
         X = X.copy()
         if self._side is None:
@@ -939,39 +895,60 @@ class ChainSystem:
         r_min = float(self.radii.min())
         if found is None:
             X_found = X
-        for _ in range(max_rounds):
+        compiled = joint and self.mesh is None  # (a warm start: the rounds compiled)
+        rounds = 0
+        while rounds < max_rounds:
             # a fresh search, unless the nodes moved so little since the last one that no
             # pair outside it can have closed (each node less than half its clearance)
-            if found is None or _beyond(X, X_found, found.clearance, MOVE_FRACTION):
+            fresh = found is None or beyond(X, X_found, found.clearance, MOVE_FRACTION)
+            if fresh:
                 found, X_found, rows = self.candidates(X, reach, shell), X.copy(), None
             if rows is None:
                 rows = ContactRows(self, found)
-            # every row's gap in one compiled pass (node rows first, then segment rows)
-            g_all, geo = rows.gaps(X)
-            m = len(found)
-            gap, normal, dist = g_all[:m], geo.normal[:m], geo.dist[:m]
-            if signed and self.mesh is not None:
-                gap, normal = self._signed(X, found, gap, normal, dist)
-            bad = gap <= trigger
-            if not np.any(bad):
-                # the node rows are clear: now the segments (the fibre between its nodes)
-                if self._lift_segments(X, found.seg, trigger, target,
-                                       (g_all[m:], geo.s, geo.normal[m:]),
-                                       (rows, geo) if joint else None):  # fmt: skip
-                    continue
-                if not return_gaps:
-                    return X, found, X_found
-                return X, found, X_found, rows.gaps(X)
-            if gap[bad].min() > -SHALLOW_DEPTH * r_min:
-                self._push_shallow(X, rows, np.flatnonzero(bad), gap, normal, target, prev, nxt)
-            else:
-                cs = self.subset(found, np.concatenate((bad, np.zeros(len(found.seg), bool))))
-                self._push_deep(X, cs, gap[bad], normal[bad], dist[bad], target, prev, nxt)
+            if compiled:
+                # the rounds below, compiled, until a search or a Python-side push is due
+                why, k = lift_rounds(
+                    X, X_found, found.clearance, MOVE_FRACTION, max_rounds - rounds, trigger,
+                    target, SHALLOW_DEPTH * r_min, 0.5 * r_min, JOINT_ROWS, rows.geometry_arrays,
+                    (rows.a, rows.bf, rows.nb, self.is_free, prev, nxt),
+                    (rows.seg_cols, rows.slot_free, rows.free),
+                )  # fmt: skip
+                rounds += k
+                if why == DONE:
+                    return (X, found, X_found) + ((rows.gaps(X),) if return_gaps else ())
+                if why != PYTHON and not (why == SEARCH and k == 0 and fresh):
+                    continue  # (a node with no clearance at all takes its round here)
+            rounds += 1
+            if self._lift_round(X, found, rows, trigger, target, signed, joint, prev, nxt):
+                return (X, found, X_found) + ((rows.gaps(X),) if return_gaps else ())
         raise InputError(
             "solve_equilibrium: no feasible start found: fibre nodes still penetrate obstacles "
             f"or other fibres after {max_rounds} lifting rounds (check that the attachment points "
             "lie outside the obstacles or set origin_body / insertion_body)"
         )
+
+    def _lift_round(self, X, found, rows, trigger: float, target: float, signed: bool,
+                    joint: bool, prev, nxt) -> bool:  # fmt: skip
+        """One round of :meth:`lift` in Python, ``X`` moved in place; True when no row of
+        ``found`` (``rows`` its :class:`ContactRows`) is violated at X (the lift is over)."""
+        # every row's gap in one compiled pass (node rows first, then segment rows)
+        g_all, geo = rows.gaps(X)
+        m = len(found)
+        gap, normal, dist = g_all[:m], geo.normal[:m], geo.dist[:m]
+        if signed and self.mesh is not None:
+            gap, normal = self._signed(X, found, gap, normal, dist)
+        bad = gap <= trigger
+        if not np.any(bad):
+            # the node rows are clear: now the segments (the fibre between its nodes)
+            return not self._lift_segments(X, found.seg, trigger, target,
+                                           (g_all[m:], geo.s, geo.normal[m:]),
+                                           (rows, geo) if joint else None)  # fmt: skip
+        if gap[bad].min() > -SHALLOW_DEPTH * float(self.radii.min()):
+            self._push_shallow(X, rows, np.flatnonzero(bad), gap, normal, target, prev, nxt)
+        else:
+            cs = self.subset(found, np.concatenate((bad, np.zeros(len(found.seg), bool))))
+            self._push_deep(X, cs, gap[bad], normal[bad], dist[bad], target, prev, nxt)
+        return False
 
     def _signed(self, X, cs, gap, normal, dist):
         """``contact = "mesh"``: the body rows of nodes inside their triangle's bone (by its
@@ -1004,10 +981,10 @@ class ChainSystem:
         of ``rows`` (gaps ``gap``, normals ``normal`` of all rows) moves out by its overlap
         (half each for two free spheres of a pair), across the fibre where possible (the
         part of the normal perpendicular to the local direction, scaled to open the
-        linearised gap). Compiled (:func:`_shallow_pushes`), all moves from the nodes
-        before the round."""
+        linearised gap). Compiled (:func:`~fibrewrap.solve.lifting.shallow_pushes`), all
+        moves from the nodes before the round."""
         move = np.zeros_like(X)
-        _shallow_pushes(X, np.asarray(bad, np.intp), rows.a, rows.bf, rows.nb, self.is_free,
+        shallow_pushes(X, np.asarray(bad, np.intp), rows.a, rows.bf, rows.nb, self.is_free,
                         gap, np.ascontiguousarray(normal), float(target), prev, nxt,
                         move)  # fmt: skip
         X += move
