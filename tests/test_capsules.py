@@ -204,3 +204,34 @@ def test_the_compiled_newton_stack_equals_the_numpy_blocks():
     ref = S.newton_stack(sp, normal, dist, lam, sigma, curvature=(np.ones(m), np.zeros((m, 3))))
     assert fast.shape == (14 + m, 6) and np.abs(fast).max() > 1.0
     np.testing.assert_allclose(fast, ref, rtol=1e-15, atol=0)
+
+
+def test_crossing_segments_are_the_pairs_whose_axes_come_too_close():
+    # the certificate's crossing check (fibrewrap.solve.result._crossing_segments, its exact
+    # test compiled in contact.triangles.crossing_pairs) against every pair of segments of
+    # different fibres tested directly: axes closer than the larger radius, the closest
+    # points from closest_points_segments; three fibres jittered through one another
+    from fibrewrap import Fibre, Funk
+    from fibrewrap.contact.triangles import closest_points_segments
+    from fibrewrap.solve.result import _crossing_segments
+    from fibrewrap.solve.system import ChainSystem
+
+    kw = dict(n_spheres=12, material=Funk(A=5.0, B=40.0), reference_strain=0.02)
+    fibres = [Fibre(origin=(-6, 0, 0), insertion=(6, 0, 0), radius=0.4, **kw),
+              Fibre(origin=(0, -6, 0.3), insertion=(0, 6, 0.3), radius=0.5, **kw),
+              Fibre(origin=(-5, -5, -0.2), insertion=(5, 5, 0.4), radius=0.3, **kw)]  # fmt: skip
+    S = ChainSystem(fibres, np.zeros((0, 3)), np.zeros(0), np.zeros(0, int))
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        X = S.straight() + rng.normal(scale=0.3, size=(S.n_nodes, 3)) * S.is_free[:, None]
+        sa = S.seg_a
+        i, j = np.triu_indices(len(sa), 1)
+        i, j = i[S.fibre_of[sa[i]] != S.fibre_of[sa[j]]], j[S.fibre_of[sa[i]] != S.fibre_of[sa[j]]]
+        P, Q = X[sa], X[sa + 1]
+        s, t = closest_points_segments(P[i], Q[i], P[j], Q[j])
+        gap = (P[i] + s[:, None] * (Q[i] - P[i])) - (P[j] + t[:, None] * (Q[j] - P[j]))
+        r = np.maximum(S.radii[sa], S.radii[sa + 1])
+        hit = np.linalg.norm(gap, axis=1) < np.maximum(r[i], r[j])
+        want = np.sort(np.concatenate((sa[i[hit]], sa[j[hit]])))
+        assert len(want) > 0
+        np.testing.assert_array_equal(np.sort(_crossing_segments(S, X)), want)

@@ -93,6 +93,27 @@ def exempt_mask(nodes, k, obstacle_body, exempt_any, exempt_end, end_body):  # p
     return out
 
 
+@njit(cache=True, inline="always")
+def shared_attachment(a, b, exempt_any, exempt_end, end_point, end_radius):  # pragma: no cover
+    """Whether nodes ``a`` and ``b`` lie next to attachment points whose end spheres overlap
+    (the test of :func:`shared_attachment_mask` for one pair)."""
+    if not (exempt_any[a] and exempt_any[b]):
+        return False
+    for ea in range(2):
+        if not exempt_end[a, ea]:
+            continue
+        for eb in range(2):
+            if not exempt_end[b, eb]:
+                continue
+            reach = end_radius[a, ea] + end_radius[b, eb]
+            d0 = end_point[a, ea, 0] - end_point[b, eb, 0]
+            d1 = end_point[a, ea, 1] - end_point[b, eb, 1]
+            d2 = end_point[a, ea, 2] - end_point[b, eb, 2]
+            if np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) <= reach:  # touching counts
+                return True
+    return False
+
+
 @njit(cache=True)
 def shared_attachment_mask(
     pa, pb, exempt_any, exempt_end, end_point, end_radius
@@ -106,21 +127,7 @@ def shared_attachment_mask(
     q = len(pa)
     out = np.zeros(q, np.bool_)
     for j in range(q):
-        a, b = pa[j], pb[j]
-        if not (exempt_any[a] and exempt_any[b]):
-            continue
-        for ea in range(2):
-            if not exempt_end[a, ea]:
-                continue
-            for eb in range(2):
-                if not exempt_end[b, eb]:
-                    continue
-                reach = end_radius[a, ea] + end_radius[b, eb]
-                d0 = end_point[a, ea, 0] - end_point[b, eb, 0]
-                d1 = end_point[a, ea, 1] - end_point[b, eb, 1]
-                d2 = end_point[a, ea, 2] - end_point[b, eb, 2]
-                if np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) <= reach:  # touching counts
-                    out[j] = True
+        out[j] = shared_attachment(pa[j], pb[j], exempt_any, exempt_end, end_point, end_radius)
     return out
 
 

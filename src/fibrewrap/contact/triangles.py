@@ -35,11 +35,14 @@ from numba import njit
 from scipy.sparse import csr_matrix
 from scipy.spatial import cKDTree
 
+from .search import shared_attachment
+
 __all__ = [
     "MeshContact",
     "mesh_contact",
     "closest_point_triangle",
     "closest_points_segments",
+    "crossing_pairs",
     "convex_edges",
     "leaf_features",
     "triangle_rows",
@@ -184,6 +187,41 @@ def _closest_points_segments(P0, P1, Q0, Q1):  # pragma: no cover - compiled
     for i in range(len(P0)):
         s[i], t[i] = _closest_on_segments(P0[i], P1[i] - P0[i], Q0[i], Q1[i] - Q0[i])[:2]
     return s, t
+
+
+@njit(cache=True)
+def crossing_pairs(pi, pj, sa, P, Q, mid, half, r, fibre_of, exempt_any, exempt_end, end_point,
+                   end_radius):  # pragma: no cover - compiled  # fmt: skip
+    """(h,) int: the first nodes of both segments of every pair (``pi``, ``pj``) (q,) of
+    segments (rows of ``sa``, their first nodes; ends ``P``, ``Q`` (s, 3), midpoints ``mid``,
+    half lengths ``half``, radii ``r``) of different fibres whose axes come closer than the
+    larger radius: fibres through each other between their nodes. Pairs next to attachment
+    points whose end spheres overlap (:func:`~fibrewrap.contact.search.shared_attachment`) are
+    exempt; the midpoints prefilter (the axes are at least |m_i - m_j| - h_i - h_j apart).
+    Both nodes of each hit, all the first segments' before the second ones'."""
+    hit = np.zeros(pi.shape[0], np.bool_)
+    for e in range(pi.shape[0]):
+        i, j = pi[e], pj[e]
+        a, b = sa[i], sa[j]
+        if fibre_of[a] == fibre_of[b]:
+            continue
+        reach = half[i] + half[j] + max(r[i], r[j])
+        d0, d1, d2 = mid[i, 0] - mid[j, 0], mid[i, 1] - mid[j, 1], mid[i, 2] - mid[j, 2]
+        if not (d0 * d0 + d2 * d2) + d1 * d1 < reach * reach:  # (einsum's order)
+            continue
+        if (shared_attachment(a, b, exempt_any, exempt_end, end_point, end_radius)
+                or shared_attachment(a + 1, b, exempt_any, exempt_end, end_point, end_radius)
+                or shared_attachment(a, b + 1, exempt_any, exempt_end, end_point, end_radius)
+                or shared_attachment(a + 1, b + 1, exempt_any, exempt_end, end_point,
+                                     end_radius)):  # fmt: skip
+            continue
+        s, t = _closest_on_segments(P[i], Q[i] - P[i], P[j], Q[j] - P[j])[:2]
+        g0 = (P[i, 0] + s * (Q[i, 0] - P[i, 0])) - (P[j, 0] + t * (Q[j, 0] - P[j, 0]))
+        g1 = (P[i, 1] + s * (Q[i, 1] - P[i, 1])) - (P[j, 1] + t * (Q[j, 1] - P[j, 1]))
+        g2 = (P[i, 2] + s * (Q[i, 2] - P[i, 2])) - (P[j, 2] + t * (Q[j, 2] - P[j, 2]))
+        hit[e] = np.sqrt((g0 * g0 + g2 * g2) + g1 * g1) < max(r[i], r[j])
+    first = sa[pi[hit]]
+    return np.concatenate((first, sa[pj[hit]]))
 
 
 @njit(cache=True)

@@ -328,7 +328,7 @@ def _crossing_segments(S: ChainSystem, X) -> np.ndarray:
     here; fibres whose end spheres overlap are exempt from each other near those ends."""
     from scipy.spatial import cKDTree  # noqa: PLC0415
 
-    from ..contact.triangles import closest_points_segments  # noqa: PLC0415
+    from ..contact.triangles import crossing_pairs  # noqa: PLC0415
 
     sa = S.seg_a
     if len(S.fibres) < 2 or len(sa) < 2:
@@ -338,25 +338,10 @@ def _crossing_segments(S: ChainSystem, X) -> np.ndarray:
     # midpoints and half lengths
     m, h = 0.5 * (P + Q), 0.5 * np.sqrt(np.einsum("ij,ij->i", Q - P, Q - P))
     pairs = cKDTree(m).query_pairs(2.0 * float(h.max()) + float(r.max()), output_type="ndarray")
-    i, j = pairs[:, 0], pairs[:, 1]
-    a, b = sa[i], sa[j]
-    keep = S.fibre_of[a] != S.fibre_of[b]
-    i, j, a, b = i[keep], j[keep], a[keep], b[keep]
-    keep = ~(S._shared_attachment(a, b) | S._shared_attachment(a + 1, b)
-             | S._shared_attachment(a, b + 1) | S._shared_attachment(a + 1, b + 1))  # fmt: skip
-    i, j, a, b = i[keep], j[keep], a[keep], b[keep]
-    # the axes of i and j are at least |m_i - m_j| - h_i - h_j apart: most pairs of the
-    # query are farther than that
-    dm = m[i] - m[j]
-    reach = h[i] + h[j] + np.maximum(r[i], r[j])
-    keep = np.einsum("ij,ij->i", dm, dm) < reach * reach
-    i, j, a, b = i[keep], j[keep], a[keep], b[keep]
-    if len(i) == 0:
-        return np.zeros(0, np.intp)
-    s, t = closest_points_segments(P[i], Q[i], P[j], Q[j])
-    gap = (P[i] + s[:, None] * (Q[i] - P[i])) - (P[j] + t[:, None] * (Q[j] - P[j]))
-    hit = np.sqrt(np.einsum("ij,ij->i", gap, gap)) < np.maximum(r[i], r[j])
-    return np.concatenate((a[hit], b[hit]))
+    # the exact test of every pair found, compiled (crossing_pairs)
+    return crossing_pairs(pairs[:, 0].astype(np.intp), pairs[:, 1].astype(np.intp),
+                          np.asarray(sa, np.intp), P, Q, m, h, r, S.fibre_of, S.exempt_any,
+                          S.exempt_end, S.end_point, S.end_radius)  # fmt: skip
 
 
 def _through_mesh(S: ChainSystem, X) -> np.ndarray:
