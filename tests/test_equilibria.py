@@ -628,3 +628,35 @@ def test_a_soft_thick_fibre_rolling_off_a_sphere_converges_warm():
     res = _step_onto_the_line(fib, 12.97021235686396, 0.023311826665049162,
                               0.4611550208811013, by_contacts=False)  # fmt: skip
     assert res.iterations < 120
+
+
+def test_the_sweep_start_tests_chains_as_every_segment_against_every_sphere():
+    # the whole-fibre sweep's clearing test (fibrewrap.solve.start._clearing: KD-tree pairs,
+    # coarse to fine, the exact test compiled) against every segment of every chain tested
+    # against every obstacle sphere directly, attachment exemptions applied: random chains
+    # around an octree ball, most of them through it, some clear of it
+    from fibrewrap.contact.capsules import point_segment_distance
+    from fibrewrap.contact.pairs import ObstacleIndex
+    from fibrewrap.solve.start import _clearing
+
+    _, (C, R) = octree_ball(radius=6.0)
+    body = np.zeros(len(R), int)
+    fibres = [Fibre(origin=(-15.0, 0.0, 5.0), insertion=(15.0, 1.0, 5.5), n_spheres=30,
+                    radius=0.5, material=Funk(A=5.0, B=40.0), origin_body=0)]  # fmt: skip
+    S = ChainSystem(fibres, C, R, body)
+    index = ObstacleIndex(C, R, C.min(axis=0), C.max(axis=0), reach=0.0)
+    rng = np.random.default_rng(3)
+    P0 = S.straight()
+    t = np.linspace(0.0, 1.0, 30)
+    lift = np.sin(np.pi * t)[None, :, None] * rng.normal(scale=6.0, size=(64, 1, 3))
+    P = P0[None] + lift + rng.normal(scale=0.2, size=(64, 30, 3)) * S.is_free[None, :, None]
+    target = 0.05
+    got = _clearing(S, index, 0, P, target)
+    seg = np.arange(29)
+    A, B = P[:, seg].reshape(-1, 3), P[:, seg + 1].reshape(-1, 3)
+    j, k = np.divmod(np.arange(len(A) * len(R)), len(R))
+    g = point_segment_distance(C[k], A[j], B[j]) - R[k] - 0.5
+    exempt = S.exempt_from(j % 29, k, spheres=True) | S.exempt_from(j % 29 + 1, k, spheres=True)
+    want = np.bincount(j[(g < target) & ~exempt] // 29, minlength=64) == 0
+    assert 0 < want.sum() < 64
+    np.testing.assert_array_equal(got, want)

@@ -71,6 +71,16 @@ def segment_point_gaps(X, a, r_seg, Y, rho, iy):  # pragma: no cover - compiled
     return out
 
 
+@njit(cache=True, inline="always")
+def exempt(n, k, obstacle_body, exempt_any, exempt_end, end_body):  # pragma: no cover
+    """Whether node ``n`` is exempt from the body of obstacle ``k`` (the test of
+    :func:`exempt_mask` for one pair)."""
+    if not exempt_any[n]:
+        return False
+    b = obstacle_body[k]
+    return (exempt_end[n, 0] and b == end_body[n, 0]) or (exempt_end[n, 1] and b == end_body[n, 1])
+
+
 @njit(cache=True)
 def exempt_mask(nodes, k, obstacle_body, exempt_any, exempt_end, end_body):  # pragma: no cover
     """(q,) bool: node ``nodes[j]`` is exempt from the body of obstacle ``k[j]``.
@@ -83,13 +93,7 @@ def exempt_mask(nodes, k, obstacle_body, exempt_any, exempt_end, end_body):  # p
     q = len(nodes)
     out = np.zeros(q, np.bool_)
     for j in range(q):
-        n = nodes[j]
-        if not exempt_any[n]:
-            continue
-        b = obstacle_body[k[j]]
-        out[j] = (exempt_end[n, 0] and b == end_body[n, 0]) or (
-            exempt_end[n, 1] and b == end_body[n, 1]
-        )
+        out[j] = exempt(nodes[j], k[j], obstacle_body, exempt_any, exempt_end, end_body)
     return out
 
 

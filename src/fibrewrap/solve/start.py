@@ -23,10 +23,11 @@ clears (an attachment point that leaves no room) is left straight for the lift t
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
 
-from ..contact.capsules import point_segment_distance
 from ..contact.pairs import ObstacleIndex
+from ..contact.search import exempt
 from .system import ChainSystem, _perpendicular
 
 __all__ = ["sweep_start", "path_nodes", "N_DIRECTIONS", "PROFILES", "HEIGHT_RATIO"]
@@ -77,11 +78,42 @@ def _segments_clear(S: ChainSystem, index: ObstacleIndex, f: int, P, target: flo
     A, B = P[:, segs].reshape(-1, 3), P[:, segs + 1].reshape(-1, 3)
     half = 0.5 * float(np.sqrt(np.einsum("ij,ij->i", B - A, B - A)).max())
     j, k = index.near_tree(cKDTree(0.5 * (A + B)), half + float(r.max()) + target)
-    keep = ~(S.exempt_from(node[j], k, spheres=True) | S.exempt_from(node[j] + 1, k, spheres=True))
-    j, k = j[keep], k[keep]
-    g = point_segment_distance(S.centers[k], A[j], B[j]) - S.obst_radii[k] - r_seg[j]
-    hit = np.bincount(j[g < target] // n_seg, minlength=c)
-    return hit == 0
+    return _chains_clear(j, k, A, B, S.centers, S.obst_radii, r_seg, node, S.body, S.exempt_any,
+                         S.exempt_end, S.end_body, float(target), n_seg, c)  # fmt: skip
+
+
+@njit(cache=True)
+def _chains_clear(j, k, A, B, C, R, r_seg, node, body, exempt_any, exempt_end, end_body,
+                  target, n_seg, c):  # pragma: no cover - compiled  # fmt: skip
+    """(c,) bool: no pair (segment row ``j``, obstacle ``k``) (q,) of a chain (rows of
+    ``n_seg`` segments [A, B] each, first nodes ``node``, radii ``r_seg``) has a gap below
+    ``target``, the pairs whose segment has an end node exempt from the obstacle's body
+    left out; the distance as :func:`~fibrewrap.contact.capsules.point_segment_distance`
+    computes it (numpy's einsum sums x z first, then y), and a chain's other pairs skipped
+    after its first hit."""
+    hit = np.zeros(c, np.bool_)
+    for e in range(j.shape[0]):
+        row, kk = j[e], k[e]
+        chain = row // n_seg
+        if hit[chain]:
+            continue
+        n = node[row]
+        if exempt(n, kk, body, exempt_any, exempt_end, end_body) or exempt(
+            n + 1, kk, body, exempt_any, exempt_end, end_body
+        ):
+            continue
+        u0, u1, u2 = B[row, 0] - A[row, 0], B[row, 1] - A[row, 1], B[row, 2] - A[row, 2]
+        uu = (u0 * u0 + u2 * u2) + u1 * u1
+        w0, w1, w2 = C[kk, 0] - A[row, 0], C[kk, 1] - A[row, 1], C[kk, 2] - A[row, 2]
+        s = ((w0 * u0 + w2 * u2) + w1 * u1) / (uu if uu > 0 else 1.0)
+        s = min(max(s, 0.0), 1.0)
+        v0 = A[row, 0] + s * u0 - C[kk, 0]
+        v1 = A[row, 1] + s * u1 - C[kk, 1]
+        v2 = A[row, 2] + s * u2 - C[kk, 2]
+        d = np.sqrt((v0 * v0 + v2 * v2) + v1 * v1)
+        if (d - R[kk]) - r_seg[row] < target:
+            hit[chain] = True
+    return ~hit
 
 
 def path_nodes(origin, insertion, via, n: int) -> np.ndarray:
