@@ -235,3 +235,61 @@ def test_crossing_segments_are_the_pairs_whose_axes_come_too_close():
         want = np.sort(np.concatenate((sa[i[hit]], sa[j[hit]])))
         assert len(want) > 0
         np.testing.assert_array_equal(np.sort(_crossing_segments(S, X)), want)
+
+
+def test_the_compiled_narrow_phase_is_the_masks_and_gaps_it_fuses():
+    # ChainSystem.candidates' narrow phase (contact.search.body_pairs, segment_body_pairs,
+    # fibre_pairs, node_segment_pairs: filters and gaps in one pass each) against the masks
+    # and gap functions applied one after the other, bit for bit, on random pairs of two
+    # fibres whose ends share a body and lie close together (exempt nodes and shared
+    # attachments both present)
+    from fibrewrap import Fibre, Funk
+    from fibrewrap.contact import search
+    from fibrewrap.solve.system import ChainSystem
+
+    kw = dict(n_spheres=10, radius=0.5, material=Funk(A=5.0, B=40.0), reference_strain=0.0,
+              origin_body=0, insertion_body=1)  # fmt: skip
+    fibres = [Fibre(origin=(0, 0, 0), insertion=(6, 0, 0), **kw),
+              Fibre(origin=(0, 0.6, 0), insertion=(6, 3, 0), **kw)]  # fmt: skip
+    rng = np.random.default_rng(2)
+    C, R = rng.uniform(-1, 7, size=(40, 3)), rng.uniform(0.2, 1.0, 40)
+    body = rng.integers(0, 3, 40)
+    S = ChainSystem(fibres, C, R, body)
+    X = S.straight() + rng.normal(scale=0.3, size=(S.n_nodes, 3)) * S.is_free[:, None]
+    assert S.exempt_any.any() and S._shared_attachment(np.array([0]), np.array([10]))[0]
+    a, k = rng.integers(0, S.n_nodes, 500), rng.integers(0, 40, 500)
+    got = search.body_pairs(a, k, S.is_free, body, S.exempt_any, S.exempt_end, S.end_body, X,
+                            S.radii, C, R)  # fmt: skip
+    keep = S.is_free[a] & ~S.exempt_from(a, k, spheres=True)
+    want = (a[keep], k[keep], search.point_gaps(X, S.radii, a[keep], C, R, k[keep]))
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)
+    sa = S.seg_a
+    r_seg = np.minimum(S.radii[sa], S.radii[sa + 1])
+    j = rng.integers(0, len(sa), 500)
+    got = search.segment_body_pairs(j, k, sa, r_seg, body, S.exempt_any, S.exempt_end,
+                                    S.end_body, X, C, R)  # fmt: skip
+    keep = ~(S.exempt_from(sa[j], k, spheres=True) | S.exempt_from(sa[j] + 1, k, spheres=True))
+    jj, kk = j[keep], k[keep]
+    want = (jj, kk, search.segment_point_gaps(X, sa[jj], r_seg[jj], C, R, kk))
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)
+    pa, pb = rng.integers(0, S.n_nodes, 500), rng.integers(0, S.n_nodes, 500)
+    got = search.fibre_pairs(pa, pb, S.fibre_of, S.is_free, S.exempt_any, S.exempt_end,
+                             S.end_point, S.end_radius, X, S.radii)  # fmt: skip
+    keep = ((S.fibre_of[pa] != S.fibre_of[pb]) & (S.is_free[pa] | S.is_free[pb])
+            & ~S._shared_attachment(pa, pb))  # fmt: skip
+    qa, qb = pa[keep], pb[keep]
+    swap = ~S.is_free[qa]
+    qa, qb = np.where(swap, qb, qa), np.where(swap, qa, qb)
+    for g, w in zip(got, (qa, qb, search.point_gaps(X, S.radii, qa, X, S.radii, qb)), strict=True):
+        np.testing.assert_array_equal(g, w)
+    got = search.node_segment_pairs(pa, j, sa, r_seg, S.fibre_of, S.exempt_any, S.exempt_end,
+                                    S.end_point, S.end_radius, X, S.radii)  # fmt: skip
+    an = sa[j]
+    keep = (S.fibre_of[pa] != S.fibre_of[an]) & ~(S._shared_attachment(pa, an)
+                                                  | S._shared_attachment(pa, an + 1))  # fmt: skip
+    p, js = pa[keep], j[keep]
+    want = (p, js, sa[js], search.segment_point_gaps(X, sa[js], r_seg[js], X, S.radii, p))
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)

@@ -23,6 +23,10 @@ __all__ = [
     "exempt_mask",
     "shared_attachment_mask",
     "split_rows",
+    "body_pairs",
+    "segment_body_pairs",
+    "fibre_pairs",
+    "node_segment_pairs",
 ]
 
 
@@ -43,6 +47,21 @@ def point_gaps(P, rp, ip, Q, rq, iq):  # pragma: no cover - compiled
     return out
 
 
+@njit(cache=True, inline="always")
+def _segment_point_gap(a0, a1, a2, b0, b1, b2, y0, y1, y2, rho_y, r_seg):  # pragma: no cover
+    """dist(y, [a, b]) - rho_y - r_seg of :func:`segment_point_gaps`, from the coordinates
+    (scalars: a compiled loop passing arrays to a function pays their reference counts)."""
+    u0, u1, u2 = b0 - a0, b1 - a1, b2 - a2
+    w0, w1, w2 = y0 - a0, y1 - a1, y2 - a2
+    uu = u0 * u0 + u1 * u1 + u2 * u2
+    s = (w0 * u0 + w1 * u1 + w2 * u2) / (uu if uu > 0.0 else 1.0)
+    s = min(max(s, 0.0), 1.0)
+    v0 = s * u0 - w0
+    v1 = s * u1 - w1
+    v2 = s * u2 - w2
+    return np.sqrt(v0 * v0 + v1 * v1 + v2 * v2) - rho_y - r_seg
+
+
 @njit(cache=True)
 def segment_point_gaps(X, a, r_seg, Y, rho, iy):  # pragma: no cover - compiled
     """(q,) gaps of points to fibre segments: dist(Y[iy], [X[a], X[a + 1]]) - rho[iy] - r_seg.
@@ -55,30 +74,33 @@ def segment_point_gaps(X, a, r_seg, Y, rho, iy):  # pragma: no cover - compiled
     out = np.empty(q)
     for j in range(q):
         i, y = a[j], iy[j]
-        u0 = X[i + 1, 0] - X[i, 0]
-        u1 = X[i + 1, 1] - X[i, 1]
-        u2 = X[i + 1, 2] - X[i, 2]
-        w0 = Y[y, 0] - X[i, 0]
-        w1 = Y[y, 1] - X[i, 1]
-        w2 = Y[y, 2] - X[i, 2]
-        uu = u0 * u0 + u1 * u1 + u2 * u2
-        s = (w0 * u0 + w1 * u1 + w2 * u2) / (uu if uu > 0.0 else 1.0)
-        s = min(max(s, 0.0), 1.0)
-        v0 = s * u0 - w0
-        v1 = s * u1 - w1
-        v2 = s * u2 - w2
-        out[j] = np.sqrt(v0 * v0 + v1 * v1 + v2 * v2) - rho[y] - r_seg[j]
+        out[j] = _segment_point_gap(
+            X[i, 0],
+            X[i, 1],
+            X[i, 2],
+            X[i + 1, 0],
+            X[i + 1, 1],
+            X[i + 1, 2],
+            Y[y, 0],
+            Y[y, 1],
+            Y[y, 2],
+            rho[y],
+            r_seg[j],
+        )
     return out
 
 
 @njit(cache=True, inline="always")
-def exempt(n, k, obstacle_body, exempt_any, exempt_end, end_body):  # pragma: no cover
-    """Whether node ``n`` is exempt from the body of obstacle ``k`` (the test of
-    :func:`exempt_mask` for one pair)."""
-    if not exempt_any[n]:
-        return False
-    b = obstacle_body[k]
-    return (exempt_end[n, 0] and b == end_body[n, 0]) or (exempt_end[n, 1] and b == end_body[n, 1])
+def exempt(near0, near1, body0, body1, b):  # pragma: no cover - compiled
+    """Whether a node is exempt from body ``b``: it lies near its fibre's origin
+    (``near0``, that end's body ``body0``) or insertion (``near1``, ``body1``) and ``b`` is
+    that body (the test of :func:`exempt_mask` for one pair; scalars, as a compiled loop
+    passing arrays to a function pays their reference counts in every call)."""
+    if near0 and b == body0:
+        return True
+    if near1 and b == body1:
+        return True
+    return False
 
 
 @njit(cache=True)
@@ -93,14 +115,18 @@ def exempt_mask(nodes, k, obstacle_body, exempt_any, exempt_end, end_body):  # p
     q = len(nodes)
     out = np.zeros(q, np.bool_)
     for j in range(q):
-        out[j] = exempt(nodes[j], k[j], obstacle_body, exempt_any, exempt_end, end_body)
+        n = nodes[j]
+        if exempt_any[n]:
+            out[j] = exempt(exempt_end[n, 0], exempt_end[n, 1], end_body[n, 0], end_body[n, 1],
+                            obstacle_body[k[j]])  # fmt: skip
     return out
 
 
 @njit(cache=True, inline="always")
 def shared_attachment(a, b, exempt_any, exempt_end, end_point, end_radius):  # pragma: no cover
     """Whether nodes ``a`` and ``b`` lie next to attachment points whose end spheres overlap
-    (the test of :func:`shared_attachment_mask` for one pair)."""
+    (the test of :func:`shared_attachment_mask` for one pair; compiled loops call it only
+    where both are ``exempt_any``, see :func:`exempt`)."""
     if not (exempt_any[a] and exempt_any[b]):
         return False
     for ea in range(2):
@@ -131,7 +157,9 @@ def shared_attachment_mask(
     q = len(pa)
     out = np.zeros(q, np.bool_)
     for j in range(q):
-        out[j] = shared_attachment(pa[j], pb[j], exempt_any, exempt_end, end_point, end_radius)
+        if exempt_any[pa[j]] and exempt_any[pb[j]]:
+            out[j] = shared_attachment(pa[j], pb[j], exempt_any, exempt_end, end_point,
+                                       end_radius)  # fmt: skip
     return out
 
 
@@ -162,3 +190,136 @@ def split_rows(gap, margin, n0, n1, n2, body, clearance, body_clear):  # pragma:
             elif g < clearance[n]:
                 clearance[n] = g
     return listed
+
+
+# The narrow phase of ChainSystem.candidates (contact = "leaves"): the pairs the KD-trees
+# found, filtered and their gaps computed in one pass each, in the order found (the same
+# arrays as the masks and gap functions above give, one after the other).
+
+
+@njit(cache=True)
+def body_pairs(a, k, is_free, obstacle_body, exempt_any, exempt_end, end_body, X, radii,
+               centers, obst_radii):  # pragma: no cover - compiled  # fmt: skip
+    """Free nodes ``a`` (q,) against obstacle spheres ``k`` (q,), the exempt pairs left
+    out: (nodes, obstacles, gaps (point_gaps))."""
+    keep = np.empty(a.shape[0], np.intp)
+    n = 0
+    for e in range(a.shape[0]):
+        i, b = a[e], obstacle_body[k[e]]
+        near = exempt_any[i] and exempt(exempt_end[i, 0], exempt_end[i, 1], end_body[i, 0],
+                                        end_body[i, 1], b)  # fmt: skip
+        if is_free[i] and not near:
+            keep[n] = e
+            n += 1
+    a_out, k_out, g = np.empty(n, np.intp), np.empty(n, np.intp), np.empty(n)
+    for e in range(n):
+        i, o = a[keep[e]], k[keep[e]]
+        d0, d1, d2 = X[i, 0] - centers[o, 0], X[i, 1] - centers[o, 1], X[i, 2] - centers[o, 2]
+        a_out[e], k_out[e] = i, o
+        g[e] = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) - radii[i] - obst_radii[o]
+    return a_out, k_out, g
+
+
+@njit(cache=True)
+def segment_body_pairs(j, k, sa, r_seg, obstacle_body, exempt_any, exempt_end, end_body, X,
+                       centers, obst_radii):  # pragma: no cover - compiled  # fmt: skip
+    """Segments (rows ``j`` (q,) of ``sa``, their first nodes) against obstacle spheres ``k``
+    (q,), left out where either end node is exempt: (rows, obstacles, gaps
+    (segment_point_gaps))."""
+    keep = np.empty(j.shape[0], np.intp)
+    n = 0
+    for e in range(j.shape[0]):
+        i, b = sa[j[e]], obstacle_body[k[e]]
+        if exempt_any[i] and exempt(exempt_end[i, 0], exempt_end[i, 1], end_body[i, 0],
+                                    end_body[i, 1], b):  # fmt: skip
+            continue
+        i += 1
+        if exempt_any[i] and exempt(exempt_end[i, 0], exempt_end[i, 1], end_body[i, 0],
+                                    end_body[i, 1], b):  # fmt: skip
+            continue
+        keep[n] = e
+        n += 1
+    j_out, k_out, g = np.empty(n, np.intp), np.empty(n, np.intp), np.empty(n)
+    for e in range(n):
+        row, o = j[keep[e]], k[keep[e]]
+        j_out[e], k_out[e] = row, o
+        i = sa[row]
+        g[e] = _segment_point_gap(
+            X[i, 0],
+            X[i, 1],
+            X[i, 2],
+            X[i + 1, 0],
+            X[i + 1, 1],
+            X[i + 1, 2],
+            centers[o, 0],
+            centers[o, 1],
+            centers[o, 2],
+            obst_radii[o],
+            r_seg[row],
+        )
+    return j_out, k_out, g
+
+
+@njit(cache=True)
+def fibre_pairs(pa, pb, fibre_of, is_free, exempt_any, exempt_end, end_point, end_radius, X,
+                radii):  # pragma: no cover - compiled  # fmt: skip
+    """Node pairs (``pa``, ``pb``) (q,) of different fibres, at least one free, not both
+    next to attachments whose end spheres overlap: (node a, the free one where only one
+    is, node b, gaps)."""
+    keep = np.empty(pa.shape[0], np.intp)
+    n = 0
+    for e in range(pa.shape[0]):
+        a, b = pa[e], pb[e]
+        if (fibre_of[a] != fibre_of[b] and (is_free[a] or is_free[b])
+                and not (exempt_any[a] and exempt_any[b] and shared_attachment(
+                    a, b, exempt_any, exempt_end, end_point, end_radius))):  # fmt: skip
+            keep[n] = e
+            n += 1
+    a_out, b_out, g = np.empty(n, np.intp), np.empty(n, np.intp), np.empty(n)
+    for e in range(n):
+        a, b = pa[keep[e]], pb[keep[e]]
+        if not is_free[a]:
+            a, b = b, a
+        d0, d1, d2 = X[a, 0] - X[b, 0], X[a, 1] - X[b, 1], X[a, 2] - X[b, 2]
+        a_out[e], b_out[e] = a, b
+        g[e] = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2) - radii[a] - radii[b]
+    return a_out, b_out, g
+
+
+@njit(cache=True)
+def node_segment_pairs(p, js, sa, r_seg, fibre_of, exempt_any, exempt_end, end_point,
+                       end_radius, X, radii):  # pragma: no cover - compiled  # fmt: skip
+    """Nodes ``p`` (q,) against the segments ``js`` (q,) (rows of ``sa``) of other fibres,
+    not both next to attachments whose end spheres overlap (the node and either end of
+    the segment): (nodes, rows, the segments' first nodes, gaps (segment_point_gaps))."""
+    keep = np.empty(p.shape[0], np.intp)
+    n = 0
+    for e in range(p.shape[0]):
+        q, an = p[e], sa[js[e]]
+        near = exempt_any[q] and (exempt_any[an] or exempt_any[an + 1])
+        if fibre_of[q] != fibre_of[an] and not (near and (
+            shared_attachment(q, an, exempt_any, exempt_end, end_point, end_radius)
+            or shared_attachment(q, an + 1, exempt_any, exempt_end, end_point, end_radius)
+        )):  # fmt: skip
+            keep[n] = e
+            n += 1
+    p_out, j_out, a_out, g = (np.empty(n, np.intp), np.empty(n, np.intp), np.empty(n, np.intp),
+                              np.empty(n))  # fmt: skip
+    for e in range(n):
+        q, row = p[keep[e]], js[keep[e]]
+        p_out[e], j_out[e], a_out[e] = q, row, sa[row]
+        i = sa[row]
+        g[e] = _segment_point_gap(
+            X[i, 0],
+            X[i, 1],
+            X[i, 2],
+            X[i + 1, 0],
+            X[i + 1, 1],
+            X[i + 1, 2],
+            X[q, 0],
+            X[q, 1],
+            X[q, 2],
+            radii[q],
+            r_seg[row],
+        )
+    return p_out, j_out, a_out, g

@@ -209,11 +209,14 @@ def crossing_pairs(pi, pj, sa, P, Q, mid, half, r, fibre_of, exempt_any, exempt_
         d0, d1, d2 = mid[i, 0] - mid[j, 0], mid[i, 1] - mid[j, 1], mid[i, 2] - mid[j, 2]
         if not (d0 * d0 + d2 * d2) + d1 * d1 < reach * reach:  # (einsum's order)
             continue
-        if (shared_attachment(a, b, exempt_any, exempt_end, end_point, end_radius)
-                or shared_attachment(a + 1, b, exempt_any, exempt_end, end_point, end_radius)
-                or shared_attachment(a, b + 1, exempt_any, exempt_end, end_point, end_radius)
-                or shared_attachment(a + 1, b + 1, exempt_any, exempt_end, end_point,
-                                     end_radius)):  # fmt: skip
+        near = (exempt_any[a] or exempt_any[a + 1]) and (exempt_any[b] or exempt_any[b + 1])
+        if near and (shared_attachment(a, b, exempt_any, exempt_end, end_point, end_radius)
+                     or shared_attachment(a + 1, b, exempt_any, exempt_end, end_point,
+                                          end_radius)
+                     or shared_attachment(a, b + 1, exempt_any, exempt_end, end_point,
+                                          end_radius)
+                     or shared_attachment(a + 1, b + 1, exempt_any, exempt_end, end_point,
+                                          end_radius)):  # fmt: skip
             continue
         s, t = _closest_on_segments(P[i], Q[i] - P[i], P[j], Q[j] - P[j])[:2]
         g0 = (P[i, 0] + s * (Q[i, 0] - P[i, 0])) - (P[j, 0] + t * (Q[j, 0] - P[j, 0]))

@@ -98,9 +98,12 @@ def _chains_clear(j, k, A, B, C, R, r_seg, node, body, exempt_any, exempt_end, e
         if hit[chain]:
             continue
         n = node[row]
-        if exempt(n, kk, body, exempt_any, exempt_end, end_body) or exempt(
-            n + 1, kk, body, exempt_any, exempt_end, end_body
-        ):
+        b = body[kk]
+        if (exempt_any[n] and exempt(exempt_end[n, 0], exempt_end[n, 1], end_body[n, 0],
+                                     end_body[n, 1], b)) or (
+            exempt_any[n + 1] and exempt(exempt_end[n + 1, 0], exempt_end[n + 1, 1],
+                                         end_body[n + 1, 0], end_body[n + 1, 1], b)
+        ):  # fmt: skip
             continue
         u0, u1, u2 = B[row, 0] - A[row, 0], B[row, 1] - A[row, 1], B[row, 2] - A[row, 2]
         uu = (u0 * u0 + u2 * u2) + u1 * u1

@@ -23,9 +23,11 @@ from ..contact.keys import in_sorted, pair_keys
 from ..contact.pairs import MOVE_FRACTION, ContactSet, ObstacleIndex, gaps_and_normals
 from ..contact.rows import ContactRows
 from ..contact.search import (
+    body_pairs,
     exempt_mask,
-    point_gaps,
-    segment_point_gaps,
+    fibre_pairs,
+    node_segment_pairs,
+    segment_body_pairs,
     shared_attachment_mask,
     split_rows,
 )
@@ -613,30 +615,26 @@ class ChainSystem:
         mesh: against the triangles those spheres meet), exemptions applied: nodes (q,),
         obstacles (q,) and gaps (q,)."""
         a, k = self.index.near_tree(tree, reach)
+        if self.mesh is None:
+            # the filters and gaps below in one compiled pass
+            return body_pairs(a, k, self.is_free, self.body, self.exempt_any, self.exempt_end,
+                              self.end_body, X, self.radii, self.centers,
+                              self.obst_radii)  # fmt: skip
         keep = self.is_free[a]
-        a, k = a[keep], k[keep]
-        if self.mesh is not None:
-            a, k = expand_pairs(a, k, self.mesh.leaf_faces, len(self.mesh.faces))
+        a, k = expand_pairs(a[keep], k[keep], self.mesh.leaf_faces, len(self.mesh.faces))
         keep = ~self.exempt_from(a, k)
         a, k = a[keep], k[keep]
-        if self.mesh is not None:
-            return a, k, node_mesh_gaps(X, self.radii, a, k, self.mesh)[0]
-        return a, k, point_gaps(X, self.radii, a, self.centers, self.obst_radii, k)
+        return a, k, node_mesh_gaps(X, self.radii, a, k, self.mesh)[0]
 
     def _fibre_pairs(self, X, tree, reach: float):
         """Nodes of different fibres within ``reach`` of each other's surface, at least one
         free (node a), not both next to attachments within their clearances: (q,) nodes a
         and b and gaps."""
         pairs = tree.query_pairs(float(self.radii.max()) + reach, output_type="ndarray")
-        pa, pb = pairs[:, 0], pairs[:, 1]
-        keep = (self.fibre_of[pa] != self.fibre_of[pb]) & (self.is_free[pa] | self.is_free[pb])
-        pa, pb = pa[keep], pb[keep]
-        keep = ~self._shared_attachment(pa, pb)
-        pa, pb = pa[keep], pb[keep]
-        # let sphere a be a free node
-        swap = ~self.is_free[pa]
-        pa, pb = np.where(swap, pb, pa), np.where(swap, pa, pb)
-        return pa, pb, point_gaps(X, self.radii, pa, X, self.radii, pb)
+        # sphere a a free node; filters and gaps in one compiled pass
+        return fibre_pairs(pairs[:, 0].astype(np.intp), pairs[:, 1].astype(np.intp),
+                           self.fibre_of, self.is_free, self.exempt_any, self.exempt_end,
+                           self.end_point, self.end_radius, X, self.radii)  # fmt: skip
 
     def _free_segments(self, X):
         """The segments with a free node (the end segments too: a long one can pass through
@@ -653,30 +651,29 @@ class ChainSystem:
         vertices and convex edges those spheres meet, edges numbered after vertices),
         exempt where either end node is: rows (q,) into ``sa``, obstacles (q,), gaps (q,)."""
         j, k = self.index.near_tree(mtree, reach)
-        if self.mesh is not None:
-            mesh = self.mesh
-            jv, kv = expand_pairs(j, k, mesh.leaf_vertices, len(mesh.vertices))
-            je, ke = expand_pairs(j, k, mesh.leaf_edges, len(mesh.edges))
-            j, k = np.concatenate((jv, je)), np.concatenate((kv, len(mesh.vertices) + ke))
+        if self.mesh is None:
+            # the exemptions and gaps below in one compiled pass
+            return segment_body_pairs(j, k, sa, r_seg, self.body, self.exempt_any,
+                                      self.exempt_end, self.end_body, X, self.centers,
+                                      self.obst_radii)  # fmt: skip
+        mesh = self.mesh
+        jv, kv = expand_pairs(j, k, mesh.leaf_vertices, len(mesh.vertices))
+        je, ke = expand_pairs(j, k, mesh.leaf_edges, len(mesh.edges))
+        j, k = np.concatenate((jv, je)), np.concatenate((kv, len(mesh.vertices) + ke))
         if len(j):
             keep = ~(self.exempt_from(sa[j], k, True) | self.exempt_from(sa[j] + 1, k, True))
             j, k = j[keep], k[keep]
-        a = sa[j]
-        if self.mesh is not None:
-            return j, k, segment_mesh_gaps(X, r_seg[j], a, k, self.mesh)[0]
-        return j, k, segment_point_gaps(X, a, r_seg[j], self.centers, self.obst_radii, k)
+        return j, k, segment_mesh_gaps(X, r_seg[j], sa[j], k, self.mesh)[0]
 
     def _node_segment_pairs(self, X, tree, sa, mtree, reach: float, r_seg):
         """Nodes of other fibres near the segments' midpoints, not both next to shared
         attachments: nodes (q,), rows into ``sa`` (q,), the segments' first nodes, gaps."""
         pairs = tree.sparse_distance_matrix(mtree, reach, output_type="ndarray")
-        p, js = pairs["i"].astype(np.intp), pairs["j"].astype(np.intp)
-        an = sa[js]
-        keep = self.fibre_of[p] != self.fibre_of[an]
-        p, js, an = p[keep], js[keep], an[keep]
-        keep = ~(self._shared_attachment(p, an) | self._shared_attachment(p, an + 1))
-        p, js, an = p[keep], js[keep], an[keep]
-        return p, js, an, segment_point_gaps(X, an, r_seg[js], X, self.radii, p)
+        # filters and gaps in one compiled pass
+        return node_segment_pairs(pairs["i"].astype(np.intp), pairs["j"].astype(np.intp),
+                                  np.asarray(sa, np.intp), np.asarray(r_seg, float),
+                                  self.fibre_of, self.exempt_any, self.exempt_end,
+                                  self.end_point, self.end_radius, X, self.radii)  # fmt: skip
 
     def _segment_candidates(self, X, tree, reach: float, margin: float, clearance,
                             body_clear):  # fmt: skip
