@@ -23,7 +23,7 @@ from scipy.linalg.lapack import dpbtrf, dpbtrs
 from scipy.sparse import csc_matrix
 from scipy.sparse.linalg import splu
 
-from ..contact.capsules import segment_blocks, segment_factors, segment_pair_block
+from ..contact.capsules import segment_blocks
 
 __all__ = ["BlockMatrix", "BlockScatter", "NewtonStructure", "SYM_I", "SYM_J", "SYM_DIAG"]
 
@@ -506,17 +506,37 @@ def _has_edges(segments) -> bool:
 
 
 @njit(cache=True)
-def _add_segment_rows(A, banded, u, n, slots, s, normal, d, uvec, lam, sigma, floor):
+def _add_segment_rows(A, banded, u, n, slots, s, normal, d, uvec, lam, sigma,
+                      floor):  # pragma: no cover - compiled  # fmt: skip
     """The blocks of the segment rows that weigh above ``floor`` (:func:`segment_blocks`),
     added as :func:`_add_slots` adds them, but only over their free slots and, banded,
-    only the upper triangle: each 3 x 3 slot block computed from the row's factors
-    (:func:`segment_factors`) as it is added, nothing stored."""  # pragma: no cover - compiled
-    work = np.empty(30)
-    blk = np.empty((3, 3))
+    only the upper triangle: each 3 x 3 slot block computed from the row's factors (those
+    of :func:`~fibrewrap.contact.capsules.segment_factors`, here written out: a helper
+    taking the arrays pays their reference counts on every row) as it is added."""
+    G, Cv, Q = np.empty(9), np.empty(9), np.empty(9)
     for r in range(slots.shape[0]):
         if not (sigma[r] > floor or abs(lam[r]) > floor * d[r]):
             continue
-        lc = segment_factors(r, s, normal, d, uvec, lam, sigma, work)
+        # the factors: G = sqrt(sigma) w kron n, C the elimination vector, Q = lam P / d
+        w = (-1.0, 1.0 - s[r], s[r])
+        dd = d[r] if d[r] > 0.0 else 1.0
+        nv = (normal[r, 0], normal[r, 1], normal[r, 2])
+        uv = (uvec[r, 0], uvec[r, 1], uvec[r, 2])
+        uu = uv[0] * uv[0] + uv[1] * uv[1] + uv[2] * uv[2]
+        coef = d[r] / uu if (s[r] > 0.0 and s[r] < 1.0 and uu > 0.0) else 0.0
+        sq = np.sqrt(sigma[r]) if sigma[r] > 0.0 else 0.0
+        for a in range(3):
+            for k in range(3):
+                G[3 * a + k] = sq * w[a] * nv[k]
+                Cv[3 * a + k] = w[a] * uv[k] / dd
+        for k in range(3):
+            Cv[3 + k] -= nv[k]
+            Cv[6 + k] += nv[k]
+        ld = lam[r] / dd
+        for k in range(3):
+            for m in range(3):
+                Q[3 * k + m] = ld * ((1.0 if k == m else 0.0) - nv[k] * nv[m])
+        lc = lam[r] * coef
         for b in range(3):
             sb = slots[r, b]
             if sb < 0:
@@ -525,16 +545,17 @@ def _add_segment_rows(A, banded, u, n, slots, s, normal, d, uvec, lam, sigma, fl
                 sa = slots[r, a]
                 if sa < 0 or (banded and sa > sb):
                     continue
-                segment_pair_block(work, lc, a, b, blk)
+                ww = w[a] * w[b]
                 for m in range(3):
-                    C = 3 * sb + m
+                    C, j = 3 * sb + m, 3 * b + m
                     for k in range(3):
-                        R = 3 * sa + k
+                        R, i = 3 * sa + k, 3 * a + k
+                        v = G[i] * G[j] + (lc * Cv[i]) * Cv[j] - ww * Q[3 * k + m]
                         if banded:
                             if R <= C:
-                                A[(u + R - C) + C * (u + 1)] += blk[k, m]
+                                A[(u + R - C) + C * (u + 1)] += v
                         else:
-                            A[R * n + C] += blk[k, m]
+                            A[R * n + C] += v
 
 
 @njit(cache=True)
