@@ -74,19 +74,9 @@ def segment_point_gaps(X, a, r_seg, Y, rho, iy):  # pragma: no cover - compiled
     out = np.empty(q)
     for j in range(q):
         i, y = a[j], iy[j]
-        out[j] = _segment_point_gap(
-            X[i, 0],
-            X[i, 1],
-            X[i, 2],
-            X[i + 1, 0],
-            X[i + 1, 1],
-            X[i + 1, 2],
-            Y[y, 0],
-            Y[y, 1],
-            Y[y, 2],
-            rho[y],
-            r_seg[j],
-        )
+        out[j] = _segment_point_gap(X[i, 0], X[i, 1], X[i, 2], X[i + 1, 0], X[i + 1, 1],
+                                    X[i + 1, 2], Y[y, 0], Y[y, 1], Y[y, 2], rho[y],
+                                    r_seg[j])  # fmt: skip
     return out
 
 
@@ -244,19 +234,9 @@ def segment_body_pairs(j, k, sa, r_seg, obstacle_body, exempt_any, exempt_end, e
         row, o = j[keep[e]], k[keep[e]]
         j_out[e], k_out[e] = row, o
         i = sa[row]
-        g[e] = _segment_point_gap(
-            X[i, 0],
-            X[i, 1],
-            X[i, 2],
-            X[i + 1, 0],
-            X[i + 1, 1],
-            X[i + 1, 2],
-            centers[o, 0],
-            centers[o, 1],
-            centers[o, 2],
-            obst_radii[o],
-            r_seg[row],
-        )
+        g[e] = _segment_point_gap(X[i, 0], X[i, 1], X[i, 2], X[i + 1, 0], X[i + 1, 1],
+                                  X[i + 1, 2], centers[o, 0], centers[o, 1], centers[o, 2],
+                                  obst_radii[o], r_seg[row])  # fmt: skip
     return j_out, k_out, g
 
 
@@ -309,17 +289,7 @@ def node_segment_pairs(p, js, sa, r_seg, fibre_of, exempt_any, exempt_end, end_p
         q, row = p[keep[e]], js[keep[e]]
         p_out[e], j_out[e], a_out[e] = q, row, sa[row]
         i = sa[row]
-        g[e] = _segment_point_gap(
-            X[i, 0],
-            X[i, 1],
-            X[i, 2],
-            X[i + 1, 0],
-            X[i + 1, 1],
-            X[i + 1, 2],
-            X[q, 0],
-            X[q, 1],
-            X[q, 2],
-            radii[q],
-            r_seg[row],
-        )
+        g[e] = _segment_point_gap(X[i, 0], X[i, 1], X[i, 2], X[i + 1, 0], X[i + 1, 1],
+                                  X[i + 1, 2], X[q, 0], X[q, 1], X[q, 2], radii[q],
+                                  r_seg[row])  # fmt: skip
     return p_out, j_out, a_out, g
