@@ -31,7 +31,6 @@ from .results.tables import StepTables, fibres_columns, steps_columns
 from .scene.bodies import Body, build_bodies, load_bodies
 from .scene.schema import Scene, load_scene
 from .simulate import StepResult, attachments, body_poses, iter_steps, to_world
-from .solve.warmup import warm_up
 
 TABLES = ("steps.csv", "nodes.csv", "segments.csv", "fibres.csv", "forces.csv")
 
@@ -345,8 +344,6 @@ def _run_into(scene, loaded, out, folder, mode, cache_dir, quiet, figure_step, t
     (folder / "state").mkdir(exist_ok=True)
     start_step = len(earlier)
     outputs.prepare()  # the rendering probe runs beside the solve
-    # the solver's compiled kernels load while the trees are read or built
-    loading = warm_up()
 
     with _messages_above_bars():
         # sphere trees, cached
@@ -362,7 +359,6 @@ def _run_into(scene, loaded, out, folder, mode, cache_dir, quiet, figure_step, t
             )
         finally:
             bar.close()
-        loading.join()
 
         # the steps, each written as soon as it is solved
         results = list(earlier)
