@@ -82,13 +82,13 @@ def lift_rounds(X, X_found, clearance, fraction, rounds, trigger, target, shallo
     from ``X_found``; the gaps of every row (``geometry``: the arguments of
     :func:`~fibrewrap.contact.capsules.row_geometry` after X); node rows with gap <=
     ``trigger`` pushed straight out to ``target`` when all are shallower than ``shallow``
-    (``push`` = (a, bf, nb, is_free, prev, nxt): :func:`shallow_pushes`), else stop for
+    (``push`` = (nb, is_free, prev, nxt): :func:`shallow_pushes`), else stop for
     Python's deep push; with none, the violated segment rows (at most ``joint_rows``, else
     stop) opened together by their least-norm move (``joint`` = (columns (q, 9), free-slot
     mask (q, 3), the free nodes in column order)), each node moving at most ``cap``.
     """
     a, p_body, bf, rsum, s_a, s_p, p_seg_body, s_rsum = geometry
-    nb, is_free, prev, nxt = push[2], push[3], push[4], push[5]
+    nb, is_free, prev, nxt = push
     cols, slot_free, free = joint
     m, q = a.shape[0], s_a.shape[0]
     gap, dist = np.empty(m + q), np.empty(m + q)

@@ -907,7 +907,7 @@ class ChainSystem:
                 why, k = lift_rounds(
                     X, X_found, found.clearance, MOVE_FRACTION, max_rounds - rounds, trigger,
                     target, SHALLOW_DEPTH * r_min, 0.5 * r_min, JOINT_ROWS, rows.geometry_arrays,
-                    (rows.a, rows.bf, rows.nb, self.is_free, prev, nxt),
+                    (rows.nb, self.is_free, prev, nxt),
                     (rows.seg_cols, rows.slot_free, rows.free),
                 )  # fmt: skip
                 rounds += k
@@ -982,8 +982,8 @@ class ChainSystem:
         moves from the nodes before the round."""
         move = np.zeros_like(X)
         shallow_pushes(X, np.asarray(bad, np.intp), rows.a, rows.bf, rows.nb, self.is_free,
-                        gap, np.ascontiguousarray(normal), float(target), prev, nxt,
-                        move)  # fmt: skip
+                       gap, np.ascontiguousarray(normal), float(target), prev, nxt,
+                       move)  # fmt: skip
         X += move
 
     def _push_deep(self, X, cs, gap, normal, dist, target: float, prev, nxt) -> None:
