@@ -631,7 +631,7 @@ def test_a_soft_thick_fibre_rolling_off_a_sphere_converges_warm():
 
 
 def test_the_sweep_start_tests_chains_as_every_segment_against_every_sphere():
-    # the whole-fibre sweep's clearing test (fibrewrap.solve.start._clearing: KD-tree pairs,
+    # the whole-fibre sweep's clearing test (fibrewrap.solve.start._clearing: broad-phase pairs,
     # coarse to fine, the exact test compiled) against every segment of every chain tested
     # against every obstacle sphere directly, attachment exemptions applied: random chains
     # around an octree ball, most of them through it, some clear of it

@@ -7,7 +7,9 @@ A constraint j keeps node a (a fibre sphere, radius r_a) outside either an obsta
 
 with unit normal n_j = (x_a - p_j) / |x_a - p_j| (from the obstacle or b to a), gradient
 +n_j at x_a, -n_j at x_b, and Hessian (I - n_j n_j^T) / |x_a - p_j| ([[+, -], [-, +]] for a pair).
-Candidates are the pairs whose gap is below a margin, found with ``scipy.spatial.cKDTree``.
+Candidates are the pairs whose gap is below a margin: fibre-body pairs found with a box
+hierarchy over the obstacles (:class:`ObstacleIndex`), fibre-fibre ones with a
+``scipy.spatial.cKDTree`` over the nodes.
 """
 
 from __future__ import annotations
@@ -15,8 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.spatial import cKDTree
 
+from .broad import build_bvh, near_pairs
 from .capsules import SegmentSet
 from .keys import SEG_KEY_OFFSET, body_keys, pair_keys
 
@@ -199,12 +201,11 @@ def gaps_and_normals(X, radii, cs: ContactSet, centers, obst_radii, normals: boo
 
 
 class ObstacleIndex:
-    """KD-trees over the obstacle spheres, prefiltered to a box around the fibres.
+    """A box hierarchy over the obstacle spheres, prefiltered to a box around the fibres.
 
-    The obstacles are split into classes of similar radius (each class spans a factor of 1.5),
-    one ``scipy.spatial.cKDTree`` each, so that a search for the spheres within
-    ``R_k + reach`` of a point uses the radius of its own class rather than the largest
-    radius of all (sphere-tree leaves range from a tenth of a millimetre to centimetres).
+    The hierarchy (:mod:`fibrewrap.contact.broad`) answers "every sphere within
+    ``R_k + reach`` of each point" in one compiled pass, with each sphere's own radius
+    (sphere-tree leaves range from a tenth of a millimetre to centimetres).
 
     Parameters
     ----------
@@ -223,9 +224,6 @@ class ObstacleIndex:
         current centres. Default 0.
     """
 
-    _CLASS_RATIO = 1.5
-    _MIN_CLASS = 32
-
     def __init__(self, centers, radii, lo, hi, reach: float, drift_limit: float = 0.0):
         self.lo, self.hi, self.reach = np.asarray(lo), np.asarray(hi), float(reach)
         self.drift_limit, self.drift = float(drift_limit), 0.0
@@ -242,20 +240,7 @@ class ObstacleIndex:
         self._out_radii = radii[self._out].copy()
         self.radii = radii[self.index].copy()
         self.max_radius = float(radii[self.index].max()) if len(self.index) else 0.0
-        # radius classes: class j holds radii in (r_max / 1.5^(j+1), r_max / 1.5^j]; a class of
-        # few spheres joins the next larger one (a search costs more than its few extra pairs)
-        self.classes = []
-        if len(self.index):
-            r = radii[self.index]
-            cls = np.floor(np.log(self.max_radius / r) / np.log(self._CLASS_RATIO)).astype(int)
-            pending = np.zeros(0, np.intp)
-            for j in np.unique(cls):
-                idx = np.concatenate((pending, self.index[cls == j]))
-                if len(idx) < self._MIN_CLASS and j != cls.max():
-                    pending = idx
-                    continue
-                pending = np.zeros(0, np.intp)
-                self.classes.append((idx, cKDTree(centers[idx]), float(radii[idx].max())))
+        self.bvh = build_bvh(self.built, self.radii)
 
     def update(self, centers, radii) -> bool:
         """Measure how far the obstacles moved since the build; False if it is no longer valid.
@@ -283,20 +268,12 @@ class ObstacleIndex:
         """True when all ``points`` (n, 3) lie inside the box the index was filtered for."""
         return bool(np.all(points >= self.lo) and np.all(points <= self.hi))
 
-    def near_tree(self, tree: cKDTree, reach: float):
-        """Pairs (point i of ``tree``, obstacle k) with centre distance <= R_k + ``reach``.
+    def near(self, points, reach: float):
+        """Pairs (point i of ``points`` (n, 3), obstacle k) with centre distance <= R_k + ``reach``.
 
-        Pairs a little farther (up to the largest radius of k's class, plus the drift) may
-        be included too. Returns two (q,) int arrays.
+        Searched among the centres of the build, grown by how far they moved since (the
+        drift), so that pairs up to twice the drift farther may be included. Returns two
+        (q,) int arrays.
         """
-        found_i, found_k = [], []
-        # one search per radius class, with the class's largest radius, among the centres
-        # of the build (grown by how far they moved since)
-        for idx, ctree, r_class in self.classes:
-            r = reach + r_class + self.drift
-            m = tree.sparse_distance_matrix(ctree, r, output_type="ndarray")
-            found_i.append(m["i"])
-            found_k.append(idx[m["j"]])
-        if not found_i:
-            return np.zeros(0, np.intp), np.zeros(0, np.intp)
-        return np.concatenate(found_i).astype(np.intp), np.concatenate(found_k).astype(np.intp)
+        i, j = near_pairs(self.bvh, points, reach + self.drift)
+        return i, self.index[j]

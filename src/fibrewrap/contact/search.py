@@ -1,13 +1,14 @@
 """Compiled narrow phase of the candidate search: gaps, exemptions, rows and clearances.
 
-A broad phase (KD-trees, :class:`~fibrewrap.contact.pairs.ObstacleIndex`) returns every pair
-that might lie within the search reach: tens of thousands of them around a bone covered by
-small leaf spheres. Each pair's gap is computed, pairs exempt from contact are dropped, and
-the rest are split: a pair whose gap is below the margin becomes a candidate row, any other
-lowers the clearance of its nodes (:class:`~fibrewrap.contact.pairs.ContactSet`). Done with
-numpy, that is a dozen passes over arrays of that length; these functions do each in one
-compiled loop, with the arithmetic of :func:`~fibrewrap.contact.capsules.segment_geometry`
-and :func:`~fibrewrap.contact.pairs.gaps_and_normals`.
+A broad phase (:class:`~fibrewrap.contact.pairs.ObstacleIndex`, a KD-tree over the nodes)
+returns every pair that might lie within the search reach: tens of thousands of them around
+a bone covered by small leaf spheres. Each pair's gap is computed, pairs exempt from contact
+are dropped, and the rest are split: a pair whose gap is below the margin becomes a
+candidate row, any other lowers the clearance of its nodes
+(:class:`~fibrewrap.contact.pairs.ContactSet`). Done with numpy, that is a dozen passes over
+arrays of that length; these functions do each in one compiled loop, with the arithmetic of
+:func:`~fibrewrap.contact.capsules.segment_geometry` and
+:func:`~fibrewrap.contact.pairs.gaps_and_normals`.
 
 Every array is indexed by global node (``N``) or by obstacle (``M``); pair arrays are (q,).
 """
@@ -182,7 +183,7 @@ def split_rows(gap, margin, n0, n1, n2, body, clearance, body_clear):  # pragma:
     return listed
 
 
-# The narrow phase of ChainSystem.candidates (contact = "leaves"): the pairs the KD-trees
+# The narrow phase of ChainSystem.candidates (contact = "leaves"): the pairs the broad phase
 # found, filtered and their gaps computed in one pass each, in the order found (the same
 # arrays as the masks and gap functions above give, one after the other).
 

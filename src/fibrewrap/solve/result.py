@@ -348,8 +348,6 @@ def _through_mesh(S: ChainSystem, X) -> np.ndarray:
     """The first nodes of the segments (inner and end ones) that pass through a triangle of
     ``S.mesh`` (the triangles the obstacle spheres near each segment meet), attachment
     exemptions applied."""
-    from scipy.spatial import cKDTree  # noqa: PLC0415
-
     from ..contact.triangles import expand_pairs, segments_cross  # noqa: PLC0415
 
     mesh = S.mesh
@@ -358,7 +356,7 @@ def _through_mesh(S: ChainSystem, X) -> np.ndarray:
     half = 0.5 * float(np.linalg.norm(X[sa + 1] - X[sa], axis=1).max())
     if S.index is None or not S.index.covers(X):
         S.build_index(X, pad=4.0 * float(S.radii.max()), reach=half)
-    j, k = S.index.near_tree(cKDTree(mid), half)
+    j, k = S.index.near(mid, half)
     j, f = expand_pairs(j, k, mesh.leaf_faces, len(mesh.faces))
     a = sa[j]
     keep = ~(S.exempt_from(a, f) | S.exempt_from(a + 1, f))

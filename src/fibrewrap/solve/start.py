@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
-from scipy.spatial import cKDTree
 
 from ..contact.pairs import ObstacleIndex
 from ..contact.search import exempt
@@ -50,8 +49,8 @@ def _clearing(S: ChainSystem, index: ObstacleIndex, f: int, P, target: float) ->
 
     A chain clears when all its segment-sphere distances (which cover the nodes) are at
     least R + r + ``target``, the attachment exemptions applied (a segment with an end node
-    exempt from a body is). All chains are searched at once, through ``index``'s radius
-    classes, coarse to fine (``_STRIDES``: one hit rejects a chain, and most chains tried
+    exempt from a body is). All chains are searched at once, through ``index``'s box
+    hierarchy, coarse to fine (``_STRIDES``: one hit rejects a chain, and most chains tried
     are rejected), then all segments of the chains left.
     """
     c, n = P.shape[:2]
@@ -77,7 +76,7 @@ def _segments_clear(S: ChainSystem, index: ObstacleIndex, f: int, P, target: flo
     node = np.tile(lo + segs, c)  # each segment's first node
     A, B = P[:, segs].reshape(-1, 3), P[:, segs + 1].reshape(-1, 3)
     half = 0.5 * float(np.sqrt(np.einsum("ij,ij->i", B - A, B - A)).max())
-    j, k = index.near_tree(cKDTree(0.5 * (A + B)), half + float(r.max()) + target)
+    j, k = index.near(0.5 * (A + B), half + float(r.max()) + target)
     return _chains_clear(j, k, A, B, S.centers, S.obst_radii, r_seg, node, S.body, S.exempt_any,
                          S.exempt_end, S.end_body, float(target), n_seg, c)  # fmt: skip
 

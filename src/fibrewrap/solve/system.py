@@ -561,7 +561,7 @@ class ChainSystem:
         return np.concatenate((g, self.segment_gaps(X, cs.seg)[0]))
 
     def build_index(self, X, pad: float, reach: float):
-        """(Re)build the obstacle KD-trees for nodes staying within ``pad`` of X's bounding box.
+        """(Re)build the obstacle index for nodes staying within ``pad`` of X's bounding box.
 
         The index tolerates obstacle moves of up to two fibre radii (see ``reuse_index``).
         """
@@ -614,7 +614,7 @@ class ChainSystem:
         """Free nodes against the obstacle spheres within ``reach`` of their surfaces (with a
         mesh: against the triangles those spheres meet), exemptions applied: nodes (q,),
         obstacles (q,) and gaps (q,)."""
-        a, k = self.index.near_tree(tree, reach)
+        a, k = self.index.near(X, reach)
         if self.mesh is None:
             # the filters and gaps below in one compiled pass
             return body_pairs(a, k, self.is_free, self.body, self.exempt_any, self.exempt_end,
@@ -650,7 +650,7 @@ class ChainSystem:
         """Inner segments against the obstacles near their midpoints (with a mesh: the
         vertices and convex edges those spheres meet, edges numbered after vertices),
         exempt where either end node is: rows (q,) into ``sa``, obstacles (q,), gaps (q,)."""
-        j, k = self.index.near_tree(mtree, reach)
+        j, k = self.index.near(mtree.data, reach)
         if self.mesh is None:
             # the exemptions and gaps below in one compiled pass
             return segment_body_pairs(j, k, sa, r_seg, self.body, self.exempt_any,
