@@ -1,4 +1,6 @@
-"""Tree-building worker processes end with their parent, also when it is killed with kill -9."""
+"""Tree-building worker processes: they end with their parent (also when it is killed with
+kill -9), and they are spawned, so that locks held by the parent's other threads do not
+hang them."""
 
 from __future__ import annotations
 
@@ -76,3 +78,51 @@ def test_kill_9_of_the_parent_ends_the_tree_builders():
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+HELD_LOCK = textwrap.dedent(
+    """
+    import sys, threading
+    from pathlib import Path
+    import trimesh
+    from numba.core.compiler_lock import global_compiler_lock
+    from fibrewrap.scene import build_bodies, load_bodies, load_scene
+
+    folder = Path(sys.argv[1])
+    for name, x in (("a", -8.0), ("b", 8.0)):
+        trimesh.creation.box(extents=(10.0, 10.0, 10.0)).apply_translation(
+            (x, -6.0, 0.0)).export(folder / f"{name}.stl")
+    body = '[[body]]\\nname = "{0}"\\nmesh = "{0}.stl"\\n' \\
+           'tree = {{ method = "burst", levels = 2, branching = 4, samples = 100 }}\\n'
+    (folder / "scene.toml").write_text(
+        'units = "mm"\\n' + body.format("a") + body.format("b")
+        + '[[fibre]]\\nname = "f"\\norigin = { body = "a", point = [-14.0, 0.0, 0.0] }\\n'
+        'insertion = { body = "b", point = [14.0, 0.0, 0.0] }\\nspheres = 10\\nradius = 0.5\\n'
+        'material = { law = "funk", A = 5.0, B = 40.0 }\\nrest_length = 27.0\\n')
+    scene = load_scene(folder / "scene.toml")
+    loaded = load_bodies(scene)
+    held, done = threading.Event(), threading.Event()
+
+    def hold():
+        with global_compiler_lock:  # as a thread loading compiled kernels holds it
+            held.set()
+            done.wait(60.0)
+
+    threading.Thread(target=hold, daemon=True).start()
+    held.wait()
+    build_bodies(scene, loaded, cache_dir=None, workers=2)
+    done.set()
+    print("built", flush=True)
+    """
+)
+
+
+def test_trees_build_in_workers_while_another_thread_holds_numbas_lock(tmp_path):
+    # a run loads the solver's kernels in a thread (fibrewrap.solve.warmup) while its trees
+    # are built: a forked worker would inherit numba's compiler lock held, and the burst
+    # builder's first compiled call would wait for it forever; the workers are spawned
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    proc = subprocess.run([sys.executable, "-c", HELD_LOCK, str(tmp_path)], capture_output=True,
+                          text=True, env=env, timeout=120, check=False)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.strip() == "built"

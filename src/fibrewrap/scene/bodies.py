@@ -9,6 +9,7 @@ and the tree parameters, so that a second run does not rebuild them.
 from __future__ import annotations
 
 import hashlib
+import multiprocessing
 import os
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -208,9 +209,12 @@ def build_bodies(
         # one process a tree: the builders are numpy/scipy code that holds the GIL
         from ..spheretree.build import worker_init  # noqa: PLC0415
 
-        # workers end with this process, even when it is killed (kill -9)
+        # workers end with this process, even when it is killed (kill -9); they are spawned,
+        # not forked: a fork copies the locks other threads hold (a run loads the solver's
+        # compiled kernels in a thread meanwhile, fibrewrap.solve.warmup) and can deadlock
         init = {"initializer": worker_init, "initargs": (os.getpid(),)}
-        with ProcessPoolExecutor(max_workers=n_workers, **init) as pool:
+        spawn = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=n_workers, mp_context=spawn, **init) as pool:
             futures = {pool.submit(_build, loaded[i][1], loaded[i][0]): i for i in to_build}
             for future in as_completed(futures):
                 done(futures[future], future.result())
