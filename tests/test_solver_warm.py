@@ -810,3 +810,26 @@ def test_a_system_for_moved_attachments_is_the_one_built_afresh():
     for change in (dict(n_spheres=25), dict(material=Funk(A=2.0, B=21.0)), dict(origin_body=0),
                    dict(radius=0.6), dict(rest_length=19.7)):  # fmt: skip
         assert not S0.same_topology(fibres(0.3, **change))
+
+
+def test_warm_up_loads_the_solvers_kernels_before_a_run_needs_them():
+    # fibrewrap.solve.warmup: a run loads the compiled kernels in a background thread while
+    # it reads its meshes and trees; in a fresh process the kernels a step calls have no
+    # loaded signature until then, and the warm-up leaves them loaded; a second call
+    # returns the same thread (one warm-up a process)
+    import subprocess
+    import sys
+
+    code = (
+        "from fibrewrap.solve import ipm, lifting\n"
+        "from fibrewrap.contact import broad, search\n"
+        "ks = (ipm._gap_floor, ipm._dual_step, lifting.lift_rounds, search.body_pairs,\n"
+        "      broad._walk)\n"
+        "before = [len(k.signatures) for k in ks]\n"
+        "from fibrewrap.solve.warmup import warm_up\n"
+        "t = warm_up(); t.join(300)\n"
+        "print(before, [len(k.signatures) for k in ks], t.is_alive(), warm_up() is t)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=600, check=True).stdout.strip()  # fmt: skip
+    assert out == "[0, 0, 0, 0, 0] [1, 1, 1, 1, 1] False True"

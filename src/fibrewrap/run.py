@@ -31,6 +31,7 @@ from .results.tables import StepTables, fibres_columns, steps_columns
 from .scene.bodies import Body, build_bodies, load_bodies
 from .scene.schema import Scene, load_scene
 from .simulate import StepResult, attachments, body_poses, iter_steps, to_world
+from .solve.warmup import warm_up
 
 TABLES = ("steps.csv", "nodes.csv", "segments.csv", "fibres.csv", "forces.csv")
 
@@ -278,6 +279,8 @@ def run_scene(
     if resume and force:
         raise InputError("--resume, --force: expected one of them, got both")
     scene = load_scene(scene_path)
+    warm_up()  # the solver's compiled kernels load while the meshes and trees are read
+    outputs.prepare()  # and the rendering probe runs on the other core
     loaded = load_bodies(scene)
     check_bodies(scene, loaded)
     n_steps = scene.motion.n_steps
@@ -343,7 +346,6 @@ def _run_into(scene, loaded, out, folder, mode, cache_dir, quiet, figure_step, t
     (folder / "vtk").mkdir(exist_ok=True)
     (folder / "state").mkdir(exist_ok=True)
     start_step = len(earlier)
-    outputs.prepare()  # the rendering probe runs beside the solve
 
     with _messages_above_bars():
         # sphere trees, cached
@@ -359,6 +361,7 @@ def _run_into(scene, loaded, out, folder, mode, cache_dir, quiet, figure_step, t
             )
         finally:
             bar.close()
+        warm_up().join()  # before the first step calls the kernels
 
         # the steps, each written as soon as it is solved
         results = list(earlier)
