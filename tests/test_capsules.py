@@ -114,13 +114,14 @@ def _crossing_rows():
     the band order, the free coordinates' flat indices)."""
     from fibrewrap import Fibre, Funk
     from fibrewrap.contact.rows import ContactRows
+    from fibrewrap.solve.lifting import lift
     from fibrewrap.solve.system import ChainSystem
 
     kw = dict(n_spheres=15, radius=1.0, material=Funk(A=5.0, B=40.0), reference_strain=0.02)
     a = Fibre(origin=(-7, 0, -0.6), insertion=(7, 0, -0.6), **kw)
     b = Fibre(origin=(0, -7, 0.9), insertion=(0, 7, 0.9), **kw)
     S = ChainSystem([a, b], np.array([[0.3, 0.2, -3.0]]), np.array([2.0]), np.zeros(1, int))
-    X, cs, _ = S.lift(S.straight(), 0.0, 1e-3, 1.2)
+    X, cs, _ = lift(S, S.straight(), 0.0, 1e-3, 1.2)
     S.order_nodes(cs)
     return S, X, ContactRows(S, cs), (3 * S.free[:, None] + np.arange(3)).ravel()
 

@@ -8,6 +8,7 @@ from fibrewrap.fibre import chain_gradient
 from fibrewrap.solve import ChainSystem
 from fibrewrap.solve.examples import bumpy_surface, fibres_over_surface
 from fibrewrap.solve.ipm import candidate_margin
+from fibrewrap.solve.lifting import lift
 
 STIFF = Polynomial(coefficients=(1e4,))  # a taut, nearly inextensible fibre: shortest path
 
@@ -292,7 +293,7 @@ def test_reversed_fibre_gives_the_same_equilibrium():
     b = Fibre(origin=(-10, 0, 0.6), insertion=(10, 0, 0.6), **kw)
     b_rev = Fibre(origin=(10, 0, 0.6), insertion=(-10, 0, 0.6), **kw)
     S = ChainSystem([a, b_rev], np.zeros((0, 3)), np.zeros(0), np.zeros(0, int))
-    X, cs, _ = S.lift(S.straight(), 0.0, 1e-3, candidate_margin(S))
+    X, cs, _ = lift(S, S.straight(), 0.0, 1e-3, candidate_margin(S))
     assert not S.newton_structure(cs).banded
     same = solve_equilibrium([a, b])
     rev = solve_equilibrium([a, b_rev])
@@ -329,9 +330,9 @@ def test_lift_gives_up_with_a_clear_error():
     S = ChainSystem([fib], np.zeros((1, 3)), np.array([4.0]), np.zeros(1, int))
     # the straight line runs through the middle of the ball: one round cannot clear it
     with pytest.raises(InputError, match=r"no feasible start found: .* after 1 lifting rounds"):
-        S.lift(S.straight(), 0.0, 1e-3, 0.5, max_rounds=1)
+        lift(S, S.straight(), 0.0, 1e-3, 0.5, max_rounds=1)
     # with its default rounds the same lift succeeds, every gap positive
-    X, cs, _ = S.lift(S.straight(), 0.0, 1e-3, 0.5)
+    X, cs, _ = lift(S, S.straight(), 0.0, 1e-3, 0.5)
     assert S.gaps(X, S.candidates(X, 1.0))[0].min() >= 1e-3 - 1e-12
 
 

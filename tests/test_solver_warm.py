@@ -9,6 +9,7 @@ from fibrewrap import Fibre, Funk, InputError, solve_equilibrium
 from fibrewrap.simulate import carry_nodes, ride_bodies
 from fibrewrap.solve import ChainSystem
 from fibrewrap.solve.examples import bumpy_surface, fibres_over_surface
+from fibrewrap.solve.lifting import lift
 
 
 def _scene(shift=0.0):
@@ -95,7 +96,7 @@ def test_crossing_fibres_keep_a_narrow_band_after_reordering():
     a = Fibre(origin=(-10, 0, -0.6), insertion=(10, 0, -0.6), **kw)
     b_rev = Fibre(origin=(10, 0, 0.6), insertion=(-10, 0, 0.6), **kw)
     S = ChainSystem([a, b_rev], np.zeros((0, 3)), np.zeros(0), np.zeros(0, int))
-    X, cs, _ = S.lift(S.straight(), 0.0, 1e-3, 1.2)
+    X, cs, _ = lift(S, S.straight(), 0.0, 1e-3, 1.2)
     cs = _node_rows(cs)  # NewtonStructure holds the node rows' blocks
     wide = S.newton_structure(cs)
     assert not wide.banded
@@ -184,7 +185,7 @@ def test_one_scatter_assembly_equals_the_block_structure(reorder):
     b_rev = Fibre(origin=(10, 0, 0.6), insertion=(-10, 0, 0.6), **kw)
     obstacles = np.array([[0.0, 0.0, -3.0]]), np.array([2.0])
     S = ChainSystem([a, b_rev], *obstacles, np.zeros(1, int))
-    X, cs, _ = S.lift(S.straight(), 0.0, 1e-3, 1.2)
+    X, cs, _ = lift(S, S.straight(), 0.0, 1e-3, 1.2)
     cs = _node_rows(cs)  # NewtonStructure holds the node rows' blocks
     assert cs.n_body > 0 and len(cs) > cs.n_body
     if reorder:
@@ -213,7 +214,7 @@ def test_contact_rows_jacobian_is_the_gap_derivative_and_its_transpose():
     a = Fibre(origin=(-10, 0, -0.6), insertion=(10, 0, -0.6), **kw)
     b = Fibre(origin=(-10, 0, 0.6), insertion=(10, 0, 0.6), **kw)
     S = ChainSystem([a, b], np.array([[0.0, 0.0, -3.0]]), np.array([2.0]), np.zeros(1, int))
-    X, cs, _ = S.lift(S.straight(), 0.0, 1e-3, 1.2)
+    X, cs, _ = lift(S, S.straight(), 0.0, 1e-3, 1.2)
     # a fibre pair with a fixed end node b (-1 in the band order) is among the rows
     assert cs.n_body > 0 and np.any(S.pos[cs.b[cs.n_body :]] < 0)
     S.order_nodes(cs)
@@ -264,7 +265,7 @@ def test_free_gradient_is_the_energy_gradient_at_the_free_nodes():
     X = S.straight() + np.random.default_rng(5).normal(0.0, 0.1, (S.n_nodes, 3))
     sp = S.springs(X)
     np.testing.assert_array_equal(S.free_gradient(sp), S.energy_gradient(X, sp)[S.free].ravel())
-    _, cs, _ = S.lift(X, 0.0, 1e-3, 1.2)
+    _, cs, _ = lift(S, X, 0.0, 1e-3, 1.2)
     S.order_nodes(cs)
     np.testing.assert_array_equal(S.free_gradient(sp), S.energy_gradient(X, sp)[S.free].ravel())
 
@@ -430,7 +431,7 @@ def test_shallow_overlaps_are_lifted_straight_out():
     X = np.concatenate(res.nodes)
     before = S.all_gaps(X, S.candidates(X, 0.0))
     assert before.min() < -0.04  # the contact segments overlap by up to the move
-    Y = S.lift(X, trigger=0.0, target=5e-4, margin=0.25, shell=0.5)[0]
+    Y = lift(S, X, trigger=0.0, target=5e-4, margin=0.25, shell=0.5)[0]
     after = S.all_gaps(Y, S.candidates(Y, 1.0))
     assert after.min() >= 5e-4
     step = np.linalg.norm(Y - X, axis=1)
@@ -444,7 +445,7 @@ def test_compiled_lift_rounds_move_the_nodes_as_the_python_rounds(monkeypatch, r
     # compiled rounds turned off the same rounds run in Python: the lifted nodes, the
     # candidates and their gaps must be the same to the last bit. Three fibres over a bumpy
     # field that rose by `rise` (0.3: deeper than a quarter radius, the Python deep push)
-    from fibrewrap.solve import lifting, system
+    from fibrewrap.solve import lifting
 
     fibres, obstacles = _scene()
     res = solve_equilibrium(fibres, obstacles=obstacles)
@@ -452,22 +453,22 @@ def test_compiled_lift_rounds_move_the_nodes_as_the_python_rounds(monkeypatch, r
     X = np.concatenate(res.nodes)
     kw = dict(trigger=0.0, target=5e-3, margin=0.5, shell=0.75, return_gaps=True, joint=True)
 
-    def lift():
+    def lifted():
         S = _system(fibres, (centers + [0.0, 0.0, rise], radii))
         assert S.all_gaps(X, S.candidates(X, 0.0)).min() < -0.8 * rise  # it overlaps
-        return S.lift(X, **kw)
+        return lift(S, X, **kw)
 
-    taken, compiled = [], system.lift_rounds
+    taken, compiled = [], lifting.lift_rounds
 
     def counted(*args):
         taken.append(compiled(*args))
         return taken[-1]
 
-    monkeypatch.setattr(system, "lift_rounds", counted)
-    got = lift()
+    monkeypatch.setattr(lifting, "lift_rounds", counted)
+    got = lifted()
     assert sum(k for _, k in taken) > 0 and taken[-1][0] == lifting.DONE  # it ran compiled
-    monkeypatch.setattr(system, "lift_rounds", lambda *args: (lifting.PYTHON, 0))
-    want = lift()
+    monkeypatch.setattr(lifting, "lift_rounds", lambda *args: (lifting.PYTHON, 0))
+    want = lifted()
     np.testing.assert_array_equal(got[0], want[0])
     np.testing.assert_array_equal(got[1].keys, want[1].keys)
     np.testing.assert_array_equal(got[3][0], want[3][0])
@@ -510,7 +511,7 @@ def test_newton_matrix_with_segment_rows_is_the_lagrangian_hessian(crossing):
     b = (Fibre(origin=(0, -L, 0.9), insertion=(0, L, 0.9), **kw) if crossing
          else Fibre(origin=(-L, 0, 1.2), insertion=(L, 0, 1.2), **kw))  # fmt: skip
     S = ChainSystem([a, b], np.array([[0.3, 0.2, -3.0]]), np.array([2.0]), np.zeros(1, int))
-    X, cs, _ = S.lift(S.straight(), 0.0, 1e-3, 1.2)
+    X, cs, _ = lift(S, S.straight(), 0.0, 1e-3, 1.2)
     X = X + np.random.default_rng(3).normal(scale=0.05, size=X.shape) * S.is_free[:, None]
     S.order_nodes(cs)
     rows, st = ContactRows(S, cs), S.newton_scatter(cs)
@@ -649,7 +650,7 @@ def test_sparse_storage_assembles_factors_and_solves_like_the_dense_one(monkeypa
     a = Fibre(origin=(-10, 0, -0.6), insertion=(10, 0, -0.6), **kw)
     b = Fibre(origin=(0, -10, 0.6), insertion=(0, 10, 0.6), **kw)
     S = ChainSystem([a, b], np.array([[0.0, 0.0, -3.0]]), np.array([2.0]), np.zeros(1, int))
-    X, cs, _ = S.lift(S.straight(), 0.0, 1e-3, 1.2)
+    X, cs, _ = lift(S, S.straight(), 0.0, 1e-3, 1.2)
     assert len(cs.seg) > 0
     from fibrewrap.contact.rows import ContactRows
 

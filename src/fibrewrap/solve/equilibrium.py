@@ -11,10 +11,11 @@ from ..contact.triangles import winding_numbers
 from ..errors import InputError
 from ..fibre.chain import Fibre
 from .ipm import candidate_margin, candidate_shell, carry_candidates, interior_point
+from .lifting import SHALLOW_DEPTH, lift
 from .result import EquilibriumResult, make_result
 from .second_order import CURVATURE_TOL, second_order
 from .start import sweep_start
-from .system import SHALLOW_DEPTH, ChainSystem
+from .system import ChainSystem
 
 __all__ = ["solve_equilibrium", "EquilibriumResult", "ChainSystem"]
 
@@ -380,12 +381,12 @@ def _feasible_start(S: ChainSystem, x0, warm, warm_contacts, via, candidates, ou
             # against the mesh itself (its rows signed by the bones' winding numbers)
             leaves = S.with_obstacles(S.centers, S.obst_radii, S.body)
             try:
-                X = leaves.lift(X, trigger=0.0, target=lift_to, margin=margin, shell=shell,
-                                max_rounds=LEAF_ROUNDS)[0]  # fmt: skip
+                X = lift(leaves, X, trigger=0.0, target=lift_to, margin=margin, shell=shell,
+                         max_rounds=LEAF_ROUNDS)[0]  # fmt: skip
             except InputError:
                 pass  # e.g. an attachment inside another body's leaf, outside its mesh
-    X, cs, X_cs, gaps = S.lift(
-        X, trigger=0.0, target=lift_to, margin=margin, shell=shell,
+    X, cs, X_cs, gaps = lift(
+        S, X, trigger=0.0, target=lift_to, margin=margin, shell=shell,
         found=None if carried is None else carried.cs,
         X_found=None if carried is None else carried.X_ref,
         rows=None if carried is None else carried.rows, return_gaps=True,
@@ -474,7 +475,7 @@ def _escape(S: ChainSystem, st, v, tol: float, max_iterations: int):
                 # deep in an obstacle (the move may have carried a node through it); a
                 # shallow overlap (the tangent move leaving a curved contact) is lifted
                 continue
-            X, cs, X_cs = S.lift(X, trigger=0.0, target=lift_to, margin=margin, shell=shell)
+            X, cs, X_cs = lift(S, X, trigger=0.0, target=lift_to, margin=margin, shell=shell)
             new = interior_point(S, X, cs, X_cs, tol=tol, max_iterations=max_iterations,
                                  warm=True)  # fmt: skip
             spent[0] += new.iterations

@@ -471,7 +471,7 @@ def interior_point(
     ----------
     system : ChainSystem
     X0 : (N, 3) float
-        Start, all gaps > 0 (see :meth:`ChainSystem.lift`).
+        Start, all gaps > 0 (see :func:`fibrewrap.solve.lifting.lift`).
     cs0 : ContactSet, optional
         All candidates with gap < :func:`candidate_margin` (S, warm) at ``X_ref0`` (default
         X0), searched out to :func:`candidate_shell` (its ``clearance`` set); each node of X0

@@ -15,7 +15,7 @@ chain (its capsules: every segment, so every node) clears every obstacle sphere 
 ``target``; of all those the shortest curve is kept (the side a taut string would take, up
 to the tightening that the solver does). Fibres are swept independently of each other:
 where their starts overlap (fibres side by side that converge on their insertions), the
-lift of :meth:`ChainSystem.lift` pushes them apart across their directions, which keeps
+lift of :func:`fibrewrap.solve.lifting.lift` pushes them apart across their directions, which keeps
 neighbours side by side instead of lifting one over the other. A fibre for which no curve
 clears (an attachment point that leaves no room) is left straight for the lift too.
 """
