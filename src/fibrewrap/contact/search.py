@@ -183,7 +183,7 @@ def split_rows(gap, margin, n0, n1, n2, body, clearance, body_clear):  # pragma:
     return listed
 
 
-# The narrow phase of ChainSystem.candidates (contact = "leaves"): the pairs the broad phase
+# The narrow phase of fibrewrap.contact.candidates (contact = "leaves"): the pairs the broad phase
 # found, filtered and their gaps computed in one pass each, in the order found (the same
 # arrays as the masks and gap functions above give, one after the other).
 

@@ -368,7 +368,7 @@ def leaf_features(centers, radii, vertices, faces, edges):
 
     Every point of the mesh surface lies in some leaf (the tree covers it), so a node or
     segment within a distance D of a triangle, edge or vertex is within D of a leaf that
-    lists it (:meth:`fibrewrap.solve.system.ChainSystem.candidates`).
+    lists it (:func:`fibrewrap.contact.candidates.candidates`).
 
     Parameters
     ----------

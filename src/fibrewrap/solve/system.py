@@ -16,22 +16,15 @@ import numpy as np
 from numba import njit
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import reverse_cuthill_mckee
-from scipy.spatial import cKDTree
 
+from ..contact.candidates import candidates, fibre_clearance
 from ..contact.capsules import SegmentSet, segment_geometry
-from ..contact.keys import in_sorted, pair_keys
 from ..contact.pairs import ContactSet, ObstacleIndex, gaps_and_normals
 from ..contact.search import (
-    body_pairs,
     exempt_mask,
-    fibre_pairs,
-    node_segment_pairs,
-    segment_body_pairs,
     shared_attachment_mask,
-    split_rows,
 )
 from ..contact.triangles import (
-    expand_pairs,
     node_mesh_gaps,
     segment_mesh_gaps,
 )
@@ -567,161 +560,14 @@ class ChainSystem:
             self.index = index
 
     def candidates(self, X, margin: float, shell: float | None = None) -> ContactSet:
-        """All constraints with gap < ``margin`` at X (exemptions applied).
-
-        The search reaches ``shell`` (>= margin, default margin): the returned set's
-        ``clearance`` (N,) is, per node, min(shell, the smallest gap of its pairs that are
-        not listed), so that no unlisted pair can close while every node moves less than
-        half its clearance; ``body_clearance`` (N, bodies) is the same per body, for the
-        pairs with that body's obstacles (:func:`fibrewrap.solve.ipm.carry_candidates`
-        moves it with the bodies).
-        """
-        shell = margin if shell is None else max(float(shell), margin)
-        reach = float(self.radii.max()) + shell
-        if (self.index is None or reach > self.index.reach
-                or not self.index.covers(X.take(self.free, axis=0))):  # fmt: skip
-            self.build_index(X, pad=4.0 * reach, reach=reach)
-        # one KD-tree over all nodes serves every search
-        tree = cKDTree(X)
-        a, k, g_body = self._body_pairs(X, tree, reach)
-        pa, pb, g_pair = self._fibre_pairs(X, tree, reach)
-        # list the pairs within the margin; the others bound each node's clearance
-        clearance = np.full(self.n_nodes, shell)
-        body_clear = np.full((self.n_nodes, self.n_bodies), shell)
-        none, none_p = np.full(len(a), -1, np.intp), np.full(len(pa), -1, np.intp)
-        lb = split_rows(g_body, margin, a, none, none, self.row_body(k), clearance, body_clear)
-        lp = split_rows(g_pair, margin, pa, pb, none_p, none_p, clearance, body_clear)
-        seg = self._segment_candidates(X, tree, reach, margin, clearance, body_clear)
-        if self.n_bodies:
-            np.minimum(clearance, body_clear.min(axis=1), out=clearance)
-        return ContactSet.build(a[lb], k[lb], pa[lp], pb[lp], self.n_nodes, self.n_key,
-                                clearance, seg, body_clear)  # fmt: skip
-
-    def _body_pairs(self, X, tree, reach: float):
-        """Free nodes against the obstacle spheres within ``reach`` of their surfaces (with a
-        mesh: against the triangles those spheres meet), exemptions applied: nodes (q,),
-        obstacles (q,) and gaps (q,)."""
-        a, k = self.index.near(X, reach)
-        if self.mesh is None:
-            # the filters and gaps below in one compiled pass
-            return body_pairs(a, k, self.is_free, self.body, self.exempt_any, self.exempt_end,
-                              self.end_body, X, self.radii, self.centers,
-                              self.obst_radii)  # fmt: skip
-        keep = self.is_free[a]
-        a, k = expand_pairs(a[keep], k[keep], self.mesh.leaf_faces, len(self.mesh.faces))
-        keep = ~self.exempt_from(a, k)
-        a, k = a[keep], k[keep]
-        return a, k, node_mesh_gaps(X, self.radii, a, k, self.mesh)[0]
-
-    def _fibre_pairs(self, X, tree, reach: float):
-        """Nodes of different fibres within ``reach`` of each other's surface, at least one
-        free (node a), not both next to attachments within their clearances: (q,) nodes a
-        and b and gaps."""
-        pairs = tree.query_pairs(float(self.radii.max()) + reach, output_type="ndarray")
-        # sphere a a free node; filters and gaps in one compiled pass
-        return fibre_pairs(pairs[:, 0].astype(np.intp), pairs[:, 1].astype(np.intp),
-                           self.fibre_of, self.is_free, self.exempt_any, self.exempt_end,
-                           self.end_point, self.end_radius, X, self.radii)  # fmt: skip
-
-    def _free_segments(self, X):
-        """The segments with a free node (the end segments too: a long one can pass through
-        an obstacle its free node clears, three spheres over a ball): first nodes (s,),
-        midpoints (s, 3), their KD-tree, half the longest spring, radii (s,)."""
-        sa = self.seg_a[self.is_free[self.seg_a] | self.is_free[self.seg_b]]
-        mid = 0.5 * (X.take(sa, axis=0) + X.take(sa + 1, axis=0))
-        half = 0.5 * float(self.spring_geometry(X)[1].max()) if len(sa) else 0.0
-        r_seg = np.minimum(self.radii[sa], self.radii[sa + 1])
-        return sa, cKDTree(mid) if len(sa) else None, half, r_seg
-
-    def _segment_body_pairs(self, X, sa, mtree, reach: float, r_seg):
-        """Inner segments against the obstacles near their midpoints (with a mesh: the
-        vertices and convex edges those spheres meet, edges numbered after vertices),
-        exempt where either end node is: rows (q,) into ``sa``, obstacles (q,), gaps (q,)."""
-        j, k = self.index.near(mtree.data, reach)
-        if self.mesh is None:
-            # the exemptions and gaps below in one compiled pass
-            return segment_body_pairs(j, k, sa, r_seg, self.body, self.exempt_any,
-                                      self.exempt_end, self.end_body, X, self.centers,
-                                      self.obst_radii)  # fmt: skip
-        mesh = self.mesh
-        jv, kv = expand_pairs(j, k, mesh.leaf_vertices, len(mesh.vertices))
-        je, ke = expand_pairs(j, k, mesh.leaf_edges, len(mesh.edges))
-        j, k = np.concatenate((jv, je)), np.concatenate((kv, len(mesh.vertices) + ke))
-        if len(j):
-            keep = ~(self.exempt_from(sa[j], k, True) | self.exempt_from(sa[j] + 1, k, True))
-            j, k = j[keep], k[keep]
-        return j, k, segment_mesh_gaps(X, r_seg[j], sa[j], k, self.mesh)[0]
-
-    def _node_segment_pairs(self, X, tree, sa, mtree, reach: float, r_seg):
-        """Nodes of other fibres near the segments' midpoints, not both next to shared
-        attachments: nodes (q,), rows into ``sa`` (q,), the segments' first nodes, gaps."""
-        pairs = tree.sparse_distance_matrix(mtree, reach, output_type="ndarray")
-        # filters and gaps in one compiled pass
-        return node_segment_pairs(pairs["i"].astype(np.intp), pairs["j"].astype(np.intp),
-                                  np.asarray(sa, np.intp), np.asarray(r_seg, float),
-                                  self.fibre_of, self.exempt_any, self.exempt_end,
-                                  self.end_point, self.end_radius, X, self.radii)  # fmt: skip
-
-    def _segment_candidates(self, X, tree, reach: float, margin: float, clearance,
-                            body_clear):  # fmt: skip
-        """Segment rows (see :mod:`fibrewrap.contact.capsules`) with gap < ``margin`` at X.
-
-        Searched from the free segments' midpoints out to ``reach`` plus half the longest
-        segment; the gaps of the rows found but not listed lower ``clearance`` (N,) (fibre
-        rows) and ``body_clear`` (N, bodies) (body rows) in place, for all the nodes of a
-        row (a node moving by delta moves the segment or point by at most delta).
-        """
-        sa, mtree, half, r_seg = self._free_segments(X)
-        if len(sa) == 0:
-            return SegmentSet.empty()
-        j, k, g_body = self._segment_body_pairs(X, sa, mtree, reach + half, r_seg)
-        a = sa[j]
-        r_max = float(self.radii.max())
-        p, _, an, g_node = self._node_segment_pairs(X, tree, sa, mtree, r_max + reach + half,
-                                                    r_seg)  # fmt: skip
-        none, none_p = np.full(len(a), -1, np.intp), np.full(len(p), -1, np.intp)
-        lb = split_rows(g_body, margin, a, a + 1, none, self.row_body(k, True), clearance,
-                        body_clear)  # fmt: skip
-        ln = split_rows(g_node, margin, p, an, an + 1, none_p, clearance, body_clear)
-        return SegmentSet.build(a[lb], k[lb], an[ln], p[ln], self.n_nodes, self.n_key)
+        """All constraints with gap < ``margin`` at X, searched out to ``shell``, and the
+        clearances of the rest: :func:`fibrewrap.contact.candidates.candidates`."""
+        return candidates(self, X, margin, shell)
 
     def fibre_clearance(self, X, cs: ContactSet, margin: float, shell: float):
-        """The fibre part of :meth:`candidates` for a carried set ``cs``, at X.
-
-        The nodes of every fibre move, so the fibre-fibre pairs (node and node-segment) are
-        searched again (nodes only: it costs little). Returns (clearance (N,): per node,
-        min(shell, the smallest gap of its pairs that are neither listed nor added), the
-        pairs to add: a :class:`ContactSet` of the fibre rows with gap < ``margin`` that
-        ``cs`` does not list, or None).
-        """
-        reach = float(self.radii.max()) + shell
-        tree = cKDTree(X)
-        pa, pb, g = self._fibre_pairs(X, tree, reach)
-        out, no_body = np.full(self.n_nodes, shell), np.zeros((self.n_nodes, 0))
-        # the pairs the set does not list: those within the margin are added, the others
-        # lower the clearance
-        u = np.flatnonzero(~in_sorted(pair_keys(pa, pb, self.n_nodes, self.n_key),
-                                      cs.key[cs.n_body :]))  # fmt: skip
-        none = np.full(len(u), -1, np.intp)
-        add = u[split_rows(g[u], margin, pa[u], pb[u], none, none, out, no_body)]
-        new_a, new_b = pa[add], pb[add]
-        seg_a = seg_p = np.zeros(0, np.intp)
-        sa, mtree, half, r_seg = self._free_segments(X)
-        if len(sa):
-            reach += float(self.radii.max()) + half
-            p, _, an, g = self._node_segment_pairs(X, tree, sa, mtree, reach, r_seg)
-            seg = cs.seg
-            u = np.flatnonzero(~in_sorted(pair_keys(an, p, self.n_nodes, self.n_key),
-                                          seg.key[seg.n_body:]))  # fmt: skip
-            none = np.full(len(u), -1, np.intp)
-            add = u[split_rows(g[u], margin, p[u], an[u], an[u] + 1, none, out, no_body)]
-            seg_a, seg_p = an[add], p[add]
-        if len(new_a) == 0 and len(seg_a) == 0:
-            return out, None
-        none = np.zeros(0, np.intp)
-        seg = SegmentSet.build(none, none, seg_a, seg_p, self.n_nodes, self.n_key)
-        return out, ContactSet.build(none, none, new_a, new_b, self.n_nodes, self.n_key,
-                                     seg=seg)  # fmt: skip
+        """The fibre pairs of a carried set searched again at X:
+        :func:`fibrewrap.contact.candidates.fibre_clearance`."""
+        return fibre_clearance(self, X, cs, margin, shell)
 
     def exempt_from(self, nodes, k, segment: bool = False, spheres: bool = False) -> np.ndarray:
         """(q,) bool: node ``nodes[i]`` is exempt from the body of obstacle ``k[i]`` (of a
