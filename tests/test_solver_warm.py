@@ -616,21 +616,33 @@ def test_clearances_moved_with_the_bodies_bound_every_unlisted_gap():
     X0 = X + np.where(X[:, :1] > 0, 0.7, 0.2) * (turn(X) - X) + rng.normal(0, 0.01, X.shape)
     S = res.system.with_obstacles(moved, radii, body)
     X0[S.offsets[:-1]], X0[S.offsets[1:] - 1] = X[S.offsets[:-1]], X[S.offsets[1:] - 1]
-    out = carry_candidates(S, state, state.margin, X0)
-    assert out is not None and np.all(out.X_ref == X0)
     everything = S.candidates(X0, 6.0)  # a superset of every pair that could matter
     gap = S.gaps(X0, everything)[0]
-    unlisted = ~np.isin(everything.key, out.cs.key)
-    a = everything.a[unlisted]
-    assert np.all(gap[unlisted] >= out.cs.clearance[a] - 1e-12)
-    b = everything.b[unlisted]
-    free_b = (b >= 0) & S.is_free[np.maximum(b, 0)]
-    assert np.all(gap[unlisted][free_b] >= out.cs.clearance[b[free_b]] - 1e-12)
     seg = everything.seg
     g_seg = S.all_gaps(X0, everything)[len(everything) :]
-    s_unlisted = ~np.isin(seg.key, out.cs.seg.key)
-    for node in (seg.a[s_unlisted], seg.a[s_unlisted] + 1):
-        assert np.all(g_seg[s_unlisted] >= out.cs.clearance[node] - 1e-12)
+
+    def assert_bounds(out):
+        assert out is not None and np.all(out.X_ref == X0)
+        unlisted = ~np.isin(everything.key, out.cs.key)
+        a = everything.a[unlisted]
+        assert np.all(gap[unlisted] >= out.cs.clearance[a] - 1e-12)
+        b = everything.b[unlisted]
+        free_b = (b >= 0) & S.is_free[np.maximum(b, 0)]
+        assert np.all(gap[unlisted][free_b] >= out.cs.clearance[b[free_b]] - 1e-12)
+        s_unlisted = ~np.isin(seg.key, out.cs.seg.key)
+        for node in (seg.a[s_unlisted], seg.a[s_unlisted] + 1):
+            assert np.all(g_seg[s_unlisted] >= out.cs.clearance[node] - 1e-12)
+
+    out = carry_candidates(S, state, state.margin, X0)
+    assert_bounds(out)
+    # a solve with less than half the state's margin (the state a cold start's, or grown by
+    # refreshes) takes it pruned: only rows within its margin, the bounds still holding
+    narrow = 0.4 * state.margin
+    pruned = carry_candidates(S, state, narrow, X0)
+    assert_bounds(pruned)
+    assert pruned.margin == narrow and 0 < pruned.cs.n_rows < out.cs.n_rows
+    assert S.all_gaps(X0, pruned.cs).max() < narrow
+    assert np.isin(out.cs.keys[S.all_gaps(X0, out.cs) < narrow], pruned.cs.keys).all()
     # and a warm solve from it equals a fresh one
     warm = solve_equilibrium(fibres, obstacles=(moved, radii), obstacle_body=body, x0=np.split(
         X0, S.offsets[1:-1]), warm=res.contacts, candidates=state)  # fmt: skip
@@ -638,6 +650,10 @@ def test_clearances_moved_with_the_bodies_bound_every_unlisted_gap():
                               x0=np.split(X0, S.offsets[1:-1]), warm=res.contacts)  # fmt: skip
     assert warm.converged and fresh.converged
     assert warm.energy == pytest.approx(fresh.energy, rel=1e-8)
+    narrow_state = dataclasses.replace(state, margin=state.margin / 0.4 * 1.01)
+    warm = solve_equilibrium(fibres, obstacles=(moved, radii), obstacle_body=body, x0=np.split(
+        X0, S.offsets[1:-1]), warm=res.contacts, candidates=narrow_state)  # fmt: skip
+    assert warm.converged and warm.energy == pytest.approx(fresh.energy, rel=1e-8)
 
 
 def test_sparse_storage_assembles_factors_and_solves_like_the_dense_one(monkeypatch):

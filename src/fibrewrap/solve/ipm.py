@@ -111,8 +111,9 @@ _SHELL_GROWTH = 2.3
 # rows and factored them for 51 s of a 92 s cold solve; at 2 r, 87,000 rows and 37 to 48 s
 # in all, the same minimum; the demo and the benchmark's cases never grow past 2 r)
 _MARGIN_GROWTH, _MARGIN_CAP = 1.5, 2.0
-# a carried set searched with a margin up to this times the solve's own serves (one grown
-# by a refresh or two); a cold start's (1.2 / 0.5 = 2.4 times) has too many rows
+# a carried set searched with a margin up to this times the solve's own serves as it is (one
+# grown by a refresh or two); a wider one (a cold start's, 1.2 / 0.5 = 2.4 times) has too
+# many rows and is pruned to the solve's margin first (_prune)
 _CARRY_MARGIN = 2.0
 _FIT_POINTS = 64  # obstacle points a body's rigid motion is fitted to (its miss is over all)
 # a step longer than the largest search shell after an inertia correction: delta grows by
@@ -219,31 +220,43 @@ def carry_candidates(S: ChainSystem, state: CandidateState | None, margin: float
     node riding on a moving bone keeps its clearance from that bone. Without ``X0`` (or
     per-body clearances), every clearance drops by the largest move of an obstacle or of
     an attachment point since, and the reference nodes are the old ones.
+    A state searched with a margin more than _CARRY_MARGIN times this solve's (a cold
+    start's, or one that refreshes grew) would slow every iteration with its many rows:
+    moved with the bodies, it is pruned to the rows within this margin at ``X0``, each
+    body row dropped lowering its nodes' clearance from its body to its gap (:func:`_prune`).
     Returns None when the state cannot be carried (another system signature or obstacle
-    count, a margin more than _CARRY_MARGIN times this solve's: a cold start's many
-    candidates would slow every iteration); a node whose clearance
+    count, or a margin that wide without ``X0``); a node whose clearance
     is used up makes the lift or the Newton loop search again. The rows and matrix
     scatter are built for the state's node order unless cached; ``S``'s own order is left
     as it is (the solve takes the carried one only if the lift does not search again).
     """
     points = S.contact_points()
-    if (state is None or state.margin > _CARRY_MARGIN * margin
+    moves = X0 is not None and state is not None and state.cs.body_clearance is not None
+    wide = state is not None and state.margin > _CARRY_MARGIN * margin
+    if (state is None or (wide and not moves)
             or state.signature != S.carry_signature()
             or state.centers.shape != points.shape):  # fmt: skip
         return None
     cs, X_ref, lam = copy.copy(state.cs), state.X_ref, state.lam
-    rows, scatter = state.rows, state.scatter
-    if X0 is not None and state.cs.body_clearance is not None:
+    rows, scatter, kept_margin = state.rows, state.scatter, state.margin
+    if moves:
         body = _body_clearance(S, state, X0)
         if body is None:
             return None
-        fibre, added = S.fibre_clearance(X0, state.cs, margin, candidate_shell(S, warm=True))
+        if wide:
+            # a set searched with a much wider margin (refreshes grew it) serves without
+            # its rows beyond this solve's margin (new rows, scatter and multipliers)
+            cs, body = _prune(S, cs, body, X0, margin)
+            lam = _carry(state.cs.keys, state.lam, cs.keys, np.full(cs.n_rows, -1.0))
+            rows = scatter = None
+            kept_margin = margin
+        fibre, added = S.fibre_clearance(X0, cs, margin, candidate_shell(S, warm=True))
         if added is not None:
             # fibre rows that came within the margin join the set (new rows, scatter and
             # order of multipliers; the obstacle rows, the costly part, are kept)
-            cs = cs.union(added)
-            lam = _carry(state.cs.keys, state.lam, cs.keys, np.full(cs.n_rows, -1.0))
-            rows = scatter = None
+            joined = cs.union(added)
+            lam = _carry(cs.keys, lam, joined.keys, np.full(joined.n_rows, -1.0))
+            cs, rows, scatter = joined, None, None
         object.__setattr__(cs, "body_clearance", body)
         clearance = np.minimum(body.min(axis=1), fibre) if body.shape[1] else fibre
         X_ref = np.array(X0, dtype=float)
@@ -260,7 +273,27 @@ def carry_candidates(S: ChainSystem, state: CandidateState | None, margin: float
     else:
         rows = rows.moved(S)
     return CandidateState(cs, X_ref, state.free, state.pos, points, S._ends.copy(),
-                          state.signature, state.margin, lam, rows, scatter)  # fmt: skip
+                          state.signature, kept_margin, lam, rows, scatter)  # fmt: skip
+
+
+def _prune(S: ChainSystem, cs: ContactSet, body, X0, margin: float):
+    """``cs`` without its rows whose gap at X0 is ``margin`` or more, and the per-body
+    clearances ``body`` (N, bodies) lowered to the gap of each body row dropped, for every
+    node of the row (a node row's node, a segment row's two). The fibre rows dropped need
+    nothing here: the fibre pairs are searched again (:meth:`ChainSystem.fibre_clearance`)."""
+    g = S.all_gaps(X0, cs)
+    keep = g < margin
+    if keep.all():
+        return cs, body
+    body = body.copy()
+    m, seg = len(cs), cs.seg
+    drop = np.flatnonzero(~keep[: cs.n_body])
+    np.minimum.at(body, (cs.a[drop], S.row_body(cs.k[drop])), g[drop])
+    drop = np.flatnonzero(~keep[m : m + seg.n_body])
+    side = S.row_body(seg.k[drop], True)
+    for nodes in (seg.a[drop], seg.a[drop] + 1):
+        np.minimum.at(body, (nodes, side), g[m + drop])
+    return cs.subset(keep), body
 
 
 def _body_points(bodies, n_bodies: int) -> list:
