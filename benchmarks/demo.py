@@ -35,6 +35,7 @@ from fibrewrap.cli import demo_scene  # noqa: E402
 from fibrewrap.contact.triangles import closest_point_triangle  # noqa: E402
 from fibrewrap.scene import build_bodies, load_bodies, load_scene  # noqa: E402
 from fibrewrap.simulate import body_poses, iter_steps, to_world  # noqa: E402
+from fibrewrap.solve.warmup import warm_up  # noqa: E402
 from solver import machine  # noqa: E402  (benchmarks/solver.py: one machine line)
 
 
@@ -88,7 +89,9 @@ def run(cache: Path, refine: int = 1, contact: str = "leaves") -> dict:
         motion = dataclasses.replace(scene.motion, poses=refined(scene.motion.poses, refine))
         scene = dataclasses.replace(scene, motion=motion, coordinate=None)  # steps renumbered
     scene = dataclasses.replace(scene, solver=dataclasses.replace(scene.solver, contact=contact))
+    loading = warm_up()  # as a run does: the compiled kernels load while the meshes are read
     bodies = build_bodies(scene, load_bodies(scene), cache_dir=cache)
+    loading.join()
     steps = list(iter_steps(scene, bodies))
     jump, jump_step, jump_fibre = force_jump(steps)
     gaps = mesh_gaps(scene, bodies, steps)
