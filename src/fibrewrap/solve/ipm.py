@@ -40,7 +40,7 @@ damps the step: it does not change the stationary points.
 
 from __future__ import annotations
 
-import copy
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -237,7 +237,7 @@ def carry_candidates(S: ChainSystem, state: CandidateState | None, margin: float
             or state.signature != S.carry_signature()
             or state.centers.shape != points.shape):  # fmt: skip
         return None
-    cs, X_ref, lam = copy.copy(state.cs), state.X_ref, state.lam
+    cs, X_ref, lam = state.cs, state.X_ref, state.lam
     rows, scatter, kept_margin = state.rows, state.scatter, state.margin
     if moves:
         body = _body_clearance(S, state, X0)
@@ -257,14 +257,13 @@ def carry_candidates(S: ChainSystem, state: CandidateState | None, margin: float
             joined = cs.union(added)
             lam = _carry(cs.keys, lam, joined.keys, np.full(joined.n_rows, -1.0))
             cs, rows, scatter = joined, None, None
-        object.__setattr__(cs, "body_clearance", body)
         clearance = np.minimum(body.min(axis=1), fibre) if body.shape[1] else fibre
+        cs = dataclasses.replace(cs, clearance=clearance, body_clearance=body)
         X_ref = np.array(X0, dtype=float)
     else:
         drift = max(_largest_move(points, state.centers),
                     _largest_move(S._ends.reshape(-1, 3), state.ends.reshape(-1, 3)))  # fmt: skip
-        clearance = state.cs.clearance - drift
-    object.__setattr__(cs, "clearance", clearance)
+        cs = dataclasses.replace(cs, clearance=state.cs.clearance - drift)
     if rows is None or scatter is None:
         own = S.free, S.pos
         S.free, S.pos = state.free, state.pos
