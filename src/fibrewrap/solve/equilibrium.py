@@ -41,8 +41,8 @@ def _start(S: ChainSystem, x0):
         n = S.fibres[bad].n_spheres
         raise InputError(f"x0[{bad}]: expected finite nodes of shape ({n}, 3)")
     # the ends sit on their attachment points
-    X[S.offsets[:-1]] = S._ends[:, 0]
-    X[S.offsets[1:] - 1] = S._ends[:, 1]
+    X[S.offsets[:-1]] = S.ends[:, 0]
+    X[S.offsets[1:] - 1] = S.ends[:, 1]
     return X
 
 

@@ -262,16 +262,14 @@ def carry_candidates(S: ChainSystem, state: CandidateState | None, margin: float
         X_ref = np.array(X0, dtype=float)
     else:
         drift = max(_largest_move(points, state.centers),
-                    _largest_move(S._ends.reshape(-1, 3), state.ends.reshape(-1, 3)))  # fmt: skip
+                    _largest_move(S.ends.reshape(-1, 3), state.ends.reshape(-1, 3)))  # fmt: skip
         cs = dataclasses.replace(cs, clearance=state.cs.clearance - drift)
     if rows is None or scatter is None:
-        own = S.free, S.pos
-        S.free, S.pos = state.free, state.pos
-        rows, scatter = ContactRows(S, cs), S.newton_scatter(cs)
-        S.free, S.pos = own
+        ordered = S.in_order(state.free, state.pos)
+        rows, scatter = ContactRows(ordered, cs), ordered.newton_scatter(cs)
     else:
         rows = rows.moved(S)
-    return CandidateState(cs, X_ref, state.free, state.pos, points, S._ends.copy(),
+    return CandidateState(cs, X_ref, state.free, state.pos, points, S.ends.copy(),
                           state.signature, kept_margin, lam, rows, scatter)  # fmt: skip
 
 
@@ -557,7 +555,7 @@ def interior_point(
             status, message = 2, "line search failed (no acceptable step)"
             break
 
-    carry = CandidateState(it.cs, it.X_ref, S.free, S.pos, S.contact_points(), S._ends.copy(),
+    carry = CandidateState(it.cs, it.X_ref, S.free, S.pos, S.contact_points(), S.ends.copy(),
                            S.carry_signature(), it.margin, it.lam, it.rows, it.st)  # fmt: skip
     return IPMState(
         it.X, it.cs, it.lam, k, it.cycles, converged, status, message, it.mu, it.sp,

@@ -328,6 +328,19 @@ class ChainSystem:
         S._signature = None
         return S
 
+    @property
+    def ends(self) -> np.ndarray:
+        """(fibres, 2, 3) the attachment points (origin, insertion) of every fibre."""
+        return self._ends
+
+    def in_order(self, free, pos) -> ChainSystem:
+        """A shallow copy of the system with its free nodes in the order ``free`` (n_free,)
+        (``pos`` (N,) their positions in it): an earlier solve's band order, in which a
+        carried candidate set's rows and matrix scatter are built."""
+        S = copy.copy(self)
+        S.free, S.pos = free, pos
+        return S
+
     def order_nodes(self, cs: ContactSet) -> None:
         """Reorder the free nodes by reverse Cuthill-McKee on the springs and fibre pairs of ``cs``.
 
