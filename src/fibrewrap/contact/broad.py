@@ -11,7 +11,8 @@ The hierarchy is a linear bounding volume hierarchy (Lauterbach et al. 2009, "Fa
 construction on GPUs"): the spheres sorted along a Morton curve, cut into blocks of
 :data:`LEAF_SIZE`, and a complete binary tree over the blocks in heap layout (node ``i`` has
 children ``2 i + 1`` and ``2 i + 2``), each node holding the axis-aligned box of its
-spheres. A query descends into every box within ``reach`` of the point.
+spheres. A query descends into every box within ``reach`` of a packet of points (the box
+around them), and tests each of its points against each sphere of the leaves it reaches.
 """
 
 from __future__ import annotations
@@ -21,9 +22,10 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-__all__ = ["SphereBVH", "build_bvh", "near_pairs"]
+__all__ = ["SphereBVH", "build_bvh", "near_pairs", "LEAF_SIZE", "PACKET"]
 
 LEAF_SIZE = 8  # spheres a leaf box holds: fewer boxes to test against more spheres each
+PACKET = 8  # points that go down the tree together (16 x 100 bundles: 3.9 ms, one by one 5.9)
 PAIRS_PER_POINT = 256  # the output's first size, per point (the demo: up to 180)
 MORTON_BITS = 10  # bits per axis of the Morton code (a 1024^3 grid over the centres' box)
 
@@ -100,7 +102,9 @@ def near_pairs(bvh: SphereBVH, points, reach: float):
     """Pairs (point i, sphere k) with |points[i] - c_k| <= r_k + ``reach``.
 
     ``points`` (n, 3) float; ``k`` indexes the spheres as given to :func:`build_bvh`.
-    Returns two (q,) int arrays, grouped by point.
+    Returns two (q,) int arrays, grouped by packets of :data:`PACKET` consecutive points
+    (the walk is fastest when those lie near each other: nodes in their order along the
+    fibres, segment midpoints likewise).
     """
     points = np.ascontiguousarray(points, float).reshape(-1, 3)
     if len(bvh.radii) == 0 or len(points) == 0:
@@ -111,7 +115,7 @@ def near_pairs(bvh: SphereBVH, points, reach: float):
     for _ in range(2):
         out_i, out_j = np.empty(cap, np.intp), np.empty(cap, np.intp)
         q = _walk(points, float(reach), bvh.lo, bvh.hi, bvh.centers, bvh.radii, bvh.n_inner,
-                  LEAF_SIZE, out_i, out_j)  # fmt: skip
+                  LEAF_SIZE, PACKET, out_i, out_j)  # fmt: skip
         if q <= cap:
             break
         cap = q
@@ -119,29 +123,37 @@ def near_pairs(bvh: SphereBVH, points, reach: float):
 
 
 @njit(cache=True)
-def _walk(points, reach, lo, hi, C, R, n_inner, leaf_size, out_i, out_j):  # pragma: no cover
+def _walk(points, reach, lo, hi, C, R, n_inner, leaf_size, packet, out_i,
+          out_j):  # pragma: no cover - compiled  # fmt: skip
     """The pairs' count; the first ``len(out_i)`` pairs (points, spheres in the hierarchy's
-    order) are written to ``out_i``, ``out_j``."""
-    m, cap = len(R), len(out_i)
+    order) are written to ``out_i``, ``out_j``. The points go down the tree ``packet`` at a
+    time, in the box of the packet, and meet each leaf's spheres one by one."""
+    m, cap, n = len(R), len(out_i), len(points)
     stack = np.empty(64, np.intp)  # depth of a complete tree over < 2^63 leaves
+    box_lo, box_hi = np.empty(3), np.empty(3)
     q = 0
     r2 = reach * reach
-    for i in range(len(points)):
-        p0, p1, p2 = points[i, 0], points[i, 1], points[i, 2]
+    for first_p in range(0, n, packet):
+        last_p = min(first_p + packet, n)
+        for ax in range(3):
+            box_lo[ax] = box_hi[ax] = points[first_p, ax]
+        for i in range(first_p + 1, last_p):
+            for ax in range(3):
+                box_lo[ax] = min(box_lo[ax], points[i, ax])
+                box_hi[ax] = max(box_hi[ax], points[i, ax])
         top = 0
         stack[0] = 0
         while top >= 0:
             node = stack[top]
             top -= 1
-            # squared distance from the point to the node's box
+            # squared distance between the packet's box and the node's
             d2 = 0.0
             for ax in range(3):
-                p = points[i, ax]
-                t = lo[node, ax] - p
+                t = lo[node, ax] - box_hi[ax]
                 if t > 0.0:
                     d2 += t * t
                 else:
-                    t = p - hi[node, ax]
+                    t = box_lo[ax] - hi[node, ax]
                     if t > 0.0:
                         d2 += t * t
             if not d2 <= r2:  # an empty box is at infinite distance
@@ -152,12 +164,15 @@ def _walk(points, reach, lo, hi, C, R, n_inner, leaf_size, out_i, out_j):  # pra
                 top += 2
                 continue
             first = (node - n_inner) * leaf_size
-            for j in range(first, min(first + leaf_size, m)):
-                dx, dy, dz = p0 - C[j, 0], p1 - C[j, 1], p2 - C[j, 2]
-                rr = R[j] + reach
-                if dx * dx + dy * dy + dz * dz <= rr * rr:
-                    if q < cap:
-                        out_i[q] = i
-                        out_j[q] = j
-                    q += 1
+            last = min(first + leaf_size, m)
+            for i in range(first_p, last_p):
+                p0, p1, p2 = points[i, 0], points[i, 1], points[i, 2]
+                for j in range(first, last):
+                    dx, dy, dz = p0 - C[j, 0], p1 - C[j, 1], p2 - C[j, 2]
+                    rr = R[j] + reach
+                    if dx * dx + dy * dy + dz * dz <= rr * rr:
+                        if q < cap:
+                            out_i[q] = i
+                            out_j[q] = j
+                        q += 1
     return q
