@@ -423,3 +423,30 @@ def test_world_points_of_every_step_are_checked_before_writing(tmp_path):
     motion = "step,body,tx,ty,tz,rx,ry,rz\n0,base,0,0,0,0,0,0\n1,base,2e6,0,0,0,0,0\n"
     refused(tmp_path, TINY, "motion.csv", "line 3: tx", motion=motion)
     assert np.isfinite(1e6)
+
+
+def test_a_refused_run_leaves_no_thread_of_its_own_running(tmp_path):
+    # run_scene loads the solver's kernels in a thread from the moment the scene is read
+    # (fibrewrap.solve.warmup); a run refused afterwards (here: a mesh that is no mesh)
+    # waits for it, so that nothing of the run's is left running when it has refused, in a
+    # fresh process, where the thread has only just started
+    import subprocess
+    import sys
+
+    (tmp_path / "bone.stl").write_bytes(b"solid nothing\nendsolid nothing\n")
+    scene = scene_file(tmp_path, BONE)
+    code = (
+        "import sys\n"
+        "from fibrewrap.errors import InputError\n"
+        "from fibrewrap.run import run_scene\n"
+        "from fibrewrap.solve import warmup\n"
+        "try:\n"
+        "    run_scene(sys.argv[1], sys.argv[2], quiet=True)\n"
+        "except InputError as exc:\n"
+        "    print(str(exc).startswith(sys.argv[3]), warmup._started[0].is_alive())\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code, str(scene), str(tmp_path / "out"),
+                          f"{scene}: body[0].mesh: bone.stl"], capture_output=True, text=True,
+                         timeout=300, check=True).stdout.strip()  # fmt: skip
+    assert out == "True False"
+    assert not (tmp_path / "out").exists()

@@ -279,8 +279,21 @@ def run_scene(
     if resume and force:
         raise InputError("--resume, --force: expected one of them, got both")
     scene = load_scene(scene_path)
-    warm_up()  # the solver's compiled kernels load while the meshes and trees are read
-    outputs.prepare()  # and the rendering probe runs on the other core
+    # the solver's compiled kernels load while the meshes and trees are read, and the
+    # rendering probe runs on the other core
+    loading = warm_up()
+    outputs.prepare()
+    try:
+        return _run_read(scene, out_dir, quiet=quiet, resume=resume, force=force,
+                         figure_step=figure_step, title=title, cache_dir=cache_dir,
+                         workers=workers, animation=animation)  # fmt: skip
+    finally:
+        loading.join()  # a run, refused or done, leaves no thread of its own running
+
+
+def _run_read(scene: Scene, out_dir, *, quiet, resume, force, figure_step, title, cache_dir,
+              workers, animation) -> RunSummary:  # fmt: skip
+    """:func:`run_scene` once its scene is read: the meshes read and checked, then the run."""
     loaded = load_bodies(scene)
     check_bodies(scene, loaded)
     n_steps = scene.motion.n_steps
