@@ -6,7 +6,8 @@ step calls. :func:`warm_up` solves a tiny quasi-static sequence (two fibres over
 spheres, a cold step and two warm ones) in a daemon thread, so that the loading overlaps
 with what a run does before its steps (reading the scene and meshes, building or reading
 the sphere trees). The arrays have the types a scene's solve passes, so every kernel is
-loaded from its cache, none compiled again; a run joins the thread before its first step.
+loaded from its cache, none compiled again; a run joins the thread before its first step,
+and a run refused on the way before it returns.
 """
 
 from __future__ import annotations
