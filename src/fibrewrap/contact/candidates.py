@@ -46,9 +46,9 @@ def candidates(S: ChainSystem, X, margin: float, shell: float | None = None) -> 
     if (S.index is None or reach > S.index.reach
             or not S.index.covers(X.take(S.free, axis=0))):  # fmt: skip
         S.build_index(X, pad=4.0 * reach, reach=reach)
-    # one KD-tree over all nodes serves every search
+    # one KD-tree over all nodes serves every fibre-fibre search
     tree = cKDTree(X)
-    a, k, g_body = _body_pairs(S, X, tree, reach)
+    a, k, g_body = _body_pairs(S, X, reach)
     pa, pb, g_pair = _fibre_pairs(S, X, tree, reach)
     # list the pairs within the margin; the others bound each node's clearance
     clearance = np.full(S.n_nodes, shell)
@@ -63,7 +63,7 @@ def candidates(S: ChainSystem, X, margin: float, shell: float | None = None) -> 
                             clearance, seg, body_clear)  # fmt: skip
 
 
-def _body_pairs(S: ChainSystem, X, tree, reach: float):
+def _body_pairs(S: ChainSystem, X, reach: float):
     """Free nodes against the obstacle spheres within ``reach`` of their surfaces (with a
     mesh: against the triangles those spheres meet), exemptions applied: nodes (q,),
     obstacles (q,) and gaps (q,)."""
@@ -93,8 +93,9 @@ def _fibre_pairs(S: ChainSystem, X, tree, reach: float):
 
 def _free_segments(S: ChainSystem, X):
     """The segments with a free node (the end segments too: a long one can pass through
-    an obstacle its free node clears, three spheres over a ball): first nodes (s,),
-    midpoints (s, 3), their KD-tree, half the longest spring, radii (s,)."""
+    an obstacle its free node clears, three spheres over a ball): first nodes (s,), the
+    KD-tree of their midpoints (s, 3) (None without segments), half the longest spring,
+    radii (s,)."""
     sa = S.seg_a[S.is_free[S.seg_a] | S.is_free[S.seg_b]]
     mid = 0.5 * (X.take(sa, axis=0) + X.take(sa + 1, axis=0))
     half = 0.5 * float(S.spring_geometry(X)[1].max()) if len(sa) else 0.0

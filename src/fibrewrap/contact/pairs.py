@@ -239,7 +239,6 @@ class ObstacleIndex:
         self._out_built = centers[self._out]
         self._out_radii = radii[self._out].copy()
         self.radii = radii[self.index].copy()
-        self.max_radius = float(radii[self.index].max()) if len(self.index) else 0.0
         self.bvh = build_bvh(self.built, self.radii)
 
     def update(self, centers, radii) -> bool:

@@ -212,7 +212,7 @@ def lift(S: ChainSystem, X, trigger: float, target: float, margin: float = 0.0, 
     mean move: from the straight start of crossing bundles the joint move led to another
     minimum, 25 % higher in energy (benchmarks/scale.py, 16 x 100). A warm start's rounds
     (``joint``, contact = "leaves") run compiled between searches
-    (:func:`~fibrewrap.solve.lifting.lift_rounds`), with the same numbers.
+    (:func:`lift_rounds`), with the same numbers.
     """
     X = X.copy()
     idx = np.arange(S.n_nodes)
