@@ -5,25 +5,22 @@ unknowns ordered along the fibres it is banded, and LAPACK's banded Cholesky (dp
 ``scipy.linalg.cholesky_banded``, called directly) factors it in O(n b^2). When contacts
 couple far-apart unknowns (bundles of fibres crossing each other) the band is wide, or
 costly: a small matrix is then factored dense, a larger one as a sparse matrix in a
-fill-reducing order (SuperLU through ``scipy.sparse.linalg.splu``, minimum degree on A + A^T,
-symmetric mode, no pivoting off the diagonal: an LDU factorisation whose D, the diagonal
-of U, has the inertia of the matrix, Sylvester's law). A failed factorisation means the
-matrix is not positive definite: the caller adds delta * I and retries (inertia
-correction, Waechter & Biegler 2006, sec. 3.1).
+fill-reducing order (a compiled up-looking L D L^T in a minimum degree order of the node
+graph, :mod:`.ldl`, whose D has the inertia of the matrix, Sylvester's law). A failed
+factorisation means the matrix is not positive definite: the caller adds delta * I and
+retries (inertia correction, Waechter & Biegler 2006, sec. 3.1).
 """
 
 from __future__ import annotations
-
-from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from scipy.linalg.lapack import dpbtrf, dpbtrs
 from scipy.sparse import csc_matrix
-from scipy.sparse.linalg import splu
 
 from ..contact.capsules import segment_blocks
+from .ldl import SparsePattern, ldl_factor, sparse_pattern
 
 __all__ = ["BlockMatrix", "BlockScatter", "NewtonStructure", "SYM_I", "SYM_J", "SYM_DIAG"]
 
@@ -36,7 +33,7 @@ _FULL_I, _FULL_J = np.divmod(np.arange(9), 3)  # (row, col) of the nine, row-maj
 # use the banded factorisation while the band holds less than this fraction of the columns
 _BAND_FRACTION = 0.25
 # the sparse factorisation once n u^2 (the banded Cholesky's flops, about 5 ms here) passes
-# this: SuperLU with a minimum degree ordering took 21 ms where the band (455) took 1.3 s
+# this: the sparse L D L^T (ldl.py) took 3.9 ms at 16 x 100 where the band (455) took 1.3 s
 SPARSE_FLOPS = 5e7
 # a matrix with a wide band is factored dense up to this many unknowns, sparse beyond (the
 # knee demo's 880 unknowns with crossing cruciates: 8 % less solve time sparse than dense)
@@ -118,7 +115,7 @@ class BlockMatrix:
             return info == 0
         if self.mode == SPARSE:
             # in the fill-reducing order of the pattern: no ordering again
-            self._fac = sparse_ldu(self.permuted(delta))
+            self._fac = ldl_factor(self.pattern, self.data, delta)
             return self._fac is not None
         try:
             self._fac = cho_factor(self.A + delta * np.eye(self.n), check_finite=False)
@@ -138,49 +135,6 @@ class BlockMatrix:
             pat = self.pattern
             return self._fac.solve(np.ascontiguousarray(rhs[pat.order]))[pat.position]
         return cho_solve(self._fac, rhs, check_finite=False)
-
-
-@dataclass(frozen=True, eq=False)
-class SparsePattern:
-    """The CSC structure of a sparse Newton matrix, in a fill-reducing order.
-
-    Attributes
-    ----------
-    indptr, indices : (n + 1,), (nnz,) int
-        CSC of P A P^T (both triangles), rows sorted in each column.
-    diag : (n,) int
-        Positions of the diagonal entries in the values.
-    order : (n,) int
-        q: row i of P A P^T is unknown q[i].
-    position : (n,) int
-        Its inverse: unknown j is row position[j].
-    """
-
-    indptr: np.ndarray
-    indices: np.ndarray
-    diag: np.ndarray
-    order: np.ndarray
-    position: np.ndarray
-
-
-def sparse_ldu(A: csc_matrix):
-    """SuperLU's factorisation of the symmetric A (n, n) if A is positive definite, else None.
-
-    A is in its fill-reducing order already (:class:`SparsePattern`), so SuperLU keeps the
-    natural order, in symmetric mode and with no pivot off the diagonal
-    (``diag_pivot_thresh = 0``): with the row and column permutations equal,
-    A = L D L^T with D the diagonal of U, whose signs are A's inertia (Sylvester); A is
-    positive definite when every one is positive. A zero pivot, or a permutation SuperLU
-    had to change, also counts as not positive definite (the caller adds delta I).
-    """
-    try:
-        lu = splu(A, permc_spec="NATURAL", diag_pivot_thresh=0.0,
-                  options={"SymmetricMode": True})  # fmt: skip
-    except RuntimeError:  # a singular matrix (an exactly zero pivot)
-        return None
-    if not np.array_equal(lu.perm_r, lu.perm_c) or not np.all(lu.U.diagonal() > 0.0):
-        return None
-    return lu
 
 
 class NewtonStructure:
@@ -328,8 +282,9 @@ class BlockScatter:
         if self.mode == SPARSE:
             pat = self.pattern = _csc_pattern(n, self._dp, self._lo, self._hi, self.slots)
             # where every contribution's entries go, found once per candidate set
-            self._pos = _sparse_positions(n, pat.indptr, pat.indices, pat.position, self._dp,
-                                          self._lo, self._hi, self.slots)  # fmt: skip
+            self._pos = _sparse_positions(pat.indptr, pat.node_indptr, pat.node_indices,
+                                          pat.position, self._dp, self._lo, self._hi,
+                                          self.slots)  # fmt: skip
         self.size = ((self.u + 1) * n if self.mode == BANDED else n * n if self.mode == DENSE
                      else len(self.pattern.indices))  # fmt: skip
 
@@ -381,52 +336,29 @@ class BlockScatter:
 def _csc_pattern(n: int, dp, lo, hi, slots) -> SparsePattern:
     """The structure of the symmetric matrix the contributions fill (every node's diagonal
     block, the blocks between ``lo`` and ``hi``, and between any two free slots of a segment
-    row), in the minimum degree order SuperLU finds for it (once per candidate set: the
-    factorisations then skip the ordering)."""
-    nodes = [np.arange(n // 3)[:, None].repeat(2, axis=1), np.stack((lo, hi), axis=1)]
-    for i in range(3):
-        for j in range(3):
-            if i != j and len(slots):
-                pair = slots[:, [i, j]]
-                nodes.append(pair[(pair >= 0).all(axis=1)])
-    pairs = np.concatenate(nodes).astype(np.int64)
-    # each node pair once, both ways (the segment rows repeat most pairs many times)
-    m = n // 3 + 1
-    key = np.unique(np.concatenate((pairs[:, 0] * m + pairs[:, 1], pairs[:, 1] * m + pairs[:, 0])))
-    pairs = np.stack(np.divmod(key, m), axis=1)
-    # its 3 x 3 entries
-    a = np.arange(3)
-    r = (3 * pairs[:, :1, None] + a[None, :, None] + 0 * a[None, None, :]).reshape(len(pairs), 9)
-    c = (3 * pairs[:, 1:, None] + 0 * a[None, :, None] + a[None, None, :]).reshape(len(pairs), 9)
-    key = np.sort(c.ravel() * n + r.ravel())  # distinct: the pairs are
-    col, row = np.divmod(key, n)
-    # the ordering, from a diagonally dominant matrix of this pattern
-    count = np.bincount(col, minlength=n).astype(float)
-    probe = csc_matrix((np.where(row == col, count[col], -1.0), (row, col)), shape=(n, n))
-    order = splu(probe, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                 options={"SymmetricMode": True}).perm_c  # fmt: skip
-    order = np.argsort(order)
-    position = np.empty(n, np.intp)
-    position[order] = np.arange(n)
-    key = np.unique(position[col].astype(np.int64) * n + position[row])
-    col, row = np.divmod(key, n)
-    indptr = np.zeros(n + 1, np.intp)
-    np.add.at(indptr, col + 1, 1)
-    return SparsePattern(np.cumsum(indptr), np.ascontiguousarray(row, np.intp),
-                         np.flatnonzero(row == col), order.astype(np.intp), position)  # fmt: skip
+    row), in a minimum degree order of its node graph (:func:`~.ldl.sparse_pattern`, once
+    per candidate set: the factorisations then skip the ordering)."""
+    nodes = [np.stack((lo, hi), axis=1)]
+    for i, j in ((0, 1), (0, 2), (1, 2)):
+        if len(slots):
+            pair = slots[:, [i, j]]
+            nodes.append(pair[(pair >= 0).all(axis=1)])
+    return sparse_pattern(n, np.concatenate(nodes))
 
 
 @njit(cache=True, inline="always")
-def _at(indptr, indices, r, c):  # pragma: no cover - compiled
-    """The position of entry (r, c) in CSC storage (binary search in column c)."""
-    lo, hi = indptr[c], indptr[c + 1]
+def _block(node_indptr, node_indices, I, J):  # pragma: no cover - compiled
+    """The place k of permuted node I among node column J's (binary search): entry
+    (3 I + a, 3 J + b) is at ``indptr[3 J + b] + 3 k + a``."""
+    lo, hi = node_indptr[J], node_indptr[J + 1]
+    base = lo
     while lo < hi:
         mid = (lo + hi) // 2
-        if indices[mid] < r:
+        if node_indices[mid] < I:
             lo = mid + 1
         else:
             hi = mid
-    return lo
+    return lo - base
 
 
 @njit(cache=True, inline="always")
@@ -559,41 +491,52 @@ def _add_segment_rows(A, banded, u, n, slots, s, normal, d, uvec, lam, sigma,
 
 
 @njit(cache=True)
-def _sparse_positions(n, indptr, indices, position, dp, lo, hi, slots):  # pragma: no cover
+def _sparse_positions(indptr, node_indptr, node_indices, position, dp, lo, hi,
+                      slots):  # pragma: no cover - compiled  # fmt: skip
     """Positions in the sparse storage of: each diagonal contribution's six upper entries
     and their mirrors (e, 6, 2), each unknown's diagonal (n,), each off-diagonal block's
     nine entries and their mirrors (p, 9, 2), each segment row's 81 slot entries (r, 81),
-    -1 where an entry is left out (a mirror on the diagonal, a fixed slot)."""
+    -1 where an entry is left out (a mirror on the diagonal, a fixed slot). One search per
+    node pair: the three unknowns of a node are consecutive in the pattern's order."""
     sym_r = (0, 0, 0, 1, 1, 2)
     sym_c = (0, 1, 2, 1, 2, 2)
+    n = position.shape[0]
     pos_d = np.full((dp.shape[0], 6, 2), -1, np.intp)
     for e in range(dp.shape[0]):
-        for k in range(6):
-            r, c = position[3 * dp[e] + sym_r[k]], position[3 * dp[e] + sym_c[k]]
-            pos_d[e, k, 0] = _at(indptr, indices, r, c)
-            if sym_r[k] != sym_c[k]:
-                pos_d[e, k, 1] = _at(indptr, indices, c, r)
+        P = position[3 * dp[e]] // 3
+        k = _block(node_indptr, node_indices, P, P)
+        for t in range(6):
+            a, b = sym_r[t], sym_c[t]
+            pos_d[e, t, 0] = indptr[3 * P + b] + 3 * k + a
+            if a != b:
+                pos_d[e, t, 1] = indptr[3 * P + a] + 3 * k + b
     pos_s = np.empty(n, np.intp)
     for i in range(n):
-        pos_s[i] = _at(indptr, indices, position[i], position[i])
+        P, a = position[i] // 3, position[i] % 3
+        pos_s[i] = indptr[3 * P + a] + 3 * _block(node_indptr, node_indices, P, P) + a
     pos_o = np.empty((lo.shape[0], 9, 2), np.intp)
     for e in range(lo.shape[0]):
+        P, Q = position[3 * lo[e]] // 3, position[3 * hi[e]] // 3
+        kpq = _block(node_indptr, node_indices, P, Q)
+        kqp = _block(node_indptr, node_indices, Q, P)
         for a in range(3):
             for b in range(3):
-                r, c = position[3 * lo[e] + a], position[3 * hi[e] + b]
-                pos_o[e, 3 * a + b, 0] = _at(indptr, indices, r, c)
-                pos_o[e, 3 * a + b, 1] = _at(indptr, indices, c, r)
+                pos_o[e, 3 * a + b, 0] = indptr[3 * Q + b] + 3 * kpq + a
+                pos_o[e, 3 * a + b, 1] = indptr[3 * P + a] + 3 * kqp + b
     pos_slot = np.full((slots.shape[0], 81), -1, np.intp)
     for o in range(slots.shape[0]):
-        for i in range(9):
-            si = slots[o, i // 3]
-            if si < 0:
+        for si in range(3):
+            if slots[o, si] < 0:
                 continue
-            for j in range(9):
-                sj = slots[o, j // 3]
-                if sj >= 0:
-                    r, c = position[3 * si + i % 3], position[3 * sj + j % 3]
-                    pos_slot[o, 9 * i + j] = _at(indptr, indices, r, c)
+            P = position[3 * slots[o, si]] // 3
+            for sj in range(3):
+                if slots[o, sj] < 0:
+                    continue
+                Q = position[3 * slots[o, sj]] // 3
+                k = _block(node_indptr, node_indices, P, Q)
+                for a in range(3):
+                    for b in range(3):
+                        pos_slot[o, 9 * (3 * si + a) + 3 * sj + b] = indptr[3 * Q + b] + 3 * k + a
     return pos_d, pos_s, pos_o, pos_slot
 
 

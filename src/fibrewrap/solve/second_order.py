@@ -22,7 +22,8 @@ from scipy.linalg.lapack import dpbtrf
 from scipy.sparse.linalg import ArpackError, LinearOperator, eigsh
 
 from ..contact.rows import ContactRows
-from .linalg import SPARSE, sparse_ldu
+from .ldl import ldl_factor
+from .linalg import SPARSE
 from .scales import force_scales
 from .system import ChainSystem
 
@@ -142,7 +143,7 @@ def _sparse_smallest(K, shift: float, vector: bool):
     wanted, else Lanczos for the smallest algebraic eigenvalue and its vector."""
     # in the pattern's order (the same eigenvalues; the vector is mapped back)
     A, back = K.permuted(), K.pattern.position
-    lu = None if vector else sparse_ldu(K.permuted(shift))
+    lu = None if vector else ldl_factor(K.pattern, K.data, shift)
     if lu is not None:
         op = LinearOperator(A.shape, matvec=lu.solve, dtype=float)
         try:

@@ -1,0 +1,108 @@
+"""The sparse block L D L^T of the Newton matrix against dense linear algebra."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from fibrewrap.solve import ldl
+
+
+def _block_matrix(rng, m, pairs, stiff=0.0):
+    """A symmetric block matrix over the node ``pairs``, diagonally dominant (+1), with each
+    node's block stiffened by ``stiff`` along one random direction."""
+    n = 3 * m
+    B = np.zeros((n, n))
+    for i, j in pairs:
+        blk = rng.normal(size=(3, 3))
+        B[3 * i : 3 * i + 3, 3 * j : 3 * j + 3] += blk
+        B[3 * j : 3 * j + 3, 3 * i : 3 * i + 3] += blk.T
+    A = B + np.diag(np.abs(B).sum(axis=1) + 1.0)
+    if stiff:
+        for i in range(m):
+            d = rng.normal(size=3)
+            d /= np.linalg.norm(d)
+            A[3 * i : 3 * i + 3, 3 * i : 3 * i + 3] += stiff * np.outer(d, d)
+    return A
+
+
+def _values(pat, A):
+    """The pattern's values of the dense A (entry (i, j) of P A P^T is A[q[i], q[j]])."""
+    col = np.repeat(np.arange(len(pat.order)), np.diff(pat.indptr))
+    return A[pat.order[pat.indices], pat.order[col]]
+
+
+def _chain_pairs(rng, m, extra):
+    pairs = [(i, i + 1) for i in range(m - 1)]
+    pairs += [tuple(rng.integers(0, m, 2)) for _ in range(extra)]
+    return np.array([p for p in pairs if p[0] != p[1]]).reshape(-1, 2)
+
+
+@settings(max_examples=40, deadline=None)
+@given(m=st.integers(1, 60), extra=st.integers(0, 80), seed=st.integers(0, 2**31))
+def test_ldl_solves_like_dense_and_keeps_the_pattern(m, extra, seed):
+    rng = np.random.default_rng(seed)
+    pairs = _chain_pairs(rng, m, extra)
+    A = _block_matrix(rng, m, pairs)
+    pat = ldl.sparse_pattern(3 * m, pairs)
+    data = _values(pat, A)
+    # the pattern holds every nonzero entry of A
+    M = np.zeros_like(A)
+    col = np.repeat(np.arange(3 * m), np.diff(pat.indptr))
+    M[pat.order[pat.indices], pat.order[col]] = data
+    np.testing.assert_array_equal(M, A)
+    # the node columns' counts of L are those of the dense Cholesky factor's blocks (which
+    # has no exact cancellation for a random matrix)
+    P = A[np.ix_(pat.order, pat.order)]
+    Lc = np.linalg.cholesky(P)
+    nz = np.abs(Lc).reshape(m, 3, m, 3).max(axis=(1, 3)) > 0.0
+    np.fill_diagonal(nz, False)
+    np.testing.assert_array_equal(nz.sum(axis=0), pat.lnz)
+    fac = ldl.ldl_factor(pat, data)
+    assert fac is not None
+    np.testing.assert_allclose(fac.Pd.ravel(), np.diag(Lc) ** 2, rtol=1e-10)
+    b = rng.normal(size=3 * m)
+    x = np.empty(3 * m)
+    x[pat.order] = fac.solve(b[pat.order])
+    np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=1e-9, atol=1e-12)
+
+
+def test_ldl_refuses_what_is_not_positive_definite_and_takes_the_shift():
+    rng = np.random.default_rng(3)
+    m = 40
+    pairs = _chain_pairs(rng, m, 30)
+    A = _block_matrix(rng, m, pairs)
+    pat = ldl.sparse_pattern(3 * m, pairs)
+    data = _values(pat, A)
+    w = np.linalg.eigvalsh(A)
+    # shifted just below and just above the smallest eigenvalue
+    assert ldl.ldl_factor(pat, data, -w[0] * (1 + 1e-6)) is None
+    fac = ldl.ldl_factor(pat, data, -w[0] * (1 - 1e-3))
+    assert fac is not None
+    b = rng.normal(size=3 * m)
+    x = np.empty(3 * m)
+    x[pat.order] = fac.solve(b[pat.order])
+    shifted = A - w[0] * (1 - 1e-3) * np.eye(3 * m)
+    np.testing.assert_allclose(shifted @ x, b, rtol=1e-6, atol=1e-6 * np.abs(b).max())
+    # an indefinite matrix, its negative eigenvalue deep in the order: refused
+    assert ldl.ldl_factor(pat, -data) is None
+
+
+@pytest.mark.parametrize("stiff", [1e8, 1e11])
+def test_ldl_keeps_its_accuracy_beside_stiff_blocks(stiff):
+    # springs of stiffness 1e11 beside contact weights of 1: a block factored by an explicit
+    # inverse loses the soft directions (the demo's sparse matrices looked indefinite); the
+    # scalar pivots within each block keep the backward error at round-off
+    rng = np.random.default_rng(11)
+    m = 120
+    pairs = _chain_pairs(rng, m, 60)
+    A = _block_matrix(rng, m, pairs, stiff=stiff)
+    pat = ldl.sparse_pattern(3 * m, pairs)
+    fac = ldl.ldl_factor(pat, _values(pat, A))
+    assert fac is not None
+    b = rng.normal(size=3 * m)
+    x = np.empty(3 * m)
+    x[pat.order] = fac.solve(b[pat.order])
+    # backward error: the residual against |A| |x|
+    resid = np.abs(A @ x - b).max() / (np.abs(A) @ np.abs(x) + np.abs(b)).max()
+    assert resid < 1e-13
