@@ -9,6 +9,7 @@ from fibrewrap.solve import ChainSystem
 from fibrewrap.solve.examples import bumpy_surface, fibres_over_surface
 from fibrewrap.solve.ipm import candidate_margin
 from fibrewrap.solve.lifting import lift
+from reference_assembly import newton_structure
 
 STIFF = Polynomial(coefficients=(1e4,))  # a taut, nearly inextensible fibre: shortest path
 
@@ -294,7 +295,7 @@ def test_reversed_fibre_gives_the_same_equilibrium():
     b_rev = Fibre(origin=(10, 0, 0.6), insertion=(-10, 0, 0.6), **kw)
     S = ChainSystem([a, b_rev], np.zeros((0, 3)), np.zeros(0), np.zeros(0, int))
     X, cs, _ = lift(S, S.straight(), 0.0, 1e-3, candidate_margin(S))
-    assert not S.newton_structure(cs).banded
+    assert not newton_structure(S, cs).banded
     same = solve_equilibrium([a, b])
     rev = solve_equilibrium([a, b_rev])
     assert rev.converged and rev.max_penetration <= 1e-9

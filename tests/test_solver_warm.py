@@ -8,8 +8,10 @@ import pytest
 from fibrewrap import Fibre, Funk, InputError, solve_equilibrium
 from fibrewrap.simulate import carry_nodes, ride_bodies
 from fibrewrap.solve import ChainSystem
+from fibrewrap.solve.assembly import newton_scatter
 from fibrewrap.solve.examples import bumpy_surface, fibres_over_surface
 from fibrewrap.solve.lifting import lift
+from reference_assembly import hessian_blocks, newton_blocks, newton_structure
 
 
 def _scene(shift=0.0):
@@ -98,16 +100,16 @@ def test_crossing_fibres_keep_a_narrow_band_after_reordering():
     S = ChainSystem([a, b_rev], np.zeros((0, 3)), np.zeros(0), np.zeros(0, int))
     X, cs, _ = lift(S, S.straight(), 0.0, 1e-3, 1.2)
     cs = _node_rows(cs)  # NewtonStructure holds the node rows' blocks
-    wide = S.newton_structure(cs)
+    wide = newton_structure(S, cs)
     assert not wide.banded
     # the same contributions, assembled densely in the old order and banded in the new one
     gap, normal, dist = S.gaps(X, cs)
     lam = np.full(len(cs), 0.1)
-    blocks = S.hessian_blocks(S.springs(X), cs, normal, dist, lam, lam / gap)
+    blocks = hessian_blocks(S, S.springs(X), cs, normal, dist, lam, lam / gap)
     old_free = S.free.copy()
     dense = wide.assemble(*blocks, np.ones(S.n_free)).A
     S.order_nodes(cs)
-    st = S.newton_structure(cs)
+    st = newton_structure(S, cs)
     # each node touches about four of the other fibre (margin 1.2, spacing 0.83): 8 nodes
     assert st.banded and st.u <= 3 * 8 + 2 < st.n / 4
     band = st.assemble(*blocks, np.ones(S.n_free)).ab
@@ -194,10 +196,10 @@ def test_one_scatter_assembly_equals_the_block_structure(reorder):
     lam = np.linspace(0.05, 0.3, len(cs))
     sp = S.springs(X)
     shift = np.linspace(1.0, 2.0, S.n_free)
-    st, sc = S.newton_structure(cs), S.newton_scatter(cs)
+    st, sc = newton_structure(S, cs), newton_scatter(S, cs)
     assert st.banded == sc.banded == reorder and st.u == sc.u
-    ref = st.assemble(*S.hessian_blocks(sp, cs, normal, dist, lam, lam / gap), shift)
-    K, W = S.newton_blocks(sp, normal, dist, lam, lam / gap)
+    ref = st.assemble(*hessian_blocks(S, sp, cs, normal, dist, lam, lam / gap), shift)
+    K, W = newton_blocks(S, sp, normal, dist, lam, lam / gap)
     new = sc.assemble(np.concatenate((K, W)), shift)
     np.testing.assert_array_equal(new.ab if reorder else new.A, ref.ab if reorder else ref.A)
     # and it factors: the solve satisfies the dense system
@@ -514,7 +516,7 @@ def test_newton_matrix_with_segment_rows_is_the_lagrangian_hessian(crossing):
     X, cs, _ = lift(S, S.straight(), 0.0, 1e-3, 1.2)
     X = X + np.random.default_rng(3).normal(scale=0.05, size=X.shape) * S.is_free[:, None]
     S.order_nodes(cs)
-    rows, st = ContactRows(S, cs), S.newton_scatter(cs)
+    rows, st = ContactRows(S, cs), newton_scatter(S, cs)
     assert rows.q > 0 and cs.n_body > 0 and len(cs) > cs.n_body
     gap, geo = rows.gaps(X)
     assert np.all(geo.dist > 0.1)  # away from the kink of a zero distance
@@ -678,11 +680,11 @@ def test_sparse_storage_assembles_factors_and_solves_like_the_dense_one(monkeypa
                        curvature=geo.curvature)  # fmt: skip
     seg = rows.segment_terms(geo, lam[m:], lam[m:] / gap[m:], 0.0)
     shift = np.full(S.n_free, 1e-3)
-    dense = S.newton_scatter(cs)
+    dense = newton_scatter(S, cs)
     assert dense.mode == linalg.DENSE
     monkeypatch.setattr(linalg, "SPARSE_FLOPS", 0.0)
     monkeypatch.setattr(linalg, "DENSE_MAX", 0)
-    sparse = S.newton_scatter(cs)
+    sparse = newton_scatter(S, cs)
     assert sparse.mode == linalg.SPARSE
     M, Ms = dense.assemble(B, shift, segments=seg), sparse.assemble(B, shift, segments=seg)
     np.testing.assert_allclose(Ms.csc().toarray(), M.A, rtol=1e-14, atol=1e-14)

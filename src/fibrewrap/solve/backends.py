@@ -15,6 +15,7 @@ import numpy as np
 
 from ..contact.rows import ContactRows
 from ..errors import InputError
+from .assembly import newton_scatter
 from .linalg import SPARSE
 from .result import EquilibriumResult, make_result
 from .second_order import second_order
@@ -37,7 +38,7 @@ class _Formulation:
     def __init__(self, S: ChainSystem, X: np.ndarray, cs):
         self.S, self.X, self.cs = S, X.copy(), cs
         self.rows = ContactRows(S, cs)
-        self.st = S.newton_scatter(cs)
+        self.st = newton_scatter(S, cs)
         J = self.rows.J.tocoo()
         self.jac_rows, self.jac_cols = J.row, J.col
         n = 3 * S.n_free

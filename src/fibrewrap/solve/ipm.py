@@ -50,6 +50,7 @@ from scipy.linalg.lapack import dgtsv
 from ..contact.capsules import SegmentSet
 from ..contact.pairs import MOVE_FRACTION, ContactSet
 from ..contact.rows import ContactRows
+from .assembly import newton_scatter
 from .linalg import BlockScatter
 from .scales import force_scales
 from .system import ChainSystem
@@ -266,7 +267,7 @@ def carry_candidates(S: ChainSystem, state: CandidateState | None, margin: float
         cs = dataclasses.replace(cs, clearance=state.cs.clearance - drift)
     if rows is None or scatter is None:
         ordered = S.in_order(state.free, state.pos)
-        rows, scatter = ContactRows(ordered, cs), ordered.newton_scatter(cs)
+        rows, scatter = ContactRows(ordered, cs), newton_scatter(ordered, cs)
     else:
         rows = rows.moved(S)
     return CandidateState(cs, X_ref, state.free, state.pos, points, S.ends.copy(),
@@ -633,7 +634,7 @@ def _start(S: ChainSystem, X0, cs0, X_ref0, warm: bool, carried, gaps0) -> _Iter
         cs = S.candidates(X, margin, shell) if cs0 is None else cs0
         # a narrow band for this candidate set (after each refresh too)
         S.order_nodes(cs)
-        rows, st = ContactRows(S, cs), S.newton_scatter(cs)
+        rows, st = ContactRows(S, cs), newton_scatter(S, cs)
         cycles = 1
         X_ref = X.copy() if cs0 is None or X_ref0 is None else X_ref0
     sp, energy = S.springs_energy(X)
@@ -878,7 +879,7 @@ def _refresh(S: ChainSystem, it: _Iterate, want: float, wider: bool) -> None:
     g_new = S.all_gaps(it.X, new)
     it.lam = _carry(it.cs.keys, it.lam, new.keys, it.mu / g_new)
     S.order_nodes(new)
-    it.set_candidates(S, new, it.X.copy(), ContactRows(S, new), S.newton_scatter(new))
+    it.set_candidates(S, new, it.X.copy(), ContactRows(S, new), newton_scatter(S, new))
     it.cycles += 1
     it.gap, it.geo = it.rows.gaps(it.X)
     it.log_sum = float(np.sum(np.log(it.gap)))

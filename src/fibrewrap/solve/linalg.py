@@ -22,13 +22,12 @@ from scipy.sparse import csc_matrix
 from ..contact.capsules import segment_blocks
 from .ldl import SparsePattern, ldl_factor, sparse_pattern
 
-__all__ = ["BlockMatrix", "BlockScatter", "NewtonStructure", "SYM_I", "SYM_J", "SYM_DIAG"]
+__all__ = ["BlockMatrix", "BlockScatter", "SYM_I", "SYM_J", "SYM_DIAG"]
 
 # a symmetric 3x3 block is stored as its upper triangle (xx, xy, xz, yy, yz, zz):
 SYM_I, SYM_J = np.triu_indices(3)
 SYM_DIAG = [0, 3, 5]  # the diagonal entries among the six
 SYM_FULL = [0, 1, 2, 1, 3, 4, 2, 4, 5]  # the six expanded to the nine of a full block
-_FULL_I, _FULL_J = np.divmod(np.arange(9), 3)  # (row, col) of the nine, row-major
 
 # use the banded factorisation while the band holds less than this fraction of the columns
 _BAND_FRACTION = 0.25
@@ -137,96 +136,14 @@ class BlockMatrix:
         return cho_solve(self._fac, rhs, check_finite=False)
 
 
-class NewtonStructure:
-    """Where the 3x3 blocks of the Newton matrix go, fixed while the candidate set is.
-
-    Diagonal contributions are summed per free node with one bincount over their six entries;
-    off-diagonal blocks (springs, and fibre-fibre contacts) are scattered into the upper banded
-    storage (or a dense matrix when the band is too wide) with precomputed flat indices.
-    Contributions that touch a fixed node go to a dummy slot that is dropped.
-
-    Parameters
-    ----------
-    n_free : int
-        Number of free nodes (3 unknowns each).
-    diag_pos : (q,) int
-        The free-node position of each diagonal contribution (-1: a fixed node, dropped).
-    off_i, off_j : (p,) int
-        Free-node positions of the two nodes of each off-diagonal block (-1: dropped).
-    """
-
-    def __init__(self, n_free: int, diag_pos, off_i, off_j):
-        self.n_free = n_free
-        n = self.n = 3 * n_free
-        # diagonal contributions: six entries each, a fixed node's into the dummy node n_free
-        pos = np.where(diag_pos >= 0, diag_pos, n_free)
-        self.diag_flat = ((6 * pos)[:, None] + np.arange(6)).ravel()
-        keep = (off_i >= 0) & (off_j >= 0)
-        pi, pj = np.where(keep, off_i, 0), np.where(keep, off_j, 0)
-        lo, hi = np.minimum(pi, pj), np.maximum(pi, pj)
-        self.u = int(3 * (hi - lo).max() + 2) if len(lo) else 2
-        self.banded = self.u < max(8, _BAND_FRACTION * n)
-        a = np.arange(3)
-        # block entry (alpha, beta) of a block at (lo, hi) lands at (3 lo + alpha, 3 hi + beta)
-        # (the blocks are symmetric, so a block below the diagonal is stored above it as is)
-        r_off = ((3 * lo)[:, None, None] + a[None, :, None] + 0 * a[None, None, :]).ravel()
-        c_off = ((3 * hi)[:, None, None] + 0 * a[None, :, None] + a[None, None, :]).ravel()
-        drop = np.repeat(~keep, 9)
-        # diagonal blocks: the upper six entries (alpha <= beta) of each node's block
-        d = 3 * np.arange(n_free)
-        r_d = (d[:, None] + SYM_I[None, :]).ravel()
-        c_d = (d[:, None] + SYM_J[None, :]).ravel()
-        r, c = np.concatenate([r_d, r_off]), np.concatenate([c_d, c_off])
-        # the entries that exist (for a sparse triplet format), in the order of the values
-        self.kept = np.flatnonzero(np.concatenate([np.zeros(len(r_d), bool), drop]) == 0)
-        self.r, self.c = r[self.kept], c[self.kept]
-        if self.banded:
-            self.size = (self.u + 1) * n
-            flat = (self.u + r - c) + c * (self.u + 1)  # column-major banded storage
-        else:
-            # dense: both triangles (the strictly upper entries mirrored)
-            self.size = n * n
-            flat = r * n + c
-            strict = np.flatnonzero(r != c)
-            self.mirror = strict
-            mirror_flat = c[strict] * n + r[strict]
-            mirror_flat[np.concatenate([np.zeros(len(r_d), bool), drop])[strict]] = self.size
-        flat[len(r_d) :][drop] = self.size  # dropped entries: a dummy slot past the end
-        self.flat = flat if self.banded else np.concatenate([flat, mirror_flat])
-
-    def _values(self, diag_blocks, off_blocks, shift) -> np.ndarray:
-        D = np.bincount(self.diag_flat, weights=diag_blocks.ravel(), minlength=6 * self.n_free + 6)[
-            : 6 * self.n_free
-        ].reshape(-1, 6)
-        if shift is not None:
-            D[:, SYM_DIAG] += shift[:, None]
-        return np.concatenate([D.ravel(), off_blocks[:, SYM_FULL].ravel()])
-
-    def values(self, diag_blocks, off_blocks, shift=None) -> np.ndarray:
-        """Upper-triangle entries at (``self.r``, ``self.c``), each (row, col) once.
-
-        ``diag_blocks`` (q, 6) and ``off_blocks`` (p, 6) are symmetric 3x3 blocks as their
-        upper triangles (xx, xy, xz, yy, yz, zz), in the order of ``diag_pos`` and ``off_i``;
-        ``shift`` (n_free,) is added to each node's three diagonal entries.
-        """
-        return self._values(diag_blocks, off_blocks, shift)[self.kept]
-
-    def assemble(self, diag_blocks, off_blocks, shift=None) -> BlockMatrix:
-        """The matrix (banded or dense) from the contributions, see :meth:`values`."""
-        vals = self._values(diag_blocks, off_blocks, shift)
-        if not self.banded:
-            vals = np.concatenate([vals, vals[self.mirror]])
-        A = np.bincount(self.flat, weights=vals, minlength=self.size + 1)[: self.size]
-        return BlockMatrix.from_storage(self, A)
-
-
 class BlockScatter:
     """The Newton matrix from stacked blocks, by one compiled pass, fixed per candidate set.
 
-    The same matrix as :class:`NewtonStructure`, entry for entry and summed in the same
-    order (the upper six entries of each diagonal contribution, then each node's diagonal
-    shift, then minus each off-diagonal block, then the full blocks over the node slots of
-    the segment rows), written straight into the banded (or dense) storage by a compiled
+    The same matrix as the tests' per-node reference assembly
+    (``tests/reference_assembly.py``), entry for entry and summed in the same order (the
+    upper six entries of each diagonal contribution, then each node's diagonal shift, then
+    minus each off-diagonal block, then the full blocks over the node slots of the segment
+    rows), written straight into the banded (or dense) storage by a compiled
     loop (numba): nothing but the positions is precomputed, so a new candidate set costs
     little.
 

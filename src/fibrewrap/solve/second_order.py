@@ -22,6 +22,7 @@ from scipy.linalg.lapack import dpbtrf
 from scipy.sparse.linalg import ArpackError, LinearOperator, eigsh
 
 from ..contact.rows import ContactRows
+from .assembly import newton_scatter
 from .ldl import ldl_factor
 from .linalg import SPARSE
 from .scales import force_scales
@@ -88,7 +89,7 @@ def second_order(S: ChainSystem, X, cs, lam, rows: ContactRows | None = None,
     if S.n_free == 0:
         return (0.0, 1.0, None) if vector else (0.0, 1.0)
     rows = ContactRows(S, cs) if rows is None else rows
-    st = S.newton_scatter(cs) if scatter is None else scatter
+    st = newton_scatter(S, cs) if scatter is None else scatter
     (gap, geo), sp = (rows.gaps(X), S.springs(X)) if geometry is None else geometry
     # strongly active against the forces at the row's own nodes (fibrewrap.solve.scales)
     active = (lam > ACTIVE * force_scales(S, sp, rows, geo, lam)[1]).astype(float)

@@ -29,7 +29,7 @@ from ..contact.triangles import (
     segment_mesh_gaps,
 )
 from ..fibre.compiled import law_table, springs_kernel
-from .linalg import SYM_DIAG, SYM_I, SYM_J, BlockScatter, NewtonStructure
+from .linalg import SYM_DIAG, SYM_I, SYM_J
 
 __all__ = ["ChainSystem"]
 
@@ -601,45 +601,17 @@ class ChainSystem:
         """The rows of ``cs`` where ``mask`` (n_rows,) is True."""
         return cs.subset(mask)
 
-    def newton_structure(self, cs: ContactSet) -> NewtonStructure:
-        """Block positions of the Hessian for the candidates ``cs`` (see :meth:`hessian_blocks`)."""
-        nb = cs.n_body
-        pos = self.pos
-        diag = np.concatenate((pos[self.seg_a], pos[self.seg_b], pos[cs.a], pos[cs.b[nb:]]))
-        off_i = np.concatenate((pos[self.seg_a], pos[cs.a[nb:]]))
-        off_j = np.concatenate((pos[self.seg_b], pos[cs.b[nb:]]))
-        return NewtonStructure(self.n_free, diag, off_i, off_j)
-
-    def newton_scatter(self, cs: ContactSet) -> BlockScatter:
-        """Where the blocks of :meth:`newton_blocks`, stacked, go in the Newton matrix for ``cs``.
-
-        The same contributions as :meth:`newton_structure`: each spring's K at both its nodes
-        and -K between them, each contact's W at node a (and a free node b) and -W between
-        a and b.
-        """
-        nb, m, ns = cs.n_body, len(cs), len(self.seg_a)
-        pos = self.pos
-        fib = ns + nb + np.arange(m - nb)  # the W rows of the fibre pairs
-        springs = np.arange(ns)
-        diag = np.concatenate((pos[self.seg_a], pos[self.seg_b], pos[cs.a], pos[cs.b[nb:]]))
-        diag_src = np.concatenate((springs, springs, ns + np.arange(m), fib))
-        off_i = np.concatenate((pos[self.seg_a], pos[cs.a[nb:]]))
-        off_j = np.concatenate((pos[self.seg_b], pos[cs.b[nb:]]))
-        off_src = np.concatenate((springs, fib))
-        seg = cs.seg
-        snb = seg.n_body
-        slots = np.stack((np.concatenate((np.full(snb, -1), pos[seg.p[snb:]])), pos[seg.a],
-                          pos[seg.a + 1]), axis=1) if len(seg) else None  # fmt: skip
-        return BlockScatter(self.n_free, diag, diag_src, off_i, off_j, off_src, ns + m, slots)
-
     def newton_stack(self, sp, normal, dist, lam, sigma, spring_factor=1.0,
                      curvature=None) -> np.ndarray:  # fmt: skip
         """The spring blocks K (S, 6) and contact blocks W (m, 6) stacked, (S + m, 6).
 
         K = (F'/l0 - F/L) u u^T + (F/L) I and W = (sigma + lam / dist) n n^T - (lam / dist) I,
-        both of the form c v v^T + b I, computed together (see :meth:`hessian_blocks`).
+        both of the form c v v^T + b I, computed together.
         ``curvature`` (a mesh solve, :attr:`RowGeometry.curvature`): each row's factor kappa
         (m,) and edge tangent t (m, 3): W = sigma n n^T - lam kappa (I - n n^T - t t^T) / dist.
+        Springs contribute K at both their nodes and -K between them; a contact W at node a
+        (and a free node b) and -W between a and b (:func:`.assembly.newton_scatter` puts
+        them there).
         """
         d, L, _, F, dF = sp
         if curvature is None and spring_factor == 1.0:
@@ -670,26 +642,6 @@ class ChainSystem:
             # + lam kappa t t^T / dist: an edge is not curved along itself
             out[len(L) :] += curv[:, None] * tan[:, SYM_I] * tan[:, SYM_J]
         return out
-
-    def newton_blocks(self, sp, normal, dist, lam, sigma, spring_factor=1.0):
-        """Spring blocks K (S, 6) and contact blocks W (m, 6), see :meth:`newton_stack`."""
-        out = self.newton_stack(sp, normal, dist, lam, sigma, spring_factor)
-        return out[: len(self.seg_a)], out[len(self.seg_a) :]
-
-    def hessian_blocks(self, sp, cs, normal, dist, lam, sigma, spring_factor=1.0):
-        """Diagonal and off-diagonal blocks of H_E - sum lam_j H(g_j) + J^T Sigma J.
-
-        Springs contribute K = F'/l0 u u^T + F/L (I - u u^T) at both nodes and -K between
-        them; a contact contributes W_j = sigma_j n n^T - lam_j (I - n n^T) / dist_j at node a
-        (and b), and -W_j between a and b: the barrier's J^T Sigma J and minus the multiplier
-        times the constraint's curvature. ``sigma`` = 0 gives the Hessian of the Lagrangian;
-        the springs are scaled by ``spring_factor``. All blocks are symmetric and returned as
-        their upper triangles, (q, 6) diagonal and (p, 6) off-diagonal contributions in the
-        order of :meth:`newton_structure`.
-        """
-        K, W = self.newton_blocks(sp, normal, dist, lam, sigma, spring_factor)
-        Wf = W[cs.n_body :]
-        return np.concatenate([K, K, W, Wf]), -np.concatenate([K, Wf])
 
     # -- a feasible start -------------------------------------------------------------------
 
