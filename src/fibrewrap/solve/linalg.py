@@ -204,6 +204,7 @@ class BlockScatter:
                                           self.slots)  # fmt: skip
         self.size = ((self.u + 1) * n if self.mode == BANDED else n * n if self.mode == DENSE
                      else len(self.pattern.indices))  # fmt: skip
+        self._no_slots = np.zeros((0, 81), np.intp)
 
     def assemble(self, blocks, shift, slot_blocks=None, segments=None) -> BlockMatrix:
         """The matrix from ``blocks`` (n_src, 6), symmetric 3x3 blocks as their upper triangles
@@ -220,11 +221,7 @@ class BlockScatter:
                     np.ascontiguousarray(shift, dtype=float), self._dp, self._ds, self._lo,
                     self._hi, self._os)  # fmt: skip
         if self.n_slots and segments is not None and not _has_edges(segments):
-            # each row's block computed and added in one pass (no (r, 9, 9) temporary)
-            s, normal, dist, uvec, lam, sigma = (np.ascontiguousarray(v, dtype=float)
-                                                 for v in segments[:6])  # fmt: skip
-            _add_segment_rows(A, self.banded, self.u, self.n, self.slots, s, normal, dist,
-                              uvec, lam, sigma, float(segments[6]))  # fmt: skip
+            self._add_segments(A, segments, self._no_slots)
             return BlockMatrix(self.n, self.mode, self.u, A, self.pattern)
         if self.n_slots and segments is not None:
             slot_blocks = segment_blocks(*segments)
@@ -234,6 +231,14 @@ class BlockScatter:
                        np.ascontiguousarray(full).reshape(len(near), 9, 9))  # fmt: skip
         return BlockMatrix(self.n, self.mode, self.u, A, self.pattern)
 
+    def _add_segments(self, A, segments, pos_slot) -> None:
+        """Each segment row's block computed and added to the storage A in one pass (no
+        (r, 9, 9) temporary); ``pos_slot``: the sparse positions, or empty (banded, dense)."""
+        s, normal, dist, uvec, lam, sigma = (np.ascontiguousarray(v, dtype=float)
+                                             for v in segments[:6])  # fmt: skip
+        _add_segment_rows(A, self.mode, self.u, self.n, self.slots, pos_slot, s, normal, dist,
+                          uvec, lam, sigma, float(segments[6]))  # fmt: skip
+
     def _assemble_sparse(self, blocks, shift, slot_blocks, segments) -> BlockMatrix:
         """:meth:`assemble` into the sparse storage, by the positions found at construction
         (the same sums, in the same order, as the banded and dense scatter)."""
@@ -241,6 +246,9 @@ class BlockScatter:
         pos_d, pos_s, pos_o, pos_slot = self._pos
         _scatter_sparse(A, np.ascontiguousarray(blocks), np.ascontiguousarray(shift, dtype=float),
                         self._ds, self._os, pos_d, pos_s, pos_o)  # fmt: skip
+        if self.n_slots and segments is not None and not _has_edges(segments):
+            self._add_segments(A, segments, pos_slot)
+            return BlockMatrix(self.n, self.mode, self.u, A, self.pattern)
         if self.n_slots and segments is not None:
             slot_blocks = segment_blocks(*segments)
         if self.n_slots and slot_blocks is not None and len(slot_blocks[0]):
@@ -355,13 +363,16 @@ def _has_edges(segments) -> bool:
 
 
 @njit(cache=True)
-def _add_segment_rows(A, banded, u, n, slots, s, normal, d, uvec, lam, sigma,
+def _add_segment_rows(A, mode, u, n, slots, pos_slot, s, normal, d, uvec, lam, sigma,
                       floor):  # pragma: no cover - compiled  # fmt: skip
     """The blocks of the segment rows that weigh above ``floor`` (:func:`segment_blocks`),
-    added as :func:`_add_slots` adds them, but only over their free slots and, banded,
-    only the upper triangle: each 3 x 3 slot block computed from the row's factors (those
-    of :func:`~fibrewrap.contact.capsules.segment_factors`, here written out: a helper
-    taking the arrays pays their reference counts on every row) as it is added."""
+    added as :func:`_add_slots` (or :func:`_scatter_slots_sparse`, by the positions
+    ``pos_slot`` (r, 81), in SPARSE ``mode``) adds them, but only over their free slots
+    and, banded, only the upper triangle: each 3 x 3 slot block computed from the row's
+    factors (those of :func:`~fibrewrap.contact.capsules.segment_factors`, here written
+    out: a helper taking the arrays pays their reference counts on every row) as it is
+    added."""
+    banded, sparse = mode == BANDED, mode == SPARSE
     G, Cv, Q = np.empty(9), np.empty(9), np.empty(9)
     for r in range(slots.shape[0]):
         if not (sigma[r] > floor or abs(lam[r]) > floor * d[r]):
@@ -400,7 +411,9 @@ def _add_segment_rows(A, banded, u, n, slots, s, normal, d, uvec, lam, sigma,
                     for k in range(3):
                         R, i = 3 * sa + k, 3 * a + k
                         v = G[i] * G[j] + (lc * Cv[i]) * Cv[j] - ww * Q[3 * k + m]
-                        if banded:
+                        if sparse:
+                            A[pos_slot[r, 9 * i + j]] += v
+                        elif banded:
                             if R <= C:
                                 A[(u + R - C) + C * (u + 1)] += v
                         else:
