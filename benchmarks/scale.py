@@ -11,8 +11,10 @@ from the previous one (``warm=previous result``), as the quasi-static steps of a
 For each size: the obstacles, the cold solve's time and iterations, and the median warm step
 (ms, iterations, ms per iteration), its time split by what the iteration does (from
 cProfile over the warm steps: assembly of the Newton matrix, its factorisation, the candidate
-search, the line search with its trial points, the rest), and IPOPT (exact Hessian) on the
-small sizes, warm-started from its own previous solution, with its energy against ours.
+search, the line search with its trial points, the rest), the banded Cholesky of a chain
+matrix of the same number of nodes (the fibres without their crossings: the bar the issue
+sets an iteration against) and the iteration's time over it, and IPOPT (exact Hessian) on
+the small sizes, warm-started from its own previous solution, with its energy against ours.
 
 Run:  OPENBLAS_NUM_THREADS=1 python benchmarks/scale.py [--sizes 4x40,16x100] [--steps 5]
       [--ipopt-max 16x100] [--json]
@@ -92,6 +94,24 @@ def _split(profile: pstats.Stats, iterations: int) -> dict:
     return out
 
 
+def banded_reference_ms(n_nodes: int, repeat: int = 20) -> float:
+    """Best time (ms) of LAPACK's banded Cholesky (dpbtrf) of a chain's Newton matrix with
+    ``n_nodes`` nodes: 3 n unknowns, 5 superdiagonals (each node's block and the next's):
+    the factorisation the issue measures an iteration against (the same fibres without
+    their crossings)."""
+    from scipy.linalg.lapack import dpbtrf  # noqa: PLC0415
+
+    n, u = 3 * n_nodes, 5
+    ab = np.full((u + 1, n), -0.1, order="F")
+    ab[u] = 2.0 * (u + 1)
+    best = np.inf
+    for _ in range(repeat):
+        t = time.perf_counter()
+        dpbtrf(ab, lower=0)
+        best = min(best, time.perf_counter() - t)
+    return 1e3 * best
+
+
 def run_size(n_fibres: int, n_spheres: int, steps: int, ipopt: bool) -> dict:
     fibres, obstacles = crossing_bundles(n_fibres, n_spheres)
     t = time.perf_counter()
@@ -134,6 +154,7 @@ def run_size(n_fibres: int, n_spheres: int, steps: int, ipopt: bool) -> dict:
         warm_converged=warm_ok,
         energy=float(prev.energy),
         split=_split(pstats.Stats(prof), int(sum(its))),
+        banded_ms=banded_reference_ms(n_fibres * n_spheres),
     )
     if ipopt:
         prev, itimes, energy = cold, [], float("nan")
@@ -149,12 +170,13 @@ def run_size(n_fibres: int, n_spheres: int, steps: int, ipopt: bool) -> dict:
 
 def table(rows) -> str:
     head = ("| fibres x spheres | obstacles | cold ms (it) | warm ms | iterations | ms / iteration "
-            "| assembly | factorisation | search | line search | IPOPT ratio |")  # fmt: skip
-    lines = [head, "|" + "---|" * 11]
+            "| assembly | factorisation | search | line search | banded factorisation | "
+            "iteration / banded | IPOPT ratio |")  # fmt: skip
+    lines = [head, "|" + "---|" * 13]
     for r in rows:
         if "failed" in r:
             lines.append(f"| {r['size']} | {r['obstacles']:,} | cold solve failed: {r['failed']} "
-                         "|" + " |" * 8)  # fmt: skip
+                         "|" + " |" * 10)  # fmt: skip
             continue
         s = r["split"]
         ipopt = (f"{r['ipopt_ratio']:.0f}x (energy {r['ipopt_energy_rel']:+.1e})"
@@ -164,7 +186,8 @@ def table(rows) -> str:
             f"| {r['size']}{ok} | {r['obstacles']:,} | {r['cold_ms']:.0f} ({r['cold_iterations']}) "
             f"| {r['warm_ms']:.1f} | {r['warm_iterations']:g} | {r['ms_per_iteration']:.2f} "
             f"| {s['assembly']:.2f} | {s['factorisation']:.2f} | {s['search']:.2f} "
-            f"| {s['line search']:.2f} | {ipopt} |"
+            f"| {s['line search']:.2f} | {r['banded_ms']:.3f} "
+            f"| {r['ms_per_iteration'] / r['banded_ms']:.0f}x | {ipopt} |"
         )
     return "\n".join(lines)
 
