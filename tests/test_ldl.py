@@ -106,3 +106,34 @@ def test_ldl_keeps_its_accuracy_beside_stiff_blocks(stiff):
     # backward error: the residual against |A| |x|
     resid = np.abs(A @ x - b).max() / (np.abs(A) @ np.abs(x) + np.abs(b)).max()
     assert resid < 1e-13
+
+
+@pytest.mark.parametrize("lowest", [5.0, -3.0, -4e4])
+def test_sparse_smallest_eigenvalue_beside_a_penalty_spread(lowest):
+    # K = H + rho J^T J spreads its eigenvalues over 1e7 of its entries: plain Lanczos for
+    # the smallest does not converge there (solve_equilibrium raised ArpackNoConvergence on
+    # crossing bundles); shift-invert about -s, s grown until K + s I is positive definite,
+    # finds it, positive or negative, with its vector
+    from fibrewrap.solve.linalg import SPARSE, BlockMatrix
+    from fibrewrap.solve.second_order import _smallest
+
+    rng = np.random.default_rng(5)
+    m = 150
+    pairs = _chain_pairs(rng, m, 90)
+    A = _block_matrix(rng, m, pairs)
+    # a penalty on a random block-sparse J (rows over node pairs), 1e7 of the entries
+    J = np.zeros((60, 3 * m))
+    for r, (i, j) in enumerate(pairs[rng.choice(len(pairs), 60, replace=False)]):
+        J[r, 3 * i : 3 * i + 3] = rng.normal(size=3)
+        J[r, 3 * j : 3 * j + 3] = rng.normal(size=3)
+    A = A + 1e7 * np.abs(A).max() * (J.T @ J) / np.abs(J.T @ J).max()
+    A = A - (np.linalg.eigvalsh(A)[0] - lowest) * np.eye(3 * m)
+    pat = ldl.sparse_pattern(3 * m, pairs)
+    K = BlockMatrix(3 * m, SPARSE, 0, _values(pat, A), pat)
+    want = np.linalg.eigvalsh(A)[0]
+    scale = np.abs(A.diagonal()).max()
+    value, vec = _smallest(K, 1e-6 * scale, True)
+    assert value == pytest.approx(want, rel=1e-6, abs=1e-9 * scale)
+    assert np.linalg.norm(A @ vec - value * vec) <= 1e-6 * scale * np.linalg.norm(vec)
+    value, _ = _smallest(K, 1e-6 * scale, False)
+    assert value == pytest.approx(want, rel=1e-6, abs=1e-9 * scale)

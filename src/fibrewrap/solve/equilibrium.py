@@ -425,6 +425,10 @@ def _solve_ipm(S: ChainSystem, X, cs, X_cs, gaps, *, tol, max_iterations, warm, 
         )  # fmt: skip
         if curvature >= -CURVATURE_TOL * scale:
             break
+        if not np.isfinite(curvature):  # no eigensolver converged: nothing is certified
+            st.converged, st.status = False, 2
+            st.message = "second-order test: the smallest curvature was not found"
+            break
         # a saddle: step along the negative curvature and solve again from there
         escaped = _escape(S, st, v, tol, max_iterations)
         if escaped is None:

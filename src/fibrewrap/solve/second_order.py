@@ -36,6 +36,10 @@ PENALTY = 1e7  # rho of K = H_L + rho J_A^T J_A, in units of H_L's largest diago
 # eigenvalue by up to |H|^2 / rho = 1e-7 of the entry; round-off is about 1e-9 of it)
 CURVATURE_TOL = 1e-7
 SHIFT = 1e-6  # the shift-invert Lanczos about -this * that entry (K + shift I is factored)
+# a sparse K + shift I that is not positive definite: the shift grows by this factor, up to
+# SHIFT_STEPS times (1e-6 -> 1e6 of the entry: past every eigenvalue of K)
+SHIFT_GROWTH, SHIFT_STEPS = 10.0, 13
+DENSE_EIG_MAX = 3000  # the sparse eigensolvers' last fallback: dense, up to this many unknowns
 ACTIVE = 1e-6  # strongly active: lam_j > this * the row's force scale (solve.scales)
 FAR_WEIGHT = 1e-10  # segment rows whose weights are below this times k_ref are left out
 # the shift-invert Lanczos's residual test |beta_j s_j| <= this * theta: a Ritz value's error
@@ -140,21 +144,38 @@ def _smallest(K, shift: float, vector: bool):
 
 def _sparse_smallest(K, shift: float, vector: bool):
     """(value, vector or None) of :func:`_smallest` for a sparse K: shift-invert Lanczos
-    with the factor of K + shift I where that is positive definite and no vector is
-    wanted, else Lanczos for the smallest algebraic eigenvalue and its vector."""
+    about -s with the factor of K + s I, s the smallest of shift, SHIFT_GROWTH shift, ...
+    that makes it positive definite (all of K's eigenvalues then lie above -s, so the one
+    nearest -s is the smallest; a plain Lanczos for the smallest algebraic eigenvalue of K,
+    whose eigenvalues spread over PENALTY times its entries, does not converge).
+
+    Where that Lanczos does not converge (a cluster of eigenvalues at the bottom), the dense
+    eigensolver up to DENSE_EIG_MAX unknowns, Lanczos on K itself beyond; when that fails
+    too, the value is NaN (no curvature is certified)."""
     # in the pattern's order (the same eigenvalues; the vector is mapped back)
     A, back = K.permuted(), K.pattern.position
-    lu = None if vector else ldl_factor(K.pattern, K.data, shift)
+    s, lu = shift, None
+    for _ in range(SHIFT_STEPS):
+        lu = ldl_factor(K.pattern, K.data, s)
+        if lu is not None:
+            break
+        s *= SHIFT_GROWTH
     if lu is not None:
         op = LinearOperator(A.shape, matvec=lu.solve, dtype=float)
         try:
-            w = eigsh(A, k=1, sigma=-shift, which="LM", OPinv=op, return_eigenvectors=False,
-                      v0=np.ones(K.n), tol=1e-10)  # fmt: skip
-            return float(w[0]), None
+            out = eigsh(A, k=1, sigma=-s, which="LM", OPinv=op, return_eigenvectors=vector,
+                        v0=np.ones(K.n), tol=1e-10)  # fmt: skip
+            return (float(out[0][0]), out[1][back, 0]) if vector else (float(out[0]), None)
         except ArpackError:
             pass
-    w, v = eigsh(A, k=1, which="SA", v0=np.ones(K.n), tol=1e-10, maxiter=100 * K.n)
-    return float(w[0]), v[back, 0]
+    if K.n <= DENSE_EIG_MAX:
+        w, u = eigh(K.csc().toarray(), subset_by_index=[0, 0])
+        return float(w[0]), u[:, 0]
+    try:
+        w, v = eigsh(A, k=1, which="SA", v0=np.ones(K.n), tol=1e-10, maxiter=20 * K.n)
+        return float(w[0]), v[back, 0]
+    except ArpackError:
+        return float("nan"), None
 
 
 def _inverse_iteration(K, shift: float):
