@@ -515,3 +515,19 @@ def test_the_compiled_step_updates_are_the_numpy_ones():
         np.testing.assert_array_equal(lam_c, np.minimum(np.maximum(lam + 0.7 * dlam,
                                                                    central * (1.0 / kappa)),
                                                         central * kappa))  # fmt: skip
+
+
+def test_a_curvature_no_eigensolver_finds_is_not_certified(monkeypatch):
+    # the second-order test returning NaN (no eigensolver converged) must not read as a
+    # minimum, nor as a saddle to escape along a vector it does not have
+    from fibrewrap.solve import equilibrium
+
+    fibre = Fibre(origin=(-3.0, 0.0, 0.5), insertion=(3.0, 0.0, 0.5), n_spheres=15, radius=0.2,
+                  material=Funk(A=5.0, B=40.0))  # fmt: skip
+    obstacles = (np.zeros((1, 3)), np.array([1.0]))
+    assert solve_equilibrium([fibre], obstacles=obstacles).converged
+    monkeypatch.setattr(equilibrium, "second_order",
+                        lambda *a, **k: (float("nan"), 1.0, None))  # fmt: skip
+    res = solve_equilibrium([fibre], obstacles=obstacles)
+    assert not res.converged and res.status == 2
+    assert "second-order" in res.message
