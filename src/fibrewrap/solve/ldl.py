@@ -236,12 +236,18 @@ def _ldl_numeric(indptr, nptr, nidx, ndiag, Ax, delta, etree, lnz):  # pragma: n
                 z1 = Y[c, 1, b] - m10 * z0
                 Z[0, b], Z[1, b], Z[2, b] = z0, z1, Y[c, 2, b] - m20 * z0 - m21 * z1
                 Y[c, 0, b] = Y[c, 1, b] = Y[c, 2, b] = 0.0
+            # Z in scalars: the compiler cannot keep an array's entries in registers across
+            # the stores into Y (they might alias)
+            z00, z01, z02 = Z[0, 0], Z[0, 1], Z[0, 2]
+            z10, z11, z12 = Z[1, 0], Z[1, 1], Z[1, 2]
+            z20, z21, z22 = Z[2, 0], Z[2, 1], Z[2, 2]
             for q in range(Lp[c], nxt[c]):
                 i = Li[q]
                 for a in range(3):
                     l0, l1, l2 = Lx[q, a, 0], Lx[q, a, 1], Lx[q, a, 2]
-                    for b in range(3):
-                        Y[i, a, b] -= l0 * Z[0, b] + l1 * Z[1, b] + l2 * Z[2, b]
+                    Y[i, a, 0] -= l0 * z00 + l1 * z10 + l2 * z20
+                    Y[i, a, 1] -= l0 * z01 + l1 * z11 + l2 * z21
+                    Y[i, a, 2] -= l0 * z02 + l1 * z12 + l2 * z22
             q = nxt[c]
             # L[k, c] = Z^T P_c^-1, then D_k -= L[k, c] Z
             for a in range(3):
