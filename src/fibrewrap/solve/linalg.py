@@ -32,7 +32,7 @@ SYM_FULL = [0, 1, 2, 1, 3, 4, 2, 4, 5]  # the six expanded to the nine of a full
 # use the banded factorisation while the band holds less than this fraction of the columns
 _BAND_FRACTION = 0.25
 # the sparse factorisation once n u^2 (the banded Cholesky's flops, about 5 ms here) passes
-# this: the sparse L D L^T (ldl.py) took 3.9 ms at 16 x 100 where the band (455) took 1.3 s
+# this: the sparse L D L^T (ldl.py) took 3.45 ms at 16 x 100 where the band (455) took 1.3 s
 SPARSE_FLOPS = 5e7
 # a matrix with a wide band is factored dense up to this many unknowns, sparse beyond (the
 # knee demo's 880 unknowns with crossing cruciates: 8 % less solve time sparse than dense)
