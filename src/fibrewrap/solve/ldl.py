@@ -10,7 +10,8 @@ while the candidate set is, so the work splits in two:
   triangles, rows sorted), with its elimination tree and column counts (the symbolic
   factorisation);
 - **the factorisation** (every Newton matrix, :func:`ldl_factor`): an up-looking
-  A = L D L^T, row by row along the elimination tree, as QDLDL does it (Stellato et al.,
+  A = L D L^T on 3 x 3 node blocks (scalar pivots within each block), row by row along
+  the elimination tree, as QDLDL does it (Stellato et al.,
   "OSQP: an operator splitting solver for quadratic programs", Math. Prog. Comp. 2020,
   sec. 4.2; Davis, "Direct Methods for Sparse Linear Systems", SIAM 2006, sec. 4.4), without
   pivoting. It stops at the first pivot that is not positive: by Sylvester's law of inertia
