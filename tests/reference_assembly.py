@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from fibrewrap.solve.linalg import _BAND_FRACTION, SYM_DIAG, SYM_FULL, SYM_I, SYM_J, BlockMatrix
+from fibrewrap.solve.linalg import _BAND_FRACTION, SYM_DIAG, SYM_I, SYM_J, BlockMatrix
+
+SYM_FULL = [0, 1, 2, 1, 3, 4, 2, 4, 5]  # the six of a symmetric block expanded to its nine
 
 
 class NewtonStructure:
@@ -93,7 +95,7 @@ class NewtonStructure:
         if not self.banded:
             vals = np.concatenate([vals, vals[self.mirror]])
         A = np.bincount(self.flat, weights=vals, minlength=self.size + 1)[: self.size]
-        return BlockMatrix.from_storage(self, A)
+        return BlockMatrix(self.n, self.banded, self.u, A)
 
 
 def newton_structure(S, cs) -> NewtonStructure:

@@ -27,7 +27,6 @@ __all__ = ["BlockMatrix", "BlockScatter", "SYM_I", "SYM_J", "SYM_DIAG"]
 # a symmetric 3x3 block is stored as its upper triangle (xx, xy, xz, yy, yz, zz):
 SYM_I, SYM_J = np.triu_indices(3)
 SYM_DIAG = [0, 3, 5]  # the diagonal entries among the six
-SYM_FULL = [0, 1, 2, 1, 3, 4, 2, 4, 5]  # the six expanded to the nine of a full block
 
 # use the banded factorisation while the band holds less than this fraction of the columns
 _BAND_FRACTION = 0.25
@@ -38,6 +37,7 @@ SPARSE_FLOPS = 5e7
 # knee demo's 880 unknowns with crossing cruciates: 8 % less solve time sparse than dense)
 DENSE_MAX = 300
 BANDED, DENSE, SPARSE = 0, 1, 2  # the storage modes
+_NO_SLOTS = np.zeros((0, 81), np.intp)  # the sparse slot positions of banded and dense storage
 
 
 class BlockMatrix:
@@ -75,23 +75,15 @@ class BlockMatrix:
             self.diag = storage[pattern.diag]
         self._fac = None
 
-    @classmethod
-    def from_storage(cls, st, storage) -> BlockMatrix:
-        """Wrap the flat storage assembled for the structure ``st``."""
-        return cls(st.n, st.banded, st.u, storage)
-
     def mean_diagonal(self) -> float:
         """Mean of the diagonal (a scale for the regularisation)."""
         return float(np.mean(np.abs(self.diag))) if self.n else 1.0
 
-    def permuted(self, delta: float = 0.0) -> csc_matrix:
-        """A SPARSE matrix + delta * I in its fill-reducing order, P A P^T (both triangles)
-        as a scipy CSC matrix: entry (i, j) is A[q[i], q[j]], q = ``pattern.order``."""
-        data = self.data.copy()
-        if delta:
-            data[self.pattern.diag] += delta
+    def permuted(self) -> csc_matrix:
+        """A SPARSE matrix in its fill-reducing order, P A P^T (both triangles) as a scipy
+        CSC matrix: entry (i, j) is A[q[i], q[j]], q = ``pattern.order``."""
         pat = self.pattern
-        return csc_matrix((data, pat.indices, pat.indptr), shape=(self.n, self.n))
+        return csc_matrix((self.data.copy(), pat.indices, pat.indptr), shape=(self.n, self.n))
 
     def csc(self) -> csc_matrix:
         """A SPARSE matrix in the unknowns' own order (both triangles)."""
@@ -204,7 +196,6 @@ class BlockScatter:
                                           self.slots)  # fmt: skip
         self.size = ((self.u + 1) * n if self.mode == BANDED else n * n if self.mode == DENSE
                      else len(self.pattern.indices))  # fmt: skip
-        self._no_slots = np.zeros((0, 81), np.intp)
 
     def assemble(self, blocks, shift, slot_blocks=None, segments=None) -> BlockMatrix:
         """The matrix from ``blocks`` (n_src, 6), symmetric 3x3 blocks as their upper triangles
@@ -213,48 +204,36 @@ class BlockScatter:
         (``slot_blocks`` = (rows (r,) int, blocks (r, 9, 9)), see
         :func:`fibrewrap.contact.capsules.segment_blocks`) or computed here from the rows'
         geometry (``segments`` = (s, normal, dist, u, lam, sigma, floor), the arguments of
-        that function, one row per slot row)."""
-        if self.mode == SPARSE:
-            return self._assemble_sparse(blocks, shift, slot_blocks, segments)
+        that function, one row per slot row). Sparse storage takes every entry by the
+        positions found at construction, the same sums in the same order."""
         A = np.zeros(self.size)
-        _add_blocks(A, self.banded, self.u, self.n, np.ascontiguousarray(blocks),
-                    np.ascontiguousarray(shift, dtype=float), self._dp, self._ds, self._lo,
-                    self._hi, self._os)  # fmt: skip
+        sparse = self.mode == SPARSE
+        blocks = np.ascontiguousarray(blocks)
+        shift = np.ascontiguousarray(shift, dtype=float)
+        if sparse:
+            pos_d, pos_s, pos_o, pos_slot = self._pos
+            _scatter_sparse(A, blocks, shift, self._ds, self._os, pos_d, pos_s, pos_o)
+        else:
+            pos_slot = _NO_SLOTS
+            _add_blocks(A, self.banded, self.u, self.n, blocks, shift, self._dp, self._ds,
+                        self._lo, self._hi, self._os)  # fmt: skip
         if self.n_slots and segments is not None and not _has_edges(segments):
-            self._add_segments(A, segments, self._no_slots)
-            return BlockMatrix(self.n, self.mode, self.u, A, self.pattern)
-        if self.n_slots and segments is not None:
-            slot_blocks = segment_blocks(*segments)
-        if self.n_slots and slot_blocks is not None and len(slot_blocks[0]):
-            near, full = slot_blocks
-            _add_slots(A, self.banded, self.u, self.n, self.slots, np.asarray(near, np.intp),
-                       np.ascontiguousarray(full).reshape(len(near), 9, 9))  # fmt: skip
-        return BlockMatrix(self.n, self.mode, self.u, A, self.pattern)
-
-    def _add_segments(self, A, segments, pos_slot) -> None:
-        """Each segment row's block computed and added to the storage A in one pass (no
-        (r, 9, 9) temporary); ``pos_slot``: the sparse positions, or empty (banded, dense)."""
-        s, normal, dist, uvec, lam, sigma = (np.ascontiguousarray(v, dtype=float)
-                                             for v in segments[:6])  # fmt: skip
-        _add_segment_rows(A, self.mode, self.u, self.n, self.slots, pos_slot, s, normal, dist,
-                          uvec, lam, sigma, float(segments[6]))  # fmt: skip
-
-    def _assemble_sparse(self, blocks, shift, slot_blocks, segments) -> BlockMatrix:
-        """:meth:`assemble` into the sparse storage, by the positions found at construction
-        (the same sums, in the same order, as the banded and dense scatter)."""
-        A = np.zeros(self.size)
-        pos_d, pos_s, pos_o, pos_slot = self._pos
-        _scatter_sparse(A, np.ascontiguousarray(blocks), np.ascontiguousarray(shift, dtype=float),
-                        self._ds, self._os, pos_d, pos_s, pos_o)  # fmt: skip
-        if self.n_slots and segments is not None and not _has_edges(segments):
-            self._add_segments(A, segments, pos_slot)
-            return BlockMatrix(self.n, self.mode, self.u, A, self.pattern)
-        if self.n_slots and segments is not None:
-            slot_blocks = segment_blocks(*segments)
-        if self.n_slots and slot_blocks is not None and len(slot_blocks[0]):
-            near, full = slot_blocks
-            _scatter_slots_sparse(A, pos_slot, np.asarray(near, np.intp),
-                                  np.ascontiguousarray(full).reshape(len(near), 81))  # fmt: skip
+            # each row's block computed and added in one pass (no (r, 9, 9) temporary)
+            s, normal, dist, uvec, lam, sigma = (np.ascontiguousarray(v, dtype=float)
+                                                 for v in segments[:6])  # fmt: skip
+            _add_segment_rows(A, self.mode, self.u, self.n, self.slots, pos_slot, s, normal,
+                              dist, uvec, lam, sigma, float(segments[6]))  # fmt: skip
+        else:
+            if self.n_slots and segments is not None:
+                slot_blocks = segment_blocks(*segments)
+            if self.n_slots and slot_blocks is not None and len(slot_blocks[0]):
+                near = np.asarray(slot_blocks[0], np.intp)
+                full = np.ascontiguousarray(slot_blocks[1])
+                if sparse:
+                    _scatter_slots_sparse(A, pos_slot, near, full.reshape(len(near), 81))
+                else:
+                    _add_slots(A, self.banded, self.u, self.n, self.slots, near,
+                               full.reshape(len(near), 9, 9))  # fmt: skip
         return BlockMatrix(self.n, self.mode, self.u, A, self.pattern)
 
 
