@@ -113,6 +113,27 @@ def test_no_node_inside_a_bone_mesh(knee_steps):
                 assert not contains(mesh, local).any(), (r.step, summary.fibres[f], b)
 
 
+def test_every_end_clears_the_other_bones_leaves_at_every_step(knee_steps):
+    """An end sphere that meets a leaf of a bone it is not attached to is refused before its
+    step is solved (the ACL's first tibial footprints did at 88 and 90 degrees)."""
+    folder, _summary = knee_steps
+    from fibrewrap.scene import build_bodies
+
+    scene = load_scene(KNEE)  # all 61 steps, with the trees the fixture's run cached
+    bodies = build_bodies(scene, load_bodies(scene), cache_dir=folder / "out" / "cache")
+    for step in range(scene.motion.n_steps):
+        poses = body_poses(scene, step)
+        origins, inserts = attachments(scene, poses)
+        for f, fibre in enumerate(scene.fibres):
+            for point, own in ((origins[f], fibre.origin_body), (inserts[f], fibre.insertion_body)):
+                for b, body in enumerate(bodies):
+                    if b == own:
+                        continue
+                    centers = body.leaf_centers @ poses[b][:3, :3].T + poses[b][:3, 3]
+                    gap = np.linalg.norm(centers - point, axis=1) - body.leaf_radii
+                    assert gap.min() > fibre.radius, (step, fibre.name, body.name)
+
+
 def test_straight_lines_cut_into_bone_and_sto_written(knee_steps):
     folder, _summary = knee_steps
     from fibrewrap.results.tables import read_table

@@ -110,8 +110,10 @@ def fibre_ends(m: dict, lm: dict, poses) -> list[tuple[str, np.ndarray, np.ndarr
     out = []
     # ACL: femur, posterior part of the medial wall of the lateral condyle (in the notch);
     # tibia, anterior intercondylar area, in front of the medial tibial spine
-    acl_f = [(-6.0, -417.0, 3.0), (-13.0, -412.0, 3.0), (-14.0, -424.0, 3.0)]
-    acl_t = [(5.0, jl + 3, -4.5), (10.0, jl + 3, -1.0), (11.5, jl + 3, -7.0)]
+    # (the targets nearest the first choices whose ends clear the other bone, see
+    # END_MARGIN: the first ones came within 0.5 mm of it in flexion)
+    acl_f = [(-6.0, -417.0, 3.0), (-12.0, -412.0, 3.0), (-11.0, -423.0, 3.0)]
+    acl_t = [(5.0, jl + 3, -2.5), (10.0, jl + 3, -1.0), (13.5, jl + 3, -3.0)]
     # PCL: femur, anterior part of the lateral wall of the medial condyle (notch roof);
     # tibia, posterior intercondylar area, running onto the posterior tibia below the plateau
     pcl_f = [(3.0, -417.0, -1.0), (0.0, -414.5, -2.5), (-2.0, -421.0, -1.0)]
@@ -144,6 +146,10 @@ FIBRE_KIND = {
 # for them runs through the lateral condyle, inside which the trees have no spheres)
 VIA = {"ACL1": (7.4, -423.4, -4.0), "ACL2": (-5.6, -414.5, -0.9), "ACL3": (-4.1, -419.6, -1.4)}
 SLACK_BELOW_SHORTEST = 0.03  # rest length: 3 % below the fibre's shortest straight line
+# every end stays this far (mm) beyond its fibre's radius from each bone it is not attached
+# to, at every step: the trees' leaves stand up to 2.3 mm out of the meshes, and an end
+# sphere that meets another bone's leaf is refused before the step is solved
+END_MARGIN = 2.5
 
 
 def straight_lengths(poses, fp, tp) -> np.ndarray:
@@ -151,6 +157,26 @@ def straight_lengths(poses, fp, tp) -> np.ndarray:
     a = poses[:, 0, :3, :3] @ fp + poses[:, 0, :3, 3]
     b = poses[:, 1, :3, :3] @ tp + poses[:, 1, :3, 3]
     return np.linalg.norm(b - a, axis=1)
+
+
+def end_clearances(m: dict, poses, ends) -> list[tuple[str, str, float]]:
+    """(fibre, bone, mm) for every end and every bone it is not attached to: the smallest
+    distance over the motion between the end's sphere (the fibre's radius) and the mesh."""
+    from fibrewrap.mesh.proximity import closest_point
+
+    names, out = list(MESHES), []
+    for name, fp, tp in ends:
+        radius = FIBRE_KIND[name.rstrip("0123456789")][1]
+        for body, point in ((0, fp), (1, tp)):
+            world = poses[:, body, :3, :3] @ point + poses[:, body, :3, 3]  # (steps, 3)
+            for other, bone in enumerate(names):
+                if other == body or BODIES[bone] == BODIES[names[body]]:
+                    continue  # (the fibula rides in the tibia's frame)
+                inv = np.linalg.inv(poses[:, other])
+                local = np.einsum("sij,sj->si", inv[:, :3, :3], world) + inv[:, :3, 3]
+                gap = np.linalg.norm(closest_point(m[bone], local)[0] - local, axis=1)
+                out.append((name, bone, float(gap.min()) - radius))
+    return out
 
 
 def _vec(p) -> str:
@@ -261,6 +287,10 @@ def main() -> None:
     poses = flexion(out / "flexion.csv")
     m = meshes()
     ends = fibre_ends(m, landmarks(m), poses)
+    near = [f"{f} {d:.2f} mm from the {b}" for f, b, d in end_clearances(m, poses, ends)
+            if d < END_MARGIN]  # fmt: skip
+    if near:
+        raise SystemExit(f"make_knee.py: ends closer than {END_MARGIN} mm: " + "; ".join(near))
     angles = np.linspace(0.0, FLEXION, STEPS)
     lines = [
         HEADER.rstrip(),
