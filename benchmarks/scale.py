@@ -17,7 +17,13 @@ sets an iteration against) and the iteration's time over it, and IPOPT (exact He
 the small sizes, warm-started from its own previous solution, with its energy against ours.
 
 Run:  OPENBLAS_NUM_THREADS=1 python benchmarks/scale.py [--sizes 4x40,16x100] [--steps 5]
-      [--ipopt-max 16x100] [--json]
+      [--ipopt-max 4x40] [--json]
+
+The defaults are the sizes that finish on this project's 2-core machine: 4 x 40 and
+16 x 100 (about 15 s cold), IPOPT on 4 x 40 only. The issue's larger sizes are asked for
+by name (``--sizes 64x100,100x100,100x200``, see ``SIZES``); their cold solves are the
+limit (32 x 100 took 290 s, 64 x 100 did not finish in 25 minutes, session 14), and IPOPT
+on 16 x 100 did not finish two warm steps in 50 minutes.
 """
 
 from __future__ import annotations
@@ -39,7 +45,8 @@ from fibrewrap import Fibre, Funk, InputError, solve_equilibrium  # noqa: E402
 from fibrewrap.solve.examples import bumpy_surface  # noqa: E402
 from solver import machine  # noqa: E402  (benchmarks/solver.py: one machine line)
 
-SIZES = ((4, 40), (16, 100), (64, 100), (100, 100), (100, 200))
+SIZES = ((4, 40), (16, 100), (64, 100), (100, 100), (100, 200))  # the issue's table
+DEFAULT_SIZES = "4x40,16x100"  # the ones whose cold solve finishes (module docstring)
 SPACING = 2.2  # between fibres of a bundle (radius 1)
 
 # where the time of an iteration goes: profiled functions, by part
@@ -194,9 +201,12 @@ def table(rows) -> str:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--sizes", default=",".join(f"{a}x{b}" for a, b in SIZES))
+    p.add_argument("--sizes", default=DEFAULT_SIZES,
+                   help=f"default {DEFAULT_SIZES}; the issue's: "
+                   + ",".join(f"{a}x{b}" for a, b in SIZES))  # fmt: skip
     p.add_argument("--steps", type=int, default=5, help="warm steps per size (default 5)")
-    p.add_argument("--ipopt-max", default="16x100", help="IPOPT up to this many nodes' size")
+    p.add_argument("--ipopt-max", default="4x40",
+                   help="IPOPT up to this many nodes' size (default 4x40)")  # fmt: skip
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
     sizes = [tuple(int(v) for v in s.split("x")) for s in args.sizes.split(",")]
