@@ -41,13 +41,12 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from fibrewrap import Fibre, Funk, InputError, solve_equilibrium  # noqa: E402
-from fibrewrap.solve.examples import bumpy_surface  # noqa: E402
+from fibrewrap import InputError, solve_equilibrium  # noqa: E402
+from fibrewrap.solve.examples import crossing_bundles  # noqa: E402
 from solver import machine  # noqa: E402  (benchmarks/solver.py: one machine line)
 
 SIZES = ((4, 40), (16, 100), (64, 100), (100, 100), (100, 200))  # the issue's table
 DEFAULT_SIZES = "4x40,16x100"  # the ones whose cold solve finishes (module docstring)
-SPACING = 2.2  # between fibres of a bundle (radius 1)
 
 # where the time of an iteration goes: profiled functions, by part
 PARTS = {
@@ -56,30 +55,6 @@ PARTS = {
     "search": ("candidates",),
     "line search": ("_line_search",),
 }
-
-
-def crossing_bundles(n_fibres: int, n_spheres: int, shift: float = 0.0):
-    """(fibres, (centers, radii)): two crossing bundles over a field sized to them.
-
-    Bundle one (the first half, at least one fibre) runs along x at height 1.6, bundle two
-    along y at height 3.8; fibres of a bundle are SPACING apart. Both ends of every fibre
-    are attached to body 0 (the field).
-    """
-    length = 0.8 * n_spheres
-    n_a = max(1, n_fibres // 2) if n_fibres > 4 else n_fibres
-    n_b = n_fibres - n_a
-    half = 0.5 * length + 2.0
-    centers, radii = bumpy_surface(half_width=half, shift=shift)
-    kw = dict(n_spheres=n_spheres, radius=1.0, material=Funk(A=5.0, B=40.0),
-              reference_strain=0.02, origin_body=0, insertion_body=0)  # fmt: skip
-    fibres = []
-    for i, c in enumerate(SPACING * (np.arange(n_a) - 0.5 * (n_a - 1))):
-        fibres.append(Fibre(origin=(-length / 2, c, 1.6), insertion=(length / 2, c, 1.6),
-                            name=f"a{i}", **kw))  # fmt: skip
-    for i, c in enumerate(SPACING * (np.arange(n_b) - 0.5 * (n_b - 1))):
-        fibres.append(Fibre(origin=(c, -length / 2, 3.8), insertion=(c, length / 2, 3.8),
-                            name=f"b{i}", **kw))  # fmt: skip
-    return fibres, (centers, radii)
 
 
 def _solve(fibres, obstacles, method="ipm", warm=None):

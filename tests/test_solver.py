@@ -481,6 +481,53 @@ def test_a_sweep_never_misses_a_gap_floor_by_round_off(monkeypatch):
     assert misses == []
 
 
+def test_the_armijo_decrease_is_the_barriers_own_change_along_linear_gaps():
+    # fibrewrap.solve.ipm._predicted: slope grad phi . dx at alpha = 0, and exactly the
+    # change of phi_mu = E - mu sum log g when E and the gaps are linear along the step
+    from fibrewrap.solve.ipm import _predicted
+
+    rng = np.random.default_rng(4)
+    m, mu = 30, 1e-3
+    gap = rng.uniform(1e-6, 1.0, m)
+    Jdx = rng.normal(size=m) * gap  # every row within its own length of closing or opening
+    Jdx[0] = 1e6 * gap[0]  # a contact that releases: it opens a million-fold
+    g_e = -0.7
+    slope = g_e - mu * float(np.sum(Jdx / gap))
+    h = 1e-13
+    assert (_predicted(h, g_e, mu, Jdx, gap) / h) == pytest.approx(slope, rel=1e-6)
+    for alpha in (0.01, 0.3, 0.5):
+        exact = alpha * g_e - mu * float(np.sum(np.log(gap + alpha * Jdx) - np.log(gap)))
+        assert _predicted(alpha, g_e, mu, Jdx, gap) == pytest.approx(exact, rel=1e-12)
+    # the classical test's alpha * slope asks a thousand times what the barrier can give
+    assert abs(0.5 * slope) > 1e3 * abs(_predicted(0.5, g_e, mu, Jdx, gap))
+
+
+def test_crossing_bundles_take_full_end_game_steps_as_contacts_release(monkeypatch):
+    # 6 x 30 crossing bundles, 5 warm steps as the field slides: the Armijo test on
+    # grad phi . dx cut 5 Newton steps below half their length where rows released (47
+    # iterations); against the barrier's own change along the linearised gaps, none (45)
+    from fibrewrap.solve import ipm
+    from fibrewrap.solve.examples import crossing_bundles
+
+    cuts = []
+    line_search = ipm._line_search
+
+    def counted(S, it, dx, Jdx, alpha, slope, floor):
+        found = line_search(S, it, dx, Jdx, alpha, slope, floor)
+        if found is not None and found[5] < 0.5 * alpha:
+            cuts.append((alpha, found[5]))
+        return found
+
+    fibres, field = crossing_bundles(6, 30)
+    prev = solve_equilibrium(fibres, obstacles=field, max_iterations=500)
+    monkeypatch.setattr(ipm, "_line_search", counted)
+    for k in range(1, 6):
+        field = crossing_bundles(6, 30, shift=0.1 * k)[1]
+        prev = solve_equilibrium(fibres, obstacles=field, warm=prev)
+        assert prev.converged and prev.pierced == 0 and prev.max_penetration == 0.0
+    assert cuts == []
+
+
 def test_the_compiled_step_updates_are_the_numpy_ones():
     # the interior-point step's compiled updates (fibrewrap.solve.ipm._dual_step, _accept)
     # against the numpy expressions they replace, bit for bit

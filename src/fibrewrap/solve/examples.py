@@ -14,7 +14,10 @@ __all__ = [
     "octree_ball",
     "dome_sheet",
     "sphere_sweep",
+    "crossing_bundles",
 ]
+
+BUNDLE_SPACING = 2.2  # between the fibres of a bundle of crossing_bundles (radius 1)
 
 
 def bumpy_surface(half_width: float = 19.0, spacing: float = 1.0, radius: float = 0.8,
@@ -158,3 +161,29 @@ def sphere_sweep(n_steps: int = 61, step: float = 0.4, R: float = 10.0):
                 material=Funk(A=5.0, B=40.0), reference_strain=0.0)  # fmt: skip
     z = (np.arange(n_steps) - (n_steps - 1) / 2) * step
     return fib, np.c_[np.zeros(n_steps), np.zeros(n_steps), z], R
+
+
+def crossing_bundles(n_fibres: int, n_spheres: int, shift: float = 0.0):
+    """(fibres, (centers, radii)): two crossing bundles over a field sized to them
+    (``benchmarks/scale.py``'s scenes).
+
+    Bundle one (the first half, at least one fibre) runs along x at height 1.6, bundle two
+    along y at height 3.8; fibres of a bundle are BUNDLE_SPACING apart. Both ends of every fibre
+    are attached to body 0 (the field): Funk fibres (A = 5 N, B = 40) of radius 1 at 2 %
+    reference strain. ``shift`` slides the field along x (:func:`bumpy_surface`).
+    """
+    length = 0.8 * n_spheres
+    n_a = max(1, n_fibres // 2) if n_fibres > 4 else n_fibres
+    n_b = n_fibres - n_a
+    half = 0.5 * length + 2.0
+    centers, radii = bumpy_surface(half_width=half, shift=shift)
+    kw = dict(n_spheres=n_spheres, radius=1.0, material=Funk(A=5.0, B=40.0),
+              reference_strain=0.02, origin_body=0, insertion_body=0)  # fmt: skip
+    fibres = []
+    for i, c in enumerate(BUNDLE_SPACING * (np.arange(n_a) - 0.5 * (n_a - 1))):
+        fibres.append(Fibre(origin=(-length / 2, c, 1.6), insertion=(length / 2, c, 1.6),
+                            name=f"a{i}", **kw))  # fmt: skip
+    for i, c in enumerate(BUNDLE_SPACING * (np.arange(n_b) - 0.5 * (n_b - 1))):
+        fibres.append(Fibre(origin=(c, -length / 2, 3.8), insertion=(c, length / 2, 3.8),
+                            name=f"b{i}", **kw))  # fmt: skip
+    return fibres, (centers, radii)

@@ -78,7 +78,7 @@ _TAU_MAX = 1.0 - 1e-12
 _GAP_ROUNDOFF = 8.0 * float(np.finfo(float).eps)
 _COORD_ROUNDOFF = 2.0 * float(np.finfo(float).eps)
 _KAPPA_SIGMA = 1e10  # multipliers stay within [mu/(k g), k mu/g]
-_ARMIJO = 1e-4
+_ARMIJO = 1e-4  # eta of the sufficient decrease: phi(alpha) <= phi(0) + eta pred(alpha)
 _SPRING_TRIAL = 0.9  # the spring-corrected trial of a failed line search step, times its alpha
 _SPRING_ROUNDS = 5  # turns of the springs' and the segment rows' corrections in that trial
 # ... given up when a turn leaves phi_mu's excess over the Armijo bound above this fraction
@@ -962,6 +962,8 @@ def _line_search(S: ChainSystem, it: _Iterate, dx, Jdx, alpha: float, slope: flo
                  floor):  # fmt: skip
     """Backtracking on phi_mu from ``alpha``, every gap kept above its ``floor`` (n_rows,).
 
+    The sufficient decrease asked is _ARMIJO times :func:`_predicted` (the energy's linear
+    change and the barrier's own change along the linearised gaps), not times alpha ``slope``.
     The first _SPRING_TRIES trials that fail the Armijo test are tried again with their
     springs corrected (:func:`_correct_springs`) before the step is cut. Returns (nodes,
     (gaps, geometry), springs, energy, log barrier sum, alpha, off_line: the springs were
@@ -969,20 +971,23 @@ def _line_search(S: ChainSystem, it: _Iterate, dx, Jdx, alpha: float, slope: flo
     """
     rows, mu = it.rows, it.mu
     phi0 = it.energy - mu * it.log_sum
+    slope_energy = float(it.G @ dx)
     spring_tries = _SPRING_TRIES
     for _ in range(60):
         Xt, trial, feasible = _trial_point(rows, it, dx, Jdx, alpha, floor)
         if feasible:
             phit, sp_t, energy_t, log_t = _phi(S, mu, Xt, trial)
             tiny = abs(slope) * alpha <= 1e-15 * max(1.0, abs(phi0))
-            if phit <= phi0 + _ARMIJO * alpha * slope or tiny:
+            decrease = _ARMIJO * _predicted(alpha, slope_energy, mu, Jdx, it.gap)
+            if phit <= phi0 + decrease or tiny:
                 return Xt, trial, sp_t, energy_t, log_t, alpha, False
             if spring_tries > 0:
                 spring_tries -= 1
                 # a little short of alpha: the correction's own move (second order) must
                 # fit in the move budgets that alpha used up
                 a_c = _SPRING_TRIAL * alpha
-                found = _spring_trial(S, it, dx, Jdx, a_c, floor, phi0 + _ARMIJO * a_c * slope)
+                accept = phi0 + _ARMIJO * _predicted(a_c, slope_energy, mu, Jdx, it.gap)
+                found = _spring_trial(S, it, dx, Jdx, a_c, floor, accept)
                 if found is not None:
                     return (*found, a_c, True)
             # the minimiser of the quadratic through phi0, slope and phit, kept within
@@ -994,6 +999,24 @@ def _line_search(S: ChainSystem, it: _Iterate, dx, Jdx, alpha: float, slope: flo
                 continue
         alpha *= 0.5
     return None
+
+
+@njit(cache=True)
+def _predicted(alpha, slope_energy, mu, Jdx, gap):  # pragma: no cover - compiled
+    """The change of phi_mu that the Armijo test asks a fraction of, at step ``alpha``: the
+    energy's linear change alpha grad E . dx plus the barrier's exact change along the
+    linearised gaps, -mu sum log(1 + alpha J dx / g).
+
+    Its slope at alpha = 0 is grad phi_mu . dx, the classical test's. At a longer step it
+    asks less where a row opens many times over: a contact that releases in the end game
+    (g ~ mu / lam, J dx >> g) makes grad phi_mu . dx a thousand times the change the barrier
+    can give (-mu log(1 + alpha J dx / g) grows as a logarithm, not linearly), and the
+    classical test then cut full Newton steps eightfold and more (16 x 100 crossing bundles:
+    one to three such cuts a warm step, each costing an iteration)."""
+    out = alpha * slope_energy
+    for j in range(gap.shape[0]):
+        out -= mu * np.log1p(alpha * Jdx[j] / gap[j])
+    return out
 
 
 def _trial_point(rows: ContactRows, it: _Iterate, dx, Jdx, alpha: float, floor):
