@@ -7,7 +7,7 @@ from fibrewrap import Blankevoort, Fibre, Funk, InputError, Polynomial
 from fibrewrap.fibre import chain_energy, chain_gradient, chain_hessian
 
 MATERIALS = [
-    Polynomial(coefficients=(120.0, 900.0)),
+    Polynomial(coefficients=(120.0, 90.0)),  # F < 0 at every compression: no pull
     Polynomial(coefficients=(50.0, 10.0), tension_only=True),
     Funk(A=5.0, B=40.0),
     Funk(A=2.0, B=10.0, tension_only=False),

@@ -19,7 +19,7 @@ SPLINES = [
 ]
 
 MATERIALS = [
-    Polynomial(coefficients=(120.0, 900.0, -300.0)),
+    Polynomial(coefficients=(120.0, -100.0, 300.0)),  # a negative term, a positive force
     Polynomial(coefficients=(50.0,), tension_only=True),
     Funk(A=5.0, B=40.0),
     Funk(A=2.0, B=10.0, tension_only=False),
@@ -72,7 +72,7 @@ def test_tension_only_is_slack_in_compression(mat):
 def test_closed_forms():
     e = np.array([0.01, 0.05, 0.1])
     np.testing.assert_allclose(Funk(A=5.0, B=40.0).force(e), 5.0 * (np.exp(40 * e) - 1))
-    p = Polynomial(coefficients=(2.0, 3.0))
+    p = Polynomial(coefficients=(2.0, 3.0), tension_only=True)
     np.testing.assert_allclose(p.force(e), 2 * e + 3 * e**2)
     np.testing.assert_allclose(p.energy(e, 4.0), 4.0 * (e**2 + e**3))
     b = Blankevoort(stiffness=100.0, transition_strain=0.06)
@@ -96,6 +96,9 @@ def test_closed_forms():
         lambda: Polynomial(coefficients=()),
         lambda: Polynomial(coefficients=(0.0, 0.0)),
         lambda: Polynomial(coefficients=("a",)),
+        lambda: Polynomial(coefficients=(120.0, 900.0, -300.0)),  # pushes beyond e = 3.1
+        lambda: Polynomial(coefficients=(1.0, 100.0)),  # pulls when compressed below -0.01
+        lambda: Polynomial(coefficients=(0.0, 5.0)),  # e^2 pulls at every compression
         lambda: Spline((1.0, 2.0), (0.0, 1.0, 2.0), force_scale=1.0),
         lambda: Spline((1.0, 1.0 + 1e-8), (0.0, 1.0), force_scale=1.0),
         lambda: Spline((2.0, 1.0), (1.0, 0.0), force_scale=1.0),
@@ -112,6 +115,17 @@ def test_closed_forms():
 def test_invalid_parameters_raise(make):
     with pytest.raises(InputError):
         make()
+
+
+def test_a_polynomial_that_pulls_in_compression_is_refused_unless_tension_only():
+    # F = e + 100 e^2 pulls (F > 0) below e = -0.01: its energy falls as a spring collapses,
+    # and a slack fibre of it drove a spring to zero length, where the solver divided by it
+    with pytest.raises(InputError, match=r"Polynomial.coefficients.*strain from -1 to 0"):
+        Polynomial((1.0, 100.0))
+    law = Polynomial((1.0, 100.0), tension_only=True)  # no force in compression: fine
+    assert law.force(np.array([-0.5]))[0] == 0.0
+    with pytest.raises(InputError, match=r"strain > 0"):
+        Polynomial((1.0, -1.0), tension_only=True)  # F = e - e^2 pushes beyond e = 1
 
 
 @pytest.mark.parametrize("tension_only", [True, False])
@@ -183,7 +197,7 @@ def test_spline_degree_one_is_the_chords():
         Funk(A=5.0, B=200.0, tension_only=False),
         Blankevoort(stiffness=50.0),
         Blankevoort(stiffness=80.0, transition_strain=0.03, tension_only=False),
-        Polynomial((3.0, 5.0, -1.0), tension_only=True),
+        Polynomial((3.0, -1.0, 5.0), tension_only=True),
         Polynomial((2.0,)),
     ],
     ids=repr,

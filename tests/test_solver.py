@@ -528,6 +528,32 @@ def test_crossing_bundles_take_full_end_game_steps_as_contacts_release(monkeypat
     assert cuts == []
 
 
+def test_a_collapsing_spring_ends_the_solve_without_a_crash():
+    # a law that pulls in compression (F = e + 100 e^2: Polynomial refuses it, a Material
+    # of one's own need not): a slack fibre of it collapses towards zero-length springs, and
+    # the gradient divided by that length (ZeroDivisionError in the compiled kernel); the
+    # line search now cuts back from a zero-length spring as from a penetration
+    from fibrewrap.fibre.materials import Material
+
+    class Pulling(Material):
+        def _f(self, e):
+            return e + 100.0 * e**2
+
+        def _df(self, e):
+            return 1.0 + 200.0 * e
+
+        def _w(self, e):
+            return 0.5 * e**2 + 100.0 * e**3 / 3.0
+
+    for n in (3, 5, 39):
+        f = Fibre(origin=(-10, 0, 0), insertion=(10, 0, 0), n_spheres=n, radius=0.5,
+                  material=Pulling(), rest_length=25.0)  # fmt: skip
+        res = solve_equilibrium([f])
+        assert min(res.lengths[0]) > 0.0
+        if res.converged:  # a minimum of this energy, if one is found, is certified
+            assert res.pierced == 0 and res.min_curvature >= -1e-6
+
+
 def test_the_compiled_step_updates_are_the_numpy_ones():
     # the interior-point step's compiled updates (fibrewrap.solve.ipm._dual_step, _accept)
     # against the numpy expressions they replace, bit for bit

@@ -40,6 +40,63 @@ def check_coefficients(coefficients: Any, name: str) -> tuple:
     return tuple(float(a) for a in c)
 
 
+def check_polynomial(coefficients: Any, tension_only: bool, name: str) -> tuple:
+    """Polynomial coefficients (:func:`check_coefficients`) whose law passes
+    :func:`polynomial_problem`."""
+    c = check_coefficients(coefficients, name)
+    problem = polynomial_problem(c, tension_only)
+    if problem:
+        raise InputError(f"{name}: expected {problem}, got {show(coefficients)}")
+    return c
+
+
+def polynomial_problem(coefficients, tension_only: bool = False) -> str | None:
+    """Why a polynomial law F(e) = sum_j a_j e^j is refused, or None.
+
+    Refused: all coefficients below MIN_FORCE, a force F(e) < 0 for some strain e > 0 (a
+    spring that pushes when stretched has no equilibrium worth the name), or, unless
+    ``tension_only``, a force F(e) > 0 for some strain -1 < e < 0 (a compressed spring that
+    pulls: its energy falls as the spring collapses, to zero length, where no direction is
+    defined; F = e + 100 e^2 pulls below e = -0.01).
+    """
+    a = np.asarray(coefficients, dtype=float)
+    if not np.abs(a).max() >= MIN_FORCE:
+        return f"at least one coefficient of magnitude >= {MIN_FORCE:g} N"
+    # F(e) = e q(e) with q(e) = a1 + a2 e + ...: q must not be negative for e > 0 (and,
+    # with compression, for -1 < e < 0)
+    q = np.polynomial.Polynomial(a)
+    floor = -1e-12 * np.abs(a).max()
+    stretched = _samples(q, 0.0, None)
+    values = q(stretched)
+    if np.any(values < floor) or a[np.flatnonzero(a)[-1]] < 0:
+        bad = float(stretched[np.argmin(values)])
+        return f"a force >= 0 at every strain > 0 (it is {bad * q(bad):.3g} N at strain {bad:.3g})"
+    if not tension_only:
+        squeezed = _samples(q, -1.0, 0.0)
+        values = q(squeezed)
+        if np.any(values < floor):
+            bad = float(squeezed[np.argmin(values)])
+            return (f"a force <= 0 at every strain from -1 to 0, or tension_only = true (it is "
+                    f"{bad * q(bad):.3g} N at strain {bad:.3g})")  # fmt: skip
+    return None
+
+
+def _samples(q, lo: float, hi: float | None) -> np.ndarray:
+    """Strains in (lo, hi) (hi None: unbounded) where q's sign can be read: between and
+    beside q's real roots there, and next to both ends."""
+    roots = q.roots()
+    real = roots.real[np.abs(roots.imag) <= 1e-9 * (1 + np.abs(roots))]
+    top = hi if hi is not None else 2.0 * max(real.max(initial=lo), lo) + 1.0 - lo
+    real = np.sort(real[(real > lo) & (real < top)])
+    probes = np.concatenate([[lo], real, [top]])
+    tests = np.concatenate([0.5 * (probes[:-1] + probes[1:]), [lo + 1e-12 * (top - lo)]])
+    if hi is None:
+        tests = np.append(tests, 10.0 * top + 10.0)
+    else:
+        tests = np.append(tests, hi - 1e-12 * (hi - lo))
+    return tests[(tests > lo) & ((tests < hi) if hi is not None else True)]
+
+
 def spline_points_problem(x: Any, y: Any, force_scale: Any, degree: Any):
     """(field, expected, got) of the first problem of a spline law's parameters, or None.
 

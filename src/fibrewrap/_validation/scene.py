@@ -18,33 +18,6 @@ from .limits import (
 )
 
 
-def polynomial_problem(coefficients) -> str | None:
-    """Why a polynomial law F(e) = sum_j a_j e^j is refused, or None.
-
-    Refused: all coefficients zero, or a force F(e) < 0 for some strain e > 0 (a spring
-    that pushes when stretched has no equilibrium worth the name).
-    """
-    a = np.asarray(coefficients, dtype=float)
-    from .limits import MIN_FORCE  # noqa: PLC0415
-
-    if not np.abs(a).max() >= MIN_FORCE:
-        return f"at least one coefficient of magnitude >= {MIN_FORCE:g} N"
-    # F(e) = e q(e) with q(e) = a1 + a2 e + ...: q must not be negative for e > 0
-    q = np.polynomial.Polynomial(a)
-    roots = q.roots()
-    real = np.sort(
-        roots.real[(np.abs(roots.imag) <= 1e-9 * (1 + np.abs(roots))) & (roots.real > 0)]
-    )
-    probes = np.concatenate([[0.0], real, [2.0 * real[-1] + 1.0 if len(real) else 1.0]])
-    tests = np.concatenate([0.5 * (probes[:-1] + probes[1:]), [1e-12, probes[-1] * 10 + 10]])
-    tests = tests[tests > 0]
-    values = q(tests)
-    if np.any(values < -1e-12 * np.abs(a).max()) or a[np.flatnonzero(a)[-1]] < 0:
-        bad = float(tests[np.argmin(values)])
-        return f"a force >= 0 at every strain > 0 (it is {bad * q(bad):.3g} N at strain {bad:.3g})"
-    return None
-
-
 def _world(poses: np.ndarray, point: np.ndarray) -> np.ndarray:
     """(steps, 3): ``point`` (a body-frame point) in the world at every step; poses (s, 4, 4)."""
     return poses[:, :3, :3] @ point + poses[:, :3, 3]

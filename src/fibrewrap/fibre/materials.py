@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validation.api import check_bool, check_coefficients, check_positive
+from .._validation.api import check_bool, check_polynomial, check_positive
 from .._validation.limits import MIN_FUNK_B
 
 __all__ = ["Material", "Polynomial", "Funk", "Blankevoort", "Spline"]
@@ -107,7 +107,9 @@ class Polynomial(Material):
     Parameters
     ----------
     coefficients : sequence of float
-        ``(a1, a2, ...)`` in N; at least one, all finite, not all zero.
+        ``(a1, a2, ...)`` in N; at least one, all finite, not all zero. The force must not
+        be negative at any strain e > 0, nor, unless ``tension_only``, positive at any
+        -1 < e < 0 (a compressed spring that pulls collapses): InputError otherwise.
     tension_only : bool
         No force in compression (default False).
     """
@@ -116,13 +118,10 @@ class Polynomial(Material):
     tension_only: bool = False
 
     def __post_init__(self):
-        c = check_coefficients(self.coefficients, "Polynomial.coefficients")
+        tension_only = check_bool(self.tension_only, f"{type(self).__name__}.tension_only")
+        object.__setattr__(self, "tension_only", tension_only)
+        c = check_polynomial(self.coefficients, tension_only, "Polynomial.coefficients")
         object.__setattr__(self, "coefficients", c)
-        object.__setattr__(
-            self,
-            "tension_only",
-            check_bool(self.tension_only, f"{type(self).__name__}.tension_only"),
-        )
 
     def _f(self, e):
         # F = sum_j a_j e^j, as a power series with a zero constant term

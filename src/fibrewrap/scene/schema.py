@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from .._validation import Checker, check_scene, read_text
-from .._validation.api import spline_curve_problem, spline_points_problem
+from .._validation.api import polynomial_problem, spline_curve_problem, spline_points_problem
 from .._validation.limits import (
     MAX_FORCE,
     MAX_FUNK_B,
@@ -33,7 +33,7 @@ from .._validation.limits import (
     TOL_MAX,
     TREE_LIMITS,
 )
-from .._validation.scene import check_coordinate, check_mesh_scale, polynomial_problem
+from .._validation.scene import check_coordinate, check_mesh_scale
 from ..errors import InputError
 from .motion import Coordinate, Motion, pose_matrix, read_motion_file
 
@@ -354,7 +354,7 @@ def _read_material(table: Any, chk: Checker, where: str):
             chk.number(c, f"{where}.coefficients[{j}]", low=-MAX_FORCE, high=MAX_FORCE)
             for j, c in enumerate(coeffs)
         ]
-        problem = polynomial_problem(values)
+        problem = polynomial_problem(values, kw.get("tension_only", False))
         if problem:
             chk.fail(f"{where}.coefficients", problem, coeffs)
         return materials.Polynomial(coefficients=tuple(values), **kw)

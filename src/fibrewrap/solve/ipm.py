@@ -977,6 +977,10 @@ def _line_search(S: ChainSystem, it: _Iterate, dx, Jdx, alpha: float, slope: flo
         Xt, trial, feasible = _trial_point(rows, it, dx, Jdx, alpha, floor)
         if feasible:
             phit, sp_t, energy_t, log_t = _phi(S, mu, Xt, trial)
+            # a spring of zero length has no direction (the gradient divides by it): cut
+            # back, as from a penetration (a collapsing spring, two nodes squeezed together)
+            feasible = _no_collapse(sp_t)
+        if feasible:
             tiny = abs(slope) * alpha <= 1e-15 * max(1.0, abs(phi0))
             decrease = _ARMIJO * _predicted(alpha, slope_energy, mu, Jdx, it.gap)
             if phit <= phi0 + decrease or tiny:
@@ -1071,6 +1075,8 @@ def _spring_trial(S: ChainSystem, it: _Iterate, dx, Jdx, alpha: float, floor, ac
         if np.any(np.einsum("ij,ij->i", moved, moved) > it.budget * it.budget):
             return None  # a node would leave the region where the candidates are complete
         phi, sp_t, energy_t, log_t = _phi(S, it.mu, Xt, trial)
+        if not _no_collapse(sp_t):
+            return None
         if phi <= accept:
             return Xt, trial, sp_t, energy_t, log_t
         if phi - accept > _SPRING_PROGRESS * excess:
@@ -1085,6 +1091,11 @@ def _phi(S: ChainSystem, mu: float, Xt, trial):
     sp, energy = S.springs_energy(Xt)
     log_sum = float(np.sum(np.log(trial[0])))
     return energy - mu * log_sum, sp, energy, log_sum
+
+
+def _no_collapse(sp) -> bool:
+    """Every spring of ``sp`` (:meth:`ChainSystem.springs_energy`) has a positive length."""
+    return not len(sp[1]) or float(sp[1].min()) > 0.0
 
 
 def _linearised_lengths(S: ChainSystem, X, dX, alpha: float) -> np.ndarray:
