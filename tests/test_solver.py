@@ -337,6 +337,27 @@ def test_lift_gives_up_with_a_clear_error():
     assert S.gaps(X, S.candidates(X, 1.0))[0].min() >= 1e-3 - 1e-12
 
 
+@pytest.mark.parametrize("n_fibres", [2, 3, 4])
+def test_straight_fibres_crossing_at_one_point_in_a_plane_start_and_converge(n_fibres):
+    # every fibre through the origin in z = 0, no obstacle: the lift's pushes stayed in the
+    # plane (a node of one fibre pushed along the other by the other's two nodes beside the
+    # crossing, symmetrically: they cancel; with three fibres the pushes cycled), and after
+    # 1000 rounds the solve refused valid input ("no feasible start found", fuzz seeds
+    # 2306, 2367, 2682 and 7991); the fibres now leave the plane, stacked in their order
+    fibres = []
+    for k in range(n_fibres):
+        phi = np.pi * k / n_fibres
+        d = 15.0 * np.array([np.cos(phi), np.sin(phi), 0.0])
+        fibres.append(Fibre(origin=-d, insertion=d, n_spheres=24 + 2 * k, radius=0.45,
+                            material=Funk(A=1.0, B=20.0), reference_strain=0.04))  # fmt: skip
+    res = solve_equilibrium(fibres)
+    assert res.converged and res.pierced == 0 and res.max_penetration == 0.0
+    assert res.min_curvature >= -1e-6
+    # at the crossing the fibres lie on each other across the plane
+    z = [float(x[np.argmin(np.hypot(x[:, 0], x[:, 1])), 2]) for x in res.nodes]
+    assert max(z) - min(z) > 0.45
+
+
 def test_linearised_fibre_keeps_geometry_and_takes_the_slope_at_zero():
     fib = Fibre(origin=(0, 0, 0), insertion=(10, 0, 0), n_spheres=12, radius=0.4, name="f",
                 material=Funk(A=2.0, B=30.0), reference_strain=0.03, origin_body=1)  # fmt: skip

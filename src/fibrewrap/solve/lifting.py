@@ -43,6 +43,16 @@ JOINT_ROWS = 200  # a joint lift round solves a (rows, rows) system: at most thi
 # overlaps shallower than this times the smallest radius are pushed straight out in a lift
 # round; deeper ones take the run-by-run push (and a saddle escape skips a move that deep)
 SHALLOW_DEPTH = 0.25
+# a node's shallow pushes cancel when their sum is below this fraction of their lengths
+CANCELLED = 0.05
+# fibres that cross in one plane can lock the lift in a cycle of in-plane pushes (three
+# straight fibres through one point): when the deepest overlap has not shrunk by STALL_GAIN
+# of the smallest radius in STALL_ROUNDS rounds, the fibre pairs are kicked out of the plane
+STALL_ROUNDS, STALL_GAIN = 20, 1e-3
+# the side a kick takes: +-(t_a x t_b), the sign that makes it point along this vector
+# (a fixed direction, along no axis of a frame a user would pick), so that fibres crossing
+# in one plane are stacked by their order, the first on top
+KICK_SIDE = np.array([0.267, 0.535, 0.802])
 
 
 # what ended a call of lift_rounds
@@ -68,7 +78,17 @@ def shallow_pushes(X, bad, a, bf, nb, is_free, gap, normal, target, prev, nxt,
                    move):  # pragma: no cover - compiled  # fmt: skip
     """The moves of :func:`_push_shallow` into ``move`` (N, 3): node a of every
     row of ``bad`` along +n, then the free node b of every fibre row along -n (half the
-    need each when both are free), in that order."""
+    need each when both are free), in that order.
+
+    A node whose pushes cancel (its net move under CANCELLED of their summed lengths: two
+    straight fibres that cross exactly in one plane, each node of one pushed along the
+    other by the other's two nodes beside the crossing, symmetrically) moves out of that
+    plane instead, by its largest need along t_a x t_b of its fibre rows (node a one way,
+    node b the other): no push within the plane can part them."""
+    N = X.shape[0]
+    pushed = np.zeros(N)  # the summed lengths of each node's pushes
+    largest = np.zeros(N)
+    out = np.zeros((N, 3))  # the out-of-plane directions of its fibre rows, summed
     for side in range(2):
         for r in bad:
             i, sign = a[r], 1.0
@@ -80,23 +100,45 @@ def shallow_pushes(X, bad, a, bf, nb, is_free, gap, normal, target, prev, nxt,
             need = (target - gap[r]) * 1.01
             if both:
                 need *= 0.5
-            t0 = X[nxt[i], 0] - X[prev[i], 0]
-            t1 = X[nxt[i], 1] - X[prev[i], 1]
-            t2 = X[nxt[i], 2] - X[prev[i], 2]
-            tl = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
-            t0, t1, t2 = t0 / tl, t1 / tl, t2 / tl
+            t0, t1, t2 = _tangent(X, i, prev, nxt)
             n0, n1, n2 = sign * normal[r, 0], sign * normal[r, 1], sign * normal[r, 2]
             nt = n0 * t0 + n1 * t1 + n2 * t2
             p0, p1, p2 = n0 - nt * t0, n1 - nt * t1, n2 - nt * t2
             cos2 = p0 * p0 + p1 * p1 + p2 * p2
             if np.sqrt(cos2) > 0.5:
-                move[i, 0] += need * (p0 / cos2)
-                move[i, 1] += need * (p1 / cos2)
-                move[i, 2] += need * (p2 / cos2)
+                d0, d1, d2 = need * (p0 / cos2), need * (p1 / cos2), need * (p2 / cos2)
             else:
-                move[i, 0] += need * n0
-                move[i, 1] += need * n1
-                move[i, 2] += need * n2
+                d0, d1, d2 = need * n0, need * n1, need * n2
+            move[i, 0] += d0
+            move[i, 1] += d1
+            move[i, 2] += d2
+            pushed[i] += np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            largest[i] = max(largest[i], need)
+            if r >= nb:
+                # t_a x t_b, the same for both nodes of the row (node b takes it negated)
+                u0, u1, u2 = _tangent(X, a[r], prev, nxt)
+                v0, v1, v2 = _tangent(X, bf[r - nb], prev, nxt)
+                out[i, 0] += sign * (u1 * v2 - u2 * v1)
+                out[i, 1] += sign * (u2 * v0 - u0 * v2)
+                out[i, 2] += sign * (u0 * v1 - u1 * v0)
+    for i in range(N):
+        if pushed[i] == 0.0:
+            continue
+        net = np.sqrt(move[i, 0] ** 2 + move[i, 1] ** 2 + move[i, 2] ** 2)
+        size = np.sqrt(out[i, 0] ** 2 + out[i, 1] ** 2 + out[i, 2] ** 2)
+        if net < CANCELLED * pushed[i] and size > 0.1:
+            for k in range(3):
+                move[i, k] = largest[i] * out[i, k] / size
+
+
+@njit(cache=True, inline="always")
+def _tangent(X, i, prev, nxt):  # pragma: no cover - compiled
+    """The unit direction of node i's fibre there, from its neighbours."""
+    t0 = X[nxt[i], 0] - X[prev[i], 0]
+    t1 = X[nxt[i], 1] - X[prev[i], 1]
+    t2 = X[nxt[i], 2] - X[prev[i], 2]
+    tl = np.sqrt(t0 * t0 + t1 * t1 + t2 * t2)
+    return t0 / tl, t1 / tl, t2 / tl
 
 
 @njit(cache=True)
@@ -223,6 +265,7 @@ def lift(S: ChainSystem, X, trigger: float, target: float, margin: float = 0.0, 
         X_found = X
     compiled = joint and S.mesh is None  # (a warm start: the rounds compiled)
     rounds = 0
+    stall = [np.inf, 0]  # the deepest node overlap so far, rounds since it last shrank
     while rounds < max_rounds:
         # a fresh search, unless the nodes moved so little since the last one that no
         # pair outside it can have closed (each node less than half its clearance)
@@ -247,11 +290,55 @@ def lift(S: ChainSystem, X, trigger: float, target: float, margin: float = 0.0, 
         rounds += 1
         if _lift_round(S, X, found, rows, trigger, target, signed, joint, prev, nxt):
             return (X, found, X_found) + ((rows.gaps(X),) if return_gaps else ())
+        if not compiled and _stalled(stall, rows.gaps(X)[0][: len(found)], r_min):
+            _kick(S, X, found, rows, trigger, target, prev, nxt)
     raise InputError(
         "solve_equilibrium: no feasible start found: fibre nodes still penetrate obstacles "
         f"or other fibres after {max_rounds} lifting rounds (check that the attachment points "
         "lie outside the obstacles or set origin_body / insertion_body)"
     )
+
+
+def _stalled(stall: list, node_gaps, r_min: float) -> bool:
+    """Whether the deepest overlap of ``node_gaps`` has not shrunk by STALL_GAIN r_min in
+    STALL_ROUNDS rounds; ``stall`` = [deepest so far, rounds since] is updated (and reset
+    when it says so)."""
+    deepest = -float(node_gaps.min()) if len(node_gaps) else 0.0
+    if deepest < stall[0] - STALL_GAIN * r_min:
+        stall[0], stall[1] = deepest, 0
+        return False
+    stall[1] += 1
+    if stall[1] < STALL_ROUNDS:
+        return False
+    stall[0], stall[1] = np.inf, 0
+    return True
+
+
+def _kick(S: ChainSystem, X, found, rows, trigger: float, target: float, prev, nxt) -> None:
+    """Move the nodes of every violated fibre pair of ``found`` out of the pair's plane,
+    ``X`` (N, 3) moved in place: half the pair's need each, along +-(t_a x t_b) (KICK_SIDE
+    picks the sign), the node of the fibre that comes first the + way. In-plane pushes
+    cannot part fibres that cross in one plane; out of it, the next rounds can."""
+    gap = rows.gaps(X)[0]
+    nb, m = found.n_body, len(found)
+    bad = nb + np.flatnonzero(gap[nb:m] <= trigger)
+    if len(bad) == 0:
+        return
+    tan = X[nxt] - X[prev]
+    tan /= np.linalg.norm(tan, axis=1)[:, None]
+    ia, ib = found.a[bad], found.b[bad]
+    side = np.cross(tan[ia], tan[ib])
+    size = np.linalg.norm(side, axis=1)
+    keep = size > 0.1  # not nearly parallel
+    if not keep.any():
+        return
+    ia, ib, side, bad = ia[keep], ib[keep], side[keep] / size[keep, None], bad[keep]
+    side *= np.where(side @ KICK_SIDE >= 0.0, 1.0, -1.0)[:, None]
+    step = (0.5 * 1.01 * (target - gap[bad]))[:, None] * side
+    step *= np.where(ia < ib, 1.0, -1.0)[:, None]  # the first fibre's node goes +
+    for nodes, sign in ((ia, 1.0), (ib, -1.0)):
+        free = S.is_free[nodes]
+        np.add.at(X, nodes[free], sign * step[free])
 
 
 def _lift_round(S: ChainSystem, X, found, rows, trigger: float, target: float, signed: bool,
