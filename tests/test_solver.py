@@ -575,6 +575,23 @@ def test_a_collapsing_spring_ends_the_solve_without_a_crash():
             assert res.pierced == 0 and res.min_curvature >= -1e-6
 
 
+def test_a_slack_fibre_under_a_taut_one_converges_instead_of_crawling():
+    # a tension-only fibre 28 % longer than its span with a taut one crossing 1 below it
+    # (fuzz seed 1923): the fixed proximal term of its slack nodes held every full end-game
+    # step to residual / rho, and after 400 iterations it was still 1.3e-7 N off balance
+    # (not converged); the term now shrinks while full steps are taken (16 iterations)
+    slack = Fibre(origin=(-21.1376, 0, 0), insertion=(21.1376, 0, 0), n_spheres=33,
+                  radius=0.839, material=Polynomial((79.76,), tension_only=True),
+                  rest_length=54.2653)  # fmt: skip
+    taut = Fibre(origin=(-11.6602, -17.6306, -1.00325), insertion=(11.6602, 17.6306, -1.00325),
+                 n_spheres=15, radius=0.839, material=Funk(A=1.4624, B=6.4909),
+                 rest_length=39.0187)  # fmt: skip
+    res = solve_equilibrium([slack, taut])
+    assert res.converged and res.pierced == 0 and res.max_penetration == 0.0
+    assert res.iterations < 100
+    assert res.min_curvature >= -1e-6
+
+
 def test_the_compiled_step_updates_are_the_numpy_ones():
     # the interior-point step's compiled updates (fibrewrap.solve.ipm._dual_step, _accept)
     # against the numpy expressions they replace, bit for bit

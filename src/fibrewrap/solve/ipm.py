@@ -104,6 +104,12 @@ _SHELL_CAP = 8.0  # the reach may grow up to this for long steps, same unit
 # with the tension, and such solves crawled for 200 iterations to a tension of 1e-6 N; the
 # inertia correction covers a matrix that is singular there)
 _RHO_SLACK, _SLACK = 1e-2, 1e-3
+# ... and in the end game (mu at its floor) the term shrinks tenfold after each full step,
+# down to _RHO_SCALE_MIN of itself, and grows back tenfold after a cut one: a fixed term
+# held the step of a slack node to its residual over rho, and a slack fibre with a taut one
+# pressing on it crawled (1e-7 N off balance after 400 iterations, every step full; the
+# fuzz's slack scenes, 18 % not converged), where shrinking it they converge in 16 to 19
+_RHO_SHRINK, _RHO_SCALE_MIN = 0.1, 1e-6
 # a grown shell covers the step: each node may move MOVE_FRACTION of its clearance, so
 # 1 / MOVE_FRACTION (rounded up)
 _SHELL_GROWTH = 2.3
@@ -466,6 +472,7 @@ class _Iterate:
     # the barrier floor from each row's own force scale (set once the largest force's is met)
     local_floor: bool = False
     retries: int = 0  # failed factorisations (inertia corrections)
+    rho_scale: float = 1.0  # the proximal term's factor in the end game (_RHO_SHRINK)
     floor: float = float("inf")  # the barrier floor so far (see interior_point)
     x_scale: float = 0.0  # the nodes' largest coordinate at the start (round-off of the gaps)
     gap_eps: np.ndarray = None  # (n_rows,) the gaps' round-off (see _GAP_ROUNDOFF)
@@ -781,7 +788,7 @@ def _newton_matrix(S: ChainSystem, it: _Iterate):
     # are left out of the matrix: an inexact Newton matrix, exact residuals
     far = (_FAR_WEIGHT_WARM if it.warm else _FAR_WEIGHT_COLD) * S.k_ref
     seg = rows.segment_terms(it.geo, lam[m:], sigma[m:], far) if rows.q else None
-    rho = _proximal(S, sp)
+    rho = _proximal(S, sp) * it.rho_scale  # (smaller after full end-game steps, see _step)
     delta = 0.0
     # assembled once: each try factors a copy with delta on its diagonal
     M = it.st.assemble(B, rho, segments=seg)
@@ -904,6 +911,11 @@ def _step(S: ChainSystem, it: _Iterate, dx, alpha: float, sigma, target, slope: 
     if found is None:
         return False
     Xt, trial, sp_t, energy_t, log_t, alpha, off_line = found
+    # the slack nodes' proximal term shrinks while full steps are taken in the end game
+    # (Levenberg-Marquardt's rule), and grows back when one is cut (see _RHO_SHRINK)
+    full = alpha >= 1.0 and not off_line and it.mu <= it.floor
+    it.rho_scale = (max(it.rho_scale * _RHO_SHRINK, _RHO_SCALE_MIN) if full
+                    else min(1.0, it.rho_scale / _RHO_SHRINK))  # fmt: skip
     # the step taken (a correction may have moved the trial point off the line), the room
     # left in the move budgets, and the multipliers' step, kept within a factor of the
     # central path (W&B eq. 16): one compiled pass
