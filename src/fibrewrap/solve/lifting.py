@@ -266,12 +266,13 @@ def lift(S: ChainSystem, X, trigger: float, target: float, margin: float = 0.0, 
     compiled = joint and S.mesh is None  # (a warm start: the rounds compiled)
     rounds = 0
     stall = [np.inf, 0]  # the deepest node overlap so far, rounds since it last shrank
+    gaps = None  # the rows' gaps at X when the stall test found them (the next round's)
     while rounds < max_rounds:
         # a fresh search, unless the nodes moved so little since the last one that no
         # pair outside it can have closed (each node less than half its clearance)
         fresh = found is None or beyond(X, X_found, found.clearance, MOVE_FRACTION)
         if fresh:
-            found, X_found, rows = S.candidates(X, reach, shell), X.copy(), None
+            found, X_found, rows, gaps = S.candidates(X, reach, shell), X.copy(), None, None
         if rows is None:
             rows = ContactRows(S, found)
         if compiled:
@@ -288,10 +289,14 @@ def lift(S: ChainSystem, X, trigger: float, target: float, margin: float = 0.0, 
             if why != PYTHON and not (why == SEARCH and k == 0 and fresh):
                 continue  # (a node with no clearance at all takes its round here)
         rounds += 1
-        if _lift_round(S, X, found, rows, trigger, target, signed, joint, prev, nxt):
+        if _lift_round(S, X, found, rows, trigger, target, signed, joint, prev, nxt, gaps):
             return (X, found, X_found) + ((rows.gaps(X),) if return_gaps else ())
-        if not compiled and _stalled(stall, rows.gaps(X)[0][: len(found)], r_min):
-            _kick(S, X, found, rows, trigger, target, prev, nxt)
+        gaps = None
+        if not compiled:
+            gaps = rows.gaps(X)
+            if _stalled(stall, gaps[0][: len(found)], r_min):
+                _kick(S, X, found, gaps[0], trigger, target, prev, nxt)
+                gaps = None  # (X moved)
     raise InputError(
         "solve_equilibrium: no feasible start found: fibre nodes still penetrate obstacles "
         f"or other fibres after {max_rounds} lifting rounds (check that the attachment points "
@@ -314,12 +319,12 @@ def _stalled(stall: list, node_gaps, r_min: float) -> bool:
     return True
 
 
-def _kick(S: ChainSystem, X, found, rows, trigger: float, target: float, prev, nxt) -> None:
-    """Move the nodes of every violated fibre pair of ``found`` out of the pair's plane,
-    ``X`` (N, 3) moved in place: half the pair's need each, along +-(t_a x t_b) (KICK_SIDE
-    picks the sign), the node of the fibre that comes first the + way. In-plane pushes
-    cannot part fibres that cross in one plane; out of it, the next rounds can."""
-    gap = rows.gaps(X)[0]
+def _kick(S: ChainSystem, X, found, gap, trigger: float, target: float, prev, nxt) -> None:
+    """Move the nodes of every violated fibre pair of ``found`` (``gap``: its rows' gaps at
+    X) out of the pair's plane, ``X`` (N, 3) moved in place: half the pair's need each,
+    along +-(t_a x t_b) (KICK_SIDE picks the sign), the node of the fibre that comes first
+    the + way. In-plane pushes cannot part fibres that cross in one plane; out of it, the
+    next rounds can."""
     nb, m = found.n_body, len(found)
     bad = nb + np.flatnonzero(gap[nb:m] <= trigger)
     if len(bad) == 0:
@@ -342,11 +347,12 @@ def _kick(S: ChainSystem, X, found, rows, trigger: float, target: float, prev, n
 
 
 def _lift_round(S: ChainSystem, X, found, rows, trigger: float, target: float, signed: bool,
-                joint: bool, prev, nxt) -> bool:  # fmt: skip
+                joint: bool, prev, nxt, gaps=None) -> bool:  # fmt: skip
     """One round of :func:`lift` in Python, ``X`` moved in place; True when no row of
-    ``found`` (``rows`` its :class:`ContactRows`) is violated at X (the lift is over)."""
+    ``found`` (``rows`` its :class:`ContactRows`) is violated at X (the lift is over).
+    ``gaps``: ``rows.gaps(X)``, when already computed."""
     # every row's gap in one compiled pass (node rows first, then segment rows)
-    g_all, geo = rows.gaps(X)
+    g_all, geo = rows.gaps(X) if gaps is None else gaps
     m = len(found)
     gap, normal, dist = g_all[:m], geo.normal[:m], geo.dist[:m]
     if signed and S.mesh is not None:
