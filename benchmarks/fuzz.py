@@ -26,8 +26,10 @@ compared, when ``cyipopt`` imports (skipped, with a note, otherwise).
 
 Checks of a converged result (labels of ``flags``): ends fixed; (a) node-obstacle and (b)
 segment-obstacle penetration; (c) fibre-fibre node-node, node-segment and segment-segment
-distances (a segment-segment capsule overlap without any axis inside the other capsule is
-flagged apart, as not in the model: the package has no segment-segment rows by design); (d)
+distances, and the capsules of coarse segments (rest length above the sum of their end
+radii: the package's pair rows keep them apart); an overlap of two finer capsules without
+any axis inside the other capsule is flagged apart, as not in the model (node rows bound it
+to 0.27 r: see fibrewrap.contact.capsules); (d)
 tensions from own copies of the force laws, contact geometry and complementarity from
 ``res.contacts``, per-node force balance of springs and contacts; (e) the energy by
 quadrature of the laws; and the certificate (no pierced segment, no penetration, curvature
@@ -443,10 +445,28 @@ def obstacle_metrics(spec, nodes, C, R) -> dict:
             "worst_a": worst_a, "worst_b": worst_b}  # fmt: skip
 
 
+def coarse_overlap(Xa, Xb, ra, rb, coarse_a, coarse_b) -> float:
+    """The largest capsule overlap of a segment of chain Xa and one of Xb where either is
+    coarse (``coarse_a`` (n - 1,), ``coarse_b`` (m - 1,) bool): the pairs the package keeps
+    apart by pair rows. Brute force behind the midpoints' bound."""
+    m1, h1 = 0.5 * (Xa[1:] + Xa[:-1]), 0.5 * np.linalg.norm(np.diff(Xa, axis=0), axis=1)
+    m2, h2 = 0.5 * (Xb[1:] + Xb[:-1]), 0.5 * np.linalg.norm(np.diff(Xb, axis=0), axis=1)
+    sa, sb = np.minimum(ra[:-1], ra[1:]), np.minimum(rb[:-1], rb[1:])
+    D = np.linalg.norm(m1[:, None] - m2[None], axis=2) - h1[:, None] - h2[None]
+    near = (D < sa[:, None] + sb[None]) & (coarse_a[:, None] | coarse_b[None])
+    worst = 0.0
+    for i, j in zip(*np.nonzero(near), strict=True):
+        d = segment_segment(Xa[i], Xa[i + 1], Xb[j], Xb[j + 1])
+        worst = max(worst, float(sa[i] + sb[j] - d))
+    return worst
+
+
 def fibre_fibre_metrics(spec, nodes) -> dict:
-    """(c) node-node, node-segment and segment-segment overlaps of different fibres, and
-    how far an axis is inside the other fibre's capsule (max radius - axis distance)."""
-    pen_nn = pen_ns = pen_ss = axis_cross = 0.0
+    """(c) node-node, node-segment and segment-segment overlaps of different fibres, how far
+    an axis is inside the other fibre's capsule (max radius - axis distance), and the
+    overlaps of the capsules of coarse segments (rest length above the sum of their end
+    radii), which the package's pair rows keep apart."""
+    pen_nn = pen_ns = pen_ss = axis_cross = pen_coarse = 0.0
     worst_c = None
     for a, b in ((a, b) for a in range(len(nodes)) for b in range(len(nodes)) if a != b):
         ra, rb = radii(spec["fibres"][a]), radii(spec["fibres"][b])
@@ -460,11 +480,16 @@ def fibre_fibre_metrics(spec, nodes) -> dict:
                 pen_ss, worst_c = float(overlap), (a, b, i, j, dmin)
             widest = max(ra[i], ra[i + 1], rb[j], rb[j + 1])
             axis_cross = max(axis_cross, float(widest - dmin))
+            fa, fb = spec["fibres"][a], spec["fibres"][b]
+            ca = fa["rest_length"] / (len(Xa) - 1) > ra[:-1] + ra[1:]
+            cb = fb["rest_length"] / (len(Xb) - 1) > rb[:-1] + rb[1:]
+            if ca.any() or cb.any():
+                pen_coarse = max(pen_coarse, coarse_overlap(Xa, Xb, ra, rb, ca, cb))
         for i in range(len(Xa) - 1):  # nodes of b against segments of a
             dist = point_segment(Xb, Xa[i], Xa[i + 1])[0]
             pen_ns = max(pen_ns, float(-(dist - (min(ra[i], ra[i + 1]) + rb)).min()))
     return {"pen_node_node": pen_nn, "pen_node_seg": pen_ns, "pen_seg_seg": pen_ss,
-            "axis_cross": axis_cross, "worst_c": worst_c}  # fmt: skip
+            "axis_cross": axis_cross, "pen_coarse": pen_coarse, "worst_c": worst_c}  # fmt: skip
 
 
 def spring_metrics(spec, res, nodes):
@@ -511,7 +536,15 @@ def contact_metrics(spec, res, nodes, C, R, rmin, force_ref):
         else:
             forces[fa][na] += fn
             pa, ra = nodes[fa][na], ra[na]
-        if c.kind[j] == 0:
+        t = -1.0 if c.segment_t is None else float(c.segment_t[j])
+        if c.kind[j] == 0 and t >= 0:
+            # a pair contact: the other fibre's segment from node b, at t
+            fb, nb = int(c.fibre_b[j]), int(c.node_b[j])
+            forces[fb][nb] -= (1 - t) * fn
+            forces[fb][nb + 1] -= t * fn
+            rf = radii(spec["fibres"][fb])
+            pb, rb = (1 - t) * nodes[fb][nb] + t * nodes[fb][nb + 1], min(rf[nb], rf[nb + 1])
+        elif c.kind[j] == 0:
             fb, nb = int(c.fibre_b[j]), int(c.node_b[j])
             forces[fb][nb] -= fn
             pb, rb = nodes[fb][nb], radii(spec["fibres"][fb])[nb]
@@ -573,7 +606,8 @@ def flags(m, res, spec) -> list:
         "c_node_node_penetration": m["pen_node_node"] > eps,
         "c_node_segment_penetration": m["pen_node_seg"] > eps,
         "c_axis_inside_other_capsule": m["axis_cross"] > eps,
-        SEG_SEG: m["axis_cross"] <= eps and m["pen_seg_seg"] > eps,
+        "c_coarse_capsule_overlap": m["pen_coarse"] > eps,
+        SEG_SEG: m["axis_cross"] <= eps and m["pen_seg_seg"] > eps and m["pen_coarse"] <= eps,
         "d_tension_mismatch": m["tension_err"] > TENSION_TOL * max(m["maxT"], 1e-12) + 1e-12,
         "d_force_imbalance": m["imbalance_rel"] > IMBALANCE_REL
         and m["imbalance_abs"] > IMBALANCE_ABS,
@@ -798,7 +832,7 @@ def kind_lines(kind, method, solves) -> list:
     if checks:
         lines.append("      failed checks: " + "; ".join(checks))
     if failed[SEG_SEG]:
-        lines.append(f"      segment-segment capsule overlap (not in the model): "
+        lines.append(f"      fine segments' capsule overlap (not in the model): "
                      f"{len(failed[SEG_SEG])}{seeds(failed[SEG_SEG], 4)}")  # fmt: skip
     return lines
 

@@ -1,4 +1,5 @@
-"""Segment rows: the point-segment distance, its gradient and Hessian against finite differences."""
+"""Segment rows: the point-segment and segment-segment distances, their gradients and Hessians
+against finite differences."""
 
 import numpy as np
 import pytest
@@ -26,6 +27,9 @@ def test_gradient_and_hessian_match_finite_differences(where):
     assert (0.0 < s[0] < 1.0) == (where != "past end b")
     grad = (segment_weights(s)[0][:, None] * n[0][None]).ravel()
     H = segment_hessians(s, n, d, u)[0]
+    # a point row's fourth slot (y_{p+1}) carries nothing
+    assert np.all(grad[9:] == 0.0) and np.all(H[9:] == 0.0) and np.all(H[:, 9:] == 0.0)
+    grad, H = grad[:9], H[:9, :9]
     h = 1e-5
     eye = np.eye(9)
     fd_g = np.array([(_distance(z + h * e) - _distance(z - h * e)) / (2 * h) for e in eye])
@@ -55,6 +59,78 @@ def test_distance_is_continuous_across_the_end_of_a_segment():
     assert np.max(np.abs(np.diff(g, axis=0))) < 0.05
 
 
+def _pair_distance(z):
+    """Distance of the segments [z[3:6], z[6:9]] and [z[0:3], z[9:12]] (slots y_p, x_a,
+    x_{a+1}, y_{p+1})."""
+    from fibrewrap.contact.triangles import closest_points_segments
+
+    y0, a, b, y1 = z[:3], z[3:6], z[6:9], z[9:]
+    s, t = closest_points_segments(a, b, y0, y1)
+    return float(np.linalg.norm(a + s[0] * (b - a) - y0 - t[0] * (y1 - y0)))
+
+
+@pytest.mark.parametrize("where", ["both inside", "t clamped", "s clamped", "both clamped"])
+def test_pair_row_gradient_and_hessian_match_finite_differences(where):
+    # a pair row: two fibres' segments; the Hessian eliminates both closest-point
+    # parameters where both are interior, one where the other is clamped, none at two ends
+    from fibrewrap.contact.capsules import fibre_segment_geometry
+
+    rng = np.random.default_rng({"both inside": 4, "t clamped": 5, "s clamped": 6,
+                                 "both clamped": 7}[where])  # fmt: skip
+    a, b = rng.standard_normal(3), rng.standard_normal(3)
+    side = np.cross(b - a, rng.standard_normal(3))
+    side /= np.linalg.norm(side)
+    s0, t0 = {"both inside": (0.4, 0.6), "t clamped": (0.3, 1.3), "s clamped": (-0.4, 0.5),
+              "both clamped": (1.5, -0.3)}[where]  # fmt: skip
+    other = np.cross(b - a, side)  # the other segment's direction, across the first
+    c = a + s0 * (b - a) + 0.8 * side  # the point of the other line closest to the first
+    y0, y1 = c - t0 * other, c + (1.0 - t0) * other
+    z = np.concatenate((y0, a, b, y1))
+    X = np.array([a, b, y0, y1])
+    s, t, n, d = fibre_segment_geometry(X, np.array([0]), np.array([2]), np.array([3]))
+    assert (0.0 < s[0] < 1.0) == (where in ("both inside", "t clamped"))
+    assert (0.0 < t[0] < 1.0) == (where in ("both inside", "s clamped"))
+    np.testing.assert_allclose(d[0], _pair_distance(z), rtol=1e-12)
+    u, v = (b - a)[None], (y1 - y0)[None]
+    grad = (segment_weights(s, t)[0][:, None] * n[0][None]).ravel()
+    H = segment_hessians(s, n, d, u, t, v)[0]
+    h = 1e-5
+    eye = np.eye(12)
+    fd_g = np.array([(_pair_distance(z + h * e) - _pair_distance(z - h * e)) / (2 * h)
+                     for e in eye])  # fmt: skip
+    fd_h = np.array([[(_pair_distance(z + h * ei + h * ej) - _pair_distance(z + h * ei - h * ej)
+                       - _pair_distance(z - h * ei + h * ej)
+                       + _pair_distance(z - h * ei - h * ej)) / (4 * h * h) for ej in eye]
+                     for ei in eye])  # fmt: skip
+    np.testing.assert_allclose(grad, fd_g, atol=1e-8)
+    np.testing.assert_allclose(H, fd_h, atol=1e-5 * max(1.0, np.abs(fd_h).max()))
+    np.testing.assert_allclose(H, H.T, atol=1e-14)
+
+
+def test_the_newton_blocks_are_sigma_g_g_minus_lambda_h_for_every_kind_of_segment_row():
+    # the compiled blocks (segment_blocks, row_block) against sigma g g^T - lam H from the
+    # reference weights and Hessians: point rows and pair rows, interior and clamped
+    from fibrewrap.contact.capsules import fibre_segment_geometry, segment_blocks
+
+    rng = np.random.default_rng(3)
+    X = rng.normal(size=(40, 3)) * 2.0
+    a = np.arange(0, 20, 2)
+    p = np.arange(21, 31)
+    p1 = np.where(np.arange(10) % 2 == 0, p + 1, -1)  # pair rows and node-segment rows
+    s, t, n, d = fibre_segment_geometry(X, a, p, p1)
+    u = X[a + 1] - X[a]
+    v = np.where((p1 >= 0)[:, None], X[np.maximum(p1, 0)] - X[p], 0.0)
+    lam, sigma = rng.uniform(0.1, 2.0, 10), rng.uniform(0.1, 2.0, 10)
+    lam[:2] = sigma[:2] = 1e-20  # far rows: left out below the floor
+    near, out = segment_blocks(s, n, d, u, lam, sigma, floor=1e-12, t=t, v=v)
+    g = (segment_weights(s, t)[:, :, None] * n[:, None, :]).reshape(-1, 12)
+    ref = sigma[:, None, None] * g[:, :, None] * g[:, None, :]
+    ref -= lam[:, None, None] * segment_hessians(s, n, d, u, t, v)
+    np.testing.assert_array_equal(near, np.arange(2, 10))
+    np.testing.assert_allclose(out, ref[2:], rtol=1e-12, atol=1e-12)
+    assert np.any((t > 0) & (t < 1)) and np.any((s > 0) & (s < 1))
+
+
 def test_compiled_row_geometry_equals_the_numpy_composition():
     # the solver's gaps come from one compiled pass (row_geometry); it must give the numbers
     # of segment_geometry / segment_weights and of plain centre distances, clamped ends and
@@ -71,7 +147,10 @@ def test_compiled_row_geometry_equals_the_numpy_composition():
     p_seg = rng.normal(size=(snb, 3)) * 3.0
     p_seg[0] = 0.25 * X[s_a[0]] + 0.75 * X[s_a[0] + 1]  # on the axis: distance 0
     s_rsum = rng.uniform(0.1, 1.0, q)
-    gap, dist, normal, s, u, w = row_geometry(X, a, p_body, bf, rsum, s_a, s_p, p_seg, s_rsum)
+    none = np.full(q - snb, -1)
+    gap, dist, normal, s, t, u, v, w = row_geometry(X, a, p_body, bf, rsum, s_a, s_p, none, p_seg,
+                                                    s_rsum)  # fmt: skip
+    assert np.all(t == 0.0) and np.all(v == 0.0)
     d = X[a] - np.concatenate((p_body, X[bf]))
     dn = np.linalg.norm(d, axis=1)
     Y = np.concatenate((p_seg, X[s_p]))
@@ -90,7 +169,7 @@ def test_compiled_row_geometry_equals_the_numpy_composition():
 
 def test_the_least_norm_move_equals_the_dense_formula():
     # rows of nine entries (three slots of a segment row, a fixed slot's entries zero in
-    # column 0) against J^T (J J^T)^-1 need with J formed densely
+    # column 0; rows of twelve work alike) against J^T (J J^T)^-1 need with J formed densely
     from fibrewrap.contact.rows import _least_norm_move
 
     rng = np.random.default_rng(5)
@@ -153,7 +232,7 @@ def test_the_compiled_line_search_correction_gives_the_numpy_rounds():
     np.testing.assert_allclose(Xc, Xn, rtol=0, atol=1e-12)
     np.testing.assert_allclose(gc, gn, rtol=0, atol=1e-12)
     np.testing.assert_allclose(gc, rows.gaps(Xc)[0], rtol=0, atol=1e-12)  # geometry at Xc
-    for f in ("normal", "dist", "s", "u", "w"):
+    for f in ("normal", "dist", "s", "u", "w", "t", "v"):
         np.testing.assert_allclose(getattr(geo_c, f), getattr(geo_n, f), rtol=0, atol=1e-12)
 
 
@@ -181,7 +260,7 @@ def test_the_compiled_trial_point_is_the_numpy_one():
         assert ok_c == ok_n
         np.testing.assert_array_equal(Xc, Xn)
         np.testing.assert_array_equal(gc, gn)
-        for f in ("normal", "dist", "s", "u", "w"):
+        for f in ("normal", "dist", "s", "u", "w", "t", "v"):
             np.testing.assert_array_equal(getattr(geo_c, f), getattr(geo_n, f))
     assert ok_c  # no floor at all passes the trial point
 

@@ -209,25 +209,6 @@ def test_a_sphere_arriving_from_outside_the_index_box_is_found_on_warm_steps():
     assert res.nodes[0][:, 2].max() > 5.4  # wrapped over the sphere, not left through it
 
 
-def test_compiled_segment_blocks_equal_the_numpy_composition():
-    from fibrewrap.contact.capsules import segment_blocks, segment_hessians, segment_weights
-
-    rng = np.random.default_rng(4)
-    q = 200
-    s = np.clip(rng.uniform(-0.3, 1.3, q), 0.0, 1.0)  # ends and interiors
-    n = rng.standard_normal((q, 3))
-    n /= np.linalg.norm(n, axis=1)[:, None]
-    d, u = rng.uniform(0.2, 3.0, q), rng.standard_normal((q, 3))
-    lam, sigma = rng.uniform(0.0, 2.0, q), rng.uniform(0.0, 2.0, q)
-    lam[:20] = sigma[:20] = 1e-20  # far rows: left zero below the floor
-    g = (segment_weights(s)[:, :, None] * n[:, None, :]).reshape(-1, 9)
-    ref = sigma[:, None, None] * g[:, :, None] * g[:, None, :]
-    ref -= lam[:, None, None] * segment_hessians(s, n, d, u)
-    near, out = segment_blocks(s, n, d, u, lam, sigma, floor=1e-12)
-    np.testing.assert_array_equal(near, np.arange(20, q))  # far rows are left out
-    np.testing.assert_allclose(out, ref[20:], rtol=1e-12, atol=1e-12)
-
-
 def test_second_order_test_survives_an_arpack_failure(monkeypatch):
     # ARPACK can fail to converge (or break down on extreme entries); the test then asks the
     # banded eigensolver and reports the same smallest curvature
@@ -357,17 +338,19 @@ def _local_imbalance(res, fibres):
         scale[i][1:] = np.maximum(scale[i][1:], np.abs(t))
         scale[i] = np.maximum(scale[i], 0.01 * float(f.material.stiffness(0.01)))
     c = res.contacts
-    for kind, fa, na, fb, nb, f, nrm, seg, s in zip(
+    for kind, fa, na, fb, nb, f, nrm, seg, s, t in zip(
         c.kind, c.fibre_a, c.node_a, c.fibre_b, c.node_b, c.force, c.normal, c.segment,
-        c.segment_s, strict=True,
+        c.segment_s, c.segment_t, strict=True,
     ):  # fmt: skip
         parts = [(na, 1.0 - s), (na + 1, s)] if seg else [(na, 1.0)]
         for node, w in parts:
             force[fa][node] += w * f * nrm
             scale[fa][node] = max(scale[fa][node], w * f)
         if kind == 0:
-            force[fb][nb] -= f * nrm
-            scale[fb][nb] = max(scale[fb][nb], f)
+            # node b, or the other fibre's segment from node b at t (a pair contact)
+            for node, w in [(nb, 1.0 - t), (nb + 1, t)] if t >= 0 else [(nb, 1.0)]:
+                force[fb][node] -= w * f * nrm
+                scale[fb][node] = max(scale[fb][node], w * f)
     return max(float((np.linalg.norm(fr, axis=1) / sc)[1:-1].max())
                for fr, sc in zip(force, scale, strict=True))  # fmt: skip
 
@@ -449,22 +432,45 @@ def test_fibres_attached_near_each_other_do_not_pass_through_each_other():
             assert d.min() >= 4.0 - 1e-7, (a, b)
 
 
-def test_fibres_passing_through_each_other_between_their_nodes_are_pierced():
-    # two coarse straight fibres crossing 0.3 apart (r = 0.5): no node comes near the other
-    # fibre, so no row is violated, but each axis runs through the other's material
+def _capsule_gap(res, fibres) -> float:
+    """The smallest segment-segment distance of two fibres' centre lines less their radii
+    (brute force over every pair of segments), from the output alone."""
+    from fibrewrap.contact.triangles import closest_points_segments
+
+    X, Y = (np.asarray(x) for x in res.nodes)
+    i, j = (v.ravel() for v in np.meshgrid(np.arange(len(X) - 1), np.arange(len(Y) - 1)))
+    s, t = closest_points_segments(X[i], X[i + 1], Y[j], Y[j + 1])
+    d = (X[i] + s[:, None] * (X[i + 1] - X[i])) - (Y[j] + t[:, None] * (Y[j + 1] - Y[j]))
+    return float(np.linalg.norm(d, axis=1).min()) - fibres[0].radius - fibres[1].radius
+
+
+@pytest.mark.parametrize("n, apart, depth", [(4, 0.3, 0.0), (4, 0.0, 0.0), (7, 0.6, 2.0),
+                                             (12, 0.2, 3.0)])  # fmt: skip
+def test_coarse_fibres_crossing_are_kept_apart_between_their_nodes(n, apart, depth):
+    # coarse straight fibres (segments up to 20 long, r = 0.5) crossing closer than 2 r, one
+    # pressed into the other by a ball under it: no node comes near the other fibre, so only
+    # the pair rows (segment against segment) can keep each axis out of the other's material;
+    # before them the solve ended with both segments pierced
     none = (np.zeros((0, 3)), np.zeros(0))
     law = Funk(A=5.0, B=40.0)
-    a = Fibre(origin=(-30, 0, 0), insertion=(30, 0, 0), n_spheres=4, radius=0.5, material=law,
+    a = Fibre(origin=(-30, 0, 0), insertion=(30, 0, 0), n_spheres=n, radius=0.5, material=law,
               reference_strain=0.01)  # fmt: skip
-    b = Fibre(origin=(0, -30, 0.3), insertion=(0, 30, 0.3), n_spheres=4, radius=0.5,
+    b = Fibre(origin=(0, -30, apart), insertion=(0, 30, apart), n_spheres=n, radius=0.5,
               material=law, reference_strain=0.01)  # fmt: skip
-    res = solve_equilibrium([a, b], obstacles=none)
-    assert res.pierced == 2 and not res.converged
-    assert "pierced" in res.message
-    # 1.2 apart they clear each other and converge straight
-    b = Fibre(origin=(0, -30, 1.2), insertion=(0, 30, 1.2), n_spheres=4, radius=0.5,
-              material=law, reference_strain=0.01)  # fmt: skip
-    _certified(solve_equilibrium([a, b], obstacles=none))
+    obstacles = none if depth == 0.0 else (np.array([[1.0, 0.5, -10.0 + depth]]),
+                                           np.array([10.0]))  # fmt: skip
+    X0 = np.concatenate([f.straight_nodes() for f in (a, b)])
+    S = ChainSystem([a, b], *(np.asarray(v) for v in obstacles), np.zeros(len(obstacles[1]), int))
+    assert pierced_segments(S, X0) >= 2  # the straight start runs through the other fibre
+    res = solve_equilibrium([a, b], obstacles=obstacles)
+    _certified(res)
+    assert _capsule_gap(res, [a, b]) >= -1e-8
+    assert res.max_link_ratio > 1.5  # coarse: a segment longer than 3 r
+    if depth > 0.0:
+        # pressed together: the contact between the two segments carries the push
+        c = res.contacts
+        pair = (np.asarray(c.kind) == 0) & (np.asarray(c.segment_t) >= 0)
+        assert pair.any() and float(np.asarray(c.force)[pair].max()) > 1e-3
 
 
 def test_a_warm_solve_that_stalls_is_solved_again_from_a_cold_start():
@@ -504,7 +510,11 @@ def test_two_fibres_whose_straight_lines_intersect_exactly_are_parted():
               material=law, rest_length=58.0)  # fmt: skip
     res = solve_equilibrium([a, b], obstacles=(np.zeros((0, 3)), np.zeros(0)))
     _certified(res)
-    assert res.energy == pytest.approx(23.2003, rel=1e-4)
+    # segments of 1.49 (r = 0.5) take pair rows: the capsules touch without overlapping
+    # (before them the equilibrium was 23.2003, with the capsules 0.36 into each other);
+    # IPOPT on the same rows from this solution: 23.3515224
+    assert _capsule_gap(res, [a, b]) >= -1e-8
+    assert res.energy == pytest.approx(23.35152, rel=1e-5)
 
 
 def test_a_straight_start_through_the_centres_of_a_ball_does_not_divide_by_zero():

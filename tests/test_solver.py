@@ -172,9 +172,9 @@ def test_kkt_conditions_hold_at_the_solution():
         -chain_gradient(x, f.rest_segment_length, f.material)
         for x, f in zip(res.nodes, fibres, strict=True)
     ]
-    for kind, fa, na, fb, nb, f, nrm, seg, s in zip(
+    for kind, fa, na, fb, nb, f, nrm, seg, s, t in zip(
         c.kind, c.fibre_a, c.node_a, c.fibre_b, c.node_b, c.force, c.normal, c.segment,
-        c.segment_s, strict=True,
+        c.segment_s, c.segment_t, strict=True,
     ):  # fmt: skip
         if seg:
             # a capsule contact: the force on the segment is shared by its two nodes
@@ -182,7 +182,11 @@ def test_kkt_conditions_hold_at_the_solution():
             force[fa][na + 1] += s * f * nrm
         else:
             force[fa][na] += f * nrm
-        if kind == 0:
+        if kind == 0 and t >= 0:
+            # against the other fibre's segment from node b, at t
+            force[fb][nb] -= (1.0 - t) * f * nrm
+            force[fb][nb + 1] -= t * f * nrm
+        elif kind == 0:
             force[fb][nb] -= f * nrm
     assert np.any(c.segment)  # the fibres also touch between their nodes
     scale = max(t.max() for t in res.tensions)

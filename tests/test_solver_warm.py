@@ -208,17 +208,22 @@ def test_one_scatter_assembly_equals_the_block_structure(reorder):
     np.testing.assert_allclose(new.solve(rhs), ref.solve(rhs), rtol=1e-10, atol=1e-12)
 
 
-def test_contact_rows_jacobian_is_the_gap_derivative_and_its_transpose():
-    # J dx is the first-order change of the gaps (finite differences), J^T w its adjoint
+@pytest.mark.parametrize("coarse", [False, True])
+def test_contact_rows_jacobian_is_the_gap_derivative_and_its_transpose(coarse):
+    # J dx is the first-order change of the gaps (finite differences), J^T w its adjoint;
+    # coarse fibres crossing carry pair rows (segment against segment) too
     from fibrewrap.contact.rows import ContactRows
 
-    kw = dict(n_spheres=25, radius=1.0, material=Funk(A=5.0, B=40.0), reference_strain=0.02)
+    kw = dict(n_spheres=6 if coarse else 25, radius=1.0, material=Funk(A=5.0, B=40.0),
+              reference_strain=0.02)  # fmt: skip
     a = Fibre(origin=(-10, 0, -0.6), insertion=(10, 0, -0.6), **kw)
-    b = Fibre(origin=(-10, 0, 0.6), insertion=(10, 0, 0.6), **kw)
+    b = (Fibre(origin=(-7, -7, 0.6), insertion=(7, 7, 0.6), **kw) if coarse
+         else Fibre(origin=(-10, 0, 0.6), insertion=(10, 0, 0.6), **kw))  # fmt: skip
     S = ChainSystem([a, b], np.array([[0.0, 0.0, -3.0]]), np.array([2.0]), np.zeros(1, int))
     X, cs, _ = lift(S, S.straight(), 0.0, 1e-3, 1.2)
     # a fibre pair with a fixed end node b (-1 in the band order) is among the rows
-    assert cs.n_body > 0 and np.any(S.pos[cs.b[cs.n_body :]] < 0)
+    assert cs.n_body > 0 and (coarse or np.any(S.pos[cs.b[cs.n_body :]] < 0))
+    assert np.any(cs.seg.pair) == coarse
     S.order_nodes(cs)
     rows = ContactRows(S, cs)
     assert rows.q > 0  # segment rows too (node-segment and segment-body)

@@ -57,7 +57,7 @@ def _edge_row(z, e0, e1):
     """Geometry of one edge row for the segment z[:3] -> z[3:] and edge [e0, e1]."""
     X = z.reshape(2, 3)
     out = [np.zeros(1), np.zeros(1), np.zeros((1, 3)), np.zeros(1), np.zeros((1, 3)),
-           np.zeros((1, 3)), np.zeros(1), np.zeros((1, 3)), np.zeros((1, 2), np.bool_)]  # fmt: skip
+           np.zeros((1, 4)), np.zeros(1), np.zeros((1, 3)), np.zeros((1, 2), np.bool_)]  # fmt: skip
     edge_rows(X, np.zeros(1, np.intp), e0[None], e1[None], np.zeros(1), *out)
     return out
 

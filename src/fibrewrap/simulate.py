@@ -164,7 +164,12 @@ class WarmState:
             origins=np.asarray(arrays["origins"], float),
             insertions=np.asarray(arrays["insertions"], float),
             poses=np.asarray(arrays["poses"], float),
-            contacts={k: np.asarray(arrays[f"contacts_{k}"]) for k in _CONTACT_FIELDS},
+            # (a state saved before pair contacts has no segment_t: Contacts' default)
+            contacts={
+                k: np.asarray(arrays[f"contacts_{k}"])
+                for k in _CONTACT_FIELDS
+                if f"contacts_{k}" in arrays
+            },  # fmt: skip
             candidates={
                 k[len("candidates_") :]: np.asarray(arrays[k])
                 for k in arrays
@@ -471,7 +476,11 @@ def _contact_flags(res, sizes):
             touch[a[rows & first]] = True
             touch[a[rows & second] + 1] = True
         b = offsets[np.asarray(c.fibre_b, np.intp)[pair]] + np.asarray(c.node_b, np.intp)[pair]
-        touch_f[b] = True
+        # a pair contact touches the other fibre's segment from node b at t (-1: node b)
+        t = (np.full(len(kind), -1.0) if c.segment_t is None
+             else np.asarray(c.segment_t, float))[pair]  # fmt: skip
+        touch_f[b[t < 1.0]] = True
+        touch_f[b[t > 0.0] + 1] = True
     split = offsets[1:-1]
     return tuple(np.split(touch_f, split)), tuple(np.split(touch_b, split))
 

@@ -2,7 +2,8 @@
 
 A solve lists as candidate rows the pairs whose gap is below a margin (node rows: a node
 against an obstacle sphere or a node of another fibre; segment rows: a segment against an
-obstacle, or against a node of another fibre, see :mod:`fibrewrap.contact.capsules`). Every
+obstacle, against a node of another fibre, or, for coarse segments, against another fibre's
+segment, see :mod:`fibrewrap.contact.capsules`). Every
 pair found within the search's shell but not listed lowers the clearance of its nodes: no
 unlisted pair can close while each node stays within half its clearance of where the set
 was found (:data:`fibrewrap.contact.pairs.MOVE_FRACTION`). The broad phase is the obstacle
@@ -20,10 +21,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .capsules import SegmentSet
-from .keys import in_sorted, pair_keys
+from .keys import PAIR_KEY_OFFSET, in_sorted, pair_keys
 from .pairs import ContactSet
 from .search import body_pairs, fibre_pairs, node_segment_pairs, segment_body_pairs, split_rows
-from .triangles import expand_pairs, node_mesh_gaps, segment_mesh_gaps
+from .triangles import expand_pairs, node_mesh_gaps, segment_mesh_gaps, segment_pairs
 
 if TYPE_CHECKING:
     from ..solve.system import ChainSystem
@@ -134,6 +135,35 @@ def _node_segment_pairs(S: ChainSystem, X, tree, sa, mtree, reach: float, r_seg)
                               S.end_point, S.end_radius, X, S.radii)  # fmt: skip
 
 
+def _pair_rows(S: ChainSystem, X, sa, mtree, reach: float, half: float, r_seg):
+    """Coarse segments (``S.coarse``) and the segments of other fibres within ``reach`` of
+    their surface (midpoints within reach + twice ``half``, half the longest segment, plus
+    twice the largest radius), not both next to shared attachments: (first nodes a (q,),
+    the other segments' first nodes p (q,), a < p, gaps (q,)), the pair rows' candidates."""
+    coarse = np.flatnonzero(S.coarse[sa])
+    if len(coarse) == 0 or len(S.fibres) < 2:
+        z = np.zeros(0, np.intp)
+        return z, z, np.zeros(0)
+    pairs = cKDTree(mtree.data[coarse]).sparse_distance_matrix(
+        mtree, reach + 2.0 * half + 2.0 * float(r_seg.max()), output_type="ndarray"
+    )
+    i, j = coarse[pairs["i"]], pairs["j"].astype(np.intp)
+    # two coarse segments are found from both: once
+    once = ~S.coarse[sa[j]] | (i < j)
+    return segment_pairs(i[once], j[once], np.asarray(sa, np.intp), np.asarray(r_seg, float),
+                         S.fibre_of, S.exempt_any, S.exempt_end, S.end_point, S.end_radius,
+                         np.ascontiguousarray(X, dtype=float))  # fmt: skip
+
+
+def _split_pairs(g, margin: float, a, p, clearance, body_clear) -> np.ndarray:
+    """:func:`split_rows` of pair rows: the rows to list (gap < ``margin``); the others
+    lower the clearance of all four of their nodes."""
+    none = np.full(len(a), -1, np.intp)
+    listed = split_rows(g, margin, a, a + 1, p, none, clearance, body_clear)
+    split_rows(g, margin, p + 1, none, none, none, clearance, body_clear)
+    return listed
+
+
 def _segment_candidates(S: ChainSystem, X, tree, reach: float, margin: float, clearance,
                         body_clear):  # fmt: skip
     """Segment rows (see :mod:`fibrewrap.contact.capsules`) with gap < ``margin`` at X.
@@ -155,7 +185,9 @@ def _segment_candidates(S: ChainSystem, X, tree, reach: float, margin: float, cl
     lb = split_rows(g_body, margin, a, a + 1, none, S.row_body(k, True), clearance,
                     body_clear)  # fmt: skip
     ln = split_rows(g_node, margin, p, an, an + 1, none_p, clearance, body_clear)
-    return SegmentSet.build(a[lb], k[lb], an[ln], p[ln], S.n_nodes, S.n_key)
+    qa, qp, g_pair = _pair_rows(S, X, sa, mtree, reach, half, r_seg)
+    lq = _split_pairs(g_pair, margin, qa, qp, clearance, body_clear)
+    return SegmentSet.build(a[lb], k[lb], an[ln], p[ln], S.n_nodes, S.n_key, qa[lq], qp[lq])
 
 
 def fibre_clearance(S: ChainSystem, X, cs: ContactSet, margin: float, shell: float):
@@ -178,20 +210,25 @@ def fibre_clearance(S: ChainSystem, X, cs: ContactSet, margin: float, shell: flo
     none = np.full(len(u), -1, np.intp)
     add = u[split_rows(g[u], margin, pa[u], pb[u], none, none, out, no_body)]
     new_a, new_b = pa[add], pb[add]
-    seg_a = seg_p = np.zeros(0, np.intp)
+    seg_a = seg_p = pair_a = pair_p = np.zeros(0, np.intp)
     sa, mtree, half, r_seg = _free_segments(S, X)
     if len(sa):
-        reach += float(S.radii.max()) + half
-        p, _, an, g = _node_segment_pairs(S, X, tree, sa, mtree, reach, r_seg)
         seg = cs.seg
-        u = np.flatnonzero(~in_sorted(pair_keys(an, p, S.n_nodes, S.n_key),
-                                      seg.key[seg.n_body:]))  # fmt: skip
+        listed = seg.key[seg.n_body :]
+        p, _, an, g = _node_segment_pairs(S, X, tree, sa, mtree,
+                                          reach + float(S.radii.max()) + half, r_seg)  # fmt: skip
+        u = np.flatnonzero(~in_sorted(pair_keys(an, p, S.n_nodes, S.n_key), listed))
         none = np.full(len(u), -1, np.intp)
         add = u[split_rows(g[u], margin, p[u], an[u], an[u] + 1, none, out, no_body)]
         seg_a, seg_p = an[add], p[add]
-    if len(new_a) == 0 and len(seg_a) == 0:
+        qa, qp, g = _pair_rows(S, X, sa, mtree, reach, half, r_seg)
+        u = np.flatnonzero(~in_sorted(PAIR_KEY_OFFSET + pair_keys(qa, qp, S.n_nodes, S.n_key),
+                                      listed))  # fmt: skip
+        add = u[_split_pairs(g[u], margin, qa[u], qp[u], out, no_body)]
+        pair_a, pair_p = qa[add], qp[add]
+    if len(new_a) == 0 and len(seg_a) == 0 and len(pair_a) == 0:
         return out, None
     none = np.zeros(0, np.intp)
-    seg = SegmentSet.build(none, none, seg_a, seg_p, S.n_nodes, S.n_key)
+    seg = SegmentSet.build(none, none, seg_a, seg_p, S.n_nodes, S.n_key, pair_a, pair_p)
     return out, ContactSet.build(none, none, new_a, new_b, S.n_nodes, S.n_key,
                                  seg=seg)  # fmt: skip

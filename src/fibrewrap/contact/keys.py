@@ -3,17 +3,21 @@
 Over N stacked fibre nodes and M obstacle spheres: a body row (node or segment a, obstacle k)
 is ``a (M + 1) + k``; a fibre row (node or segment a, node b of another fibre) is
 ``(N + 1) (M + 1) + a (N + 1) + b``, above every body row; segment rows are offset by
-``SEG_KEY_OFFSET`` above every node row (:attr:`fibrewrap.contact.pairs.ContactSet.keys`).
+``SEG_KEY_OFFSET`` above every node row (:attr:`fibrewrap.contact.pairs.ContactSet.keys`),
+and pair rows by ``PAIR_KEY_OFFSET`` above the node-segment rows.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["SEG_KEY_OFFSET", "body_keys", "pair_keys", "in_sorted"]
+__all__ = ["SEG_KEY_OFFSET", "PAIR_KEY_OFFSET", "body_keys", "pair_keys", "in_sorted"]
 
 # segment-row keys follow every node-row key (those stay below (N + 1)^2 (M + 1) + ...)
 SEG_KEY_OFFSET = np.int64(1) << np.int64(60)
+# among the segment rows, the pair rows (segment a, the other segment's first node p) follow
+# the node-segment rows (segment a, node p): the same pair key, offset
+PAIR_KEY_OFFSET = np.int64(1) << np.int64(58)
 
 
 def body_keys(a, k, n_obstacles: int) -> np.ndarray:

@@ -59,6 +59,11 @@ class Contacts:
         (1 - s) x_a + s x_{a+1}: the force on the fibre is shared (1 - s), s by the two nodes.
     segment : (k,) bool
         True for a capsule contact (the segment from node a), False for a node contact.
+    segment_t : (k,) float or None
+        For a contact of two fibres' segments (a pair row: the segment from node a against
+        the segment from node b to node b + 1 of fibre b), the parameter t in [0, 1] of the
+        touching point (1 - t) y_b + t y_{b+1} on fibre b; -1 for every other contact (None:
+        a solution saved before pair rows existed).
     """
 
     kind: np.ndarray
@@ -73,6 +78,7 @@ class Contacts:
     normal: np.ndarray
     segment_s: np.ndarray
     segment: np.ndarray
+    segment_t: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.kind)

@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 from scipy.sparse import csr_matrix
 
-from .capsules import _row_geometry, row_geometry, segment_blocks
+from .capsules import _row_geometry, row_geometry, segment_blocks, segment_slots
 from .triangles import edge_rows, triangle_rows
 
 if TYPE_CHECKING:  # the system the rows are built for (fibrewrap.solve.system)
@@ -34,15 +34,19 @@ class RowGeometry:
         point (obstacle centre or other fibre's node) to the segment.
     dist : (n_rows,) float
         Centre distances (node rows) and point-segment distances (segment rows).
-    s, u, w : (q,) float, (q, 3) float, (q, 3) float
+    s, u, w : (q,) float, (q, 3) float, (q, 4) float
         Segment rows: the closest point's parameter, the segment vector and the gradient
-        weights of the slots (point, x_a, x_{a+1}).
+        weights of the slots (point or y_p, x_a, x_{a+1}, y_{p+1}).
+    t, v : (q,) float, (q, 3) float
+        Pair rows: the closest point's parameter on the other segment and that segment's
+        vector (zeros for the other rows).
     """
 
-    __slots__ = ("normal", "dist", "s", "u", "w", "curvature", "edges")
+    __slots__ = ("normal", "dist", "s", "u", "w", "t", "v", "curvature", "edges")
 
-    def __init__(self, normal, dist, s, u, w, curvature=None, edges=None):
+    def __init__(self, normal, dist, s, u, w, t, v, curvature=None, edges=None):
         self.normal, self.dist, self.s, self.u, self.w = normal, dist, s, u, w
+        self.t, self.v = t, v
         # contact = "mesh" only: the node rows' (kappa (m,), tangent (m, 3)) and the segment
         # rows' edge data (is_edge (q,), t (q,), v (q, 3), free (q, 2)), see
         # fibrewrap.contact.triangles
@@ -57,7 +61,7 @@ class ContactRows:
     passes over the rows). The Jacobian J (n_rows, 3 n_free) itself, for the other back ends
     and the tests (:meth:`jacobian`), is a ``scipy.sparse`` CSR matrix built on first use,
     whose pattern is fixed for the candidate set; its values (+n_j at node a, -n_j at a free
-    node b; w_i n_j at the three slots of a segment row) are refreshed from the geometry when
+    node b; w_i n_j at the four slots of a segment row) are refreshed from the geometry when
     it changes.
     """
 
@@ -69,41 +73,39 @@ class ContactRows:
         self.a, self.bf = cs.a, cs.b[nb:]
         self._k_body = cs.k[:nb]
         self.p_body = S.obstacle_points(self._k_body)
-        rho = np.concatenate((S.obstacle_radii(self._k_body), S.radii[self.bf]))
-        self.rsum = S.radii[cs.a] + rho
+        self.rsum = S.radii[cs.a] + np.concatenate((S.obstacle_radii(self._k_body),
+                                                    S.radii[self.bf]))  # fmt: skip
         self.n_free = S.n_free
         self.free = S.free.copy()  # the node order the rows' columns follow
         self.a_pos = S.pos[cs.a]
         # segment rows: the point (obstacle centre or node), the segment's nodes, radii
         snb = seg.n_body
-        self.s_a, self.s_p = seg.a, seg.p[snb:]
+        self.s_a, self.s_p, self.s_p1 = seg.a, seg.p[snb:], seg.other_end()
         self._k_seg = seg.k[:snb]
         self.p_seg_body = S.obstacle_points(self._k_seg)
         # one index type for the compiled geometry (row_geometry)
-        self.a, self.bf, self.s_a, self.s_p = (
-            np.ascontiguousarray(v, dtype=np.intp) for v in (self.a, self.bf, self.s_a, self.s_p)
+        self.a, self.bf, self.s_a, self.s_p, self.s_p1 = (
+            np.ascontiguousarray(v, dtype=np.intp)
+            for v in (self.a, self.bf, self.s_a, self.s_p, self.s_p1)
         )
         self.p_body = np.ascontiguousarray(self.p_body.reshape(-1, 3), dtype=float)
         self.p_seg_body = np.ascontiguousarray(self.p_seg_body.reshape(-1, 3), dtype=float)
-        r_seg = np.minimum(S.radii[seg.a], S.radii[seg.a + 1])
-        self.s_rsum = r_seg + np.concatenate((S.obstacle_radii(self._k_seg), S.radii[self.s_p]))
+        self.s_rsum = S.segment_rsum(seg)
         self.mesh = S.mesh
         if S.mesh is not None:
             self._mesh_points(S)
-        # free positions of the slots (point, x_a, x_{a+1}), -1 for a fixed node or obstacle
-        self.slots = np.stack(
-            (np.concatenate((np.full(snb, -1), S.pos[self.s_p])), S.pos[seg.a], S.pos[seg.a + 1]),
-            axis=1,
-        ) if self.q else np.zeros((0, 3), np.intp)  # fmt: skip
+        # free positions of the slots (point or y_p, x_a, x_{a+1}, y_{p+1}), -1 for a fixed
+        # node, an obstacle or no node
+        self.slots = segment_slots(S.pos, seg)
         b_pos = self.b_pos = np.ascontiguousarray(S.pos[self.bf], dtype=np.intp)
         self.a_pos = np.ascontiguousarray(self.a_pos, dtype=np.intp)
         self.slots = np.ascontiguousarray(self.slots, dtype=np.intp)
-        # (q, 9) the columns of each segment row's nine entries (a fixed slot: three zeros
+        # (q, 12) the columns of each segment row's twelve entries (a fixed slot: three zeros
         # in column 0)
         c3 = np.arange(3)
         self.seg_cols = np.ascontiguousarray(
             np.where(np.repeat(self.slots >= 0, 3, axis=1),
-                     3 * np.repeat(self.slots, 3, axis=1) + np.tile(c3, 3), 0),
+                     3 * np.repeat(self.slots, 3, axis=1) + np.tile(c3, 4), 0),
             dtype=np.intp,
         )  # fmt: skip
         # the sign of node b's entries: -1 for a free b, 0 for the dummy entries
@@ -117,7 +119,7 @@ class ContactRows:
     def J(self) -> csr_matrix:
         """The Jacobian's storage (n_rows, 3 n_free), CSR, built on first use: row by row,
         three entries for node a, and for a fibre pair three for node b (a fixed b: three
-        zeros in column 0, so that every fibre row has six); nine for a segment row."""
+        zeros in column 0, so that every fibre row has six); twelve for a segment row."""
         if self._shared["J"] is None:
             nb, m = self.nb, self.m
             c3 = np.arange(3)
@@ -127,7 +129,7 @@ class ContactRows:
             cols_fib = np.concatenate(((3 * self.a_pos[nb:])[:, None] + c3, cols_b), axis=1)
             fib_end = 3 * nb + 6 * (m - nb)
             indptr = np.concatenate((3 * np.arange(nb + 1), 3 * nb + 6 * np.arange(1, m - nb + 1),
-                                     fib_end + 9 * np.arange(1, self.q + 1)))  # fmt: skip
+                                     fib_end + 12 * np.arange(1, self.q + 1)))  # fmt: skip
             cols = np.concatenate((cols_body.ravel(), cols_fib.ravel(), self.seg_cols.ravel()))
             self._shared["J"] = csr_matrix(
                 (np.zeros(len(cols)), cols.astype(np.int32), indptr.astype(np.int32)),
@@ -142,8 +144,10 @@ class ContactRows:
         whenever rows are used with a geometry other than the one it holds.
         """
         rows = copy.copy(self)
-        rows.p_body = S.obstacle_points(self._k_body)
-        rows.p_seg_body = S.obstacle_points(self._k_seg)
+        rows.p_body = np.ascontiguousarray(S.obstacle_points(self._k_body).reshape(-1, 3),
+                                           dtype=float)  # fmt: skip
+        rows.p_seg_body = np.ascontiguousarray(S.obstacle_points(self._k_seg).reshape(-1, 3),
+                                               dtype=float)  # fmt: skip
         if S.mesh is not None:
             rows.mesh = S.mesh
             rows._mesh_points(S)
@@ -179,33 +183,31 @@ class ContactRows:
             fib[:, 3:] = normal[nb:m] * self._neg_b
             if self.q:
                 w = geo.w * self._slot_free
-                data[end:].reshape(-1, 3, 3)[...] = w[:, :, None] * normal[m:, None, :]
+                data[end:].reshape(-1, 4, 3)[...] = w[:, :, None] * normal[m:, None, :]
             self._shared["holds"] = geo
 
     @property
     def geometry_arrays(self) -> tuple:
         """The arguments of :func:`~fibrewrap.contact.capsules.row_geometry` after the nodes:
-        (a, p_body, bf, rsum, s_a, s_p, p_seg_body, s_rsum), for compiled callers."""
-        return (self.a, self.p_body, self.bf, self.rsum, self.s_a, self.s_p, self.p_seg_body,
-                self.s_rsum)  # fmt: skip
+        (a, p_body, bf, rsum, s_a, s_p, s_p1, p_seg_body, s_rsum), for compiled callers."""
+        return (self.a, self.p_body, self.bf, self.rsum, self.s_a, self.s_p, self.s_p1,
+                self.p_seg_body, self.s_rsum)  # fmt: skip
 
     @property
     def slot_free(self) -> np.ndarray:
-        """(q, 3) float: 1 where a segment row's slot (point, x_a, x_{a+1}) is a free node."""
+        """(q, 4) float: 1 where a segment row's slot (y_p, x_a, x_{a+1}, y_{p+1}) is a free
+        node."""
         return self._slot_free
 
     def gaps(self, X, normals: bool = True):
         """Gaps (n_rows,) and, unless ``normals`` is False, their :class:`RowGeometry`."""
-        gap, dist, normal, s, u, w = row_geometry(
-            X, self.a, self.p_body, self.bf, self.rsum, self.s_a, self.s_p, self.p_seg_body,
-            self.s_rsum,
-        )  # fmt: skip
+        gap, dist, normal, s, t, u, v, w = row_geometry(X, *self.geometry_arrays)
         curvature = edges = None
         if self.mesh is not None:
             curvature, edges = self._mesh_geometry(X, gap, dist, normal, s, u, w)
         if not normals:
             return gap
-        return gap, RowGeometry(normal, dist, s, u, w, curvature, edges)
+        return gap, RowGeometry(normal, dist, s, u, w, t, v, curvature, edges)
 
     def _mesh_geometry(self, X, gap, dist, normal, s, u, w):
         """``contact = "mesh"``: the triangle rows and edge rows, in place of the point
@@ -225,7 +227,7 @@ class ContactRows:
         if len(e):
             ne = len(e)
             res = [np.empty(ne), np.empty(ne), np.empty((ne, 3)), np.empty(ne),
-                   np.empty((ne, 3)), np.empty((ne, 3)), np.empty(ne), np.empty((ne, 3)),
+                   np.empty((ne, 3)), np.empty((ne, 4)), np.empty(ne), np.empty((ne, 3)),
                    np.empty((ne, 2), np.bool_)]  # fmt: skip
             edge_rows(X, self.s_a[e], self.e0[e], self.e1[e], self.s_rsum[e], *res)
             gap[m + e], dist[m + e], normal[m + e] = res[0], res[1], res[2]
@@ -268,21 +270,21 @@ class ContactRows:
 
     def _w(self, geo: RowGeometry) -> np.ndarray:
         """The segment rows' gradient weights (q, 3) (an empty array without segment rows)."""
-        return geo.w if self.q else np.zeros((0, 3))
+        return geo.w if self.q else np.zeros((0, 4))
 
     def segment_correction(self, geo: RowGeometry, rows, need) -> np.ndarray:
         """The least-norm move (3 n_free,) of the free coordinates that opens the linearised
         gaps of the segment rows ``rows`` (r,) (0-based among the segment rows) by ``need``
         (r,) at the geometry ``geo``: J_L^T (J_L J_L^T)^-1 need, J_L those rows of J.
 
-        Each row has nine entries (w_i n over its slots, :mod:`fibrewrap.contact.capsules`;
+        Each row has twelve entries (w_i n over its slots, :mod:`fibrewrap.contact.capsules`;
         a fixed slot's are zero), so J_L J_L^T sums the products of the entries two rows
         have in the same column, without forming J_L; it is regularised by 1e-12 of its
         trace (nearly parallel rows).
         """
         rows = np.ascontiguousarray(rows, dtype=np.intp)
         vals = ((geo.w[rows] * self._slot_free[rows])[:, :, None]
-                * geo.normal[self.m + rows][:, None, :]).reshape(-1, 9)  # fmt: skip
+                * geo.normal[self.m + rows][:, None, :]).reshape(-1, 12)  # fmt: skip
         return _least_norm_move(np.ascontiguousarray(self.seg_cols[rows], dtype=np.intp), vals,
                                 np.asarray(need, dtype=float), 3 * self.n_free)  # fmt: skip
 
@@ -294,10 +296,10 @@ class ContactRows:
         the same numbers) unless the rows are a mesh's. ``trial``: (gaps, RowGeometry) at
         ``Xt``, whose arrays are updated in place; returns it."""
         gap, geo = trial
-        _correct_rounds(np.ascontiguousarray(Xt).reshape(-1), free3, self.a, self.p_body,
-                        self.bf, self.rsum, self.s_a, self.s_p, self.p_seg_body, self.s_rsum,
+        _correct_rounds(np.ascontiguousarray(Xt).reshape(-1), free3, self.geometry_arrays,
                         self.seg_cols, self._slot_free, target, floor, rounds, max_rows,
-                        gap, geo.dist, geo.normal, geo.s, geo.u, geo.w)  # fmt: skip
+                        (gap, geo.dist, geo.normal, geo.s, geo.u, geo.w, geo.t,
+                         geo.v))  # fmt: skip
         return trial
 
     def trial_point(self, X, free3, alpha: float, dx, gap, Jdx, floor, rounds: int,
@@ -316,19 +318,19 @@ class ContactRows:
         Xt = np.array(X, dtype=float, order="C")
         gap_t, dist = np.empty(m + q), np.empty(m + q)
         normal = np.empty((m + q, 3))
-        s, u, w = np.empty(q), np.empty((q, 3)), np.empty((q, 3))
-        ok = _trial_point(Xt, free3, float(alpha), dx, gap, Jdx, floor, self.a,
-                          np.ascontiguousarray(self.p_body), self.bf, self.rsum, self.s_a,
-                          self.s_p, np.ascontiguousarray(self.p_seg_body), self.s_rsum,
-                          self.seg_cols, self._slot_free, rounds, max_rows, gap_t, dist, normal,
-                          s, u, w)  # fmt: skip
-        return Xt, (gap_t, RowGeometry(normal, dist, s, u, w)), ok
+        s, u, w = np.empty(q), np.empty((q, 3)), np.empty((q, 4))
+        t, v = np.empty(q), np.empty((q, 3))
+        ok = _trial_point(Xt, free3, float(alpha), dx, gap, Jdx, floor, self.geometry_arrays,
+                          self.seg_cols, self._slot_free, rounds, max_rows,
+                          (gap_t, dist, normal, s, u, w, t, v))  # fmt: skip
+        return Xt, (gap_t, RowGeometry(normal, dist, s, u, w, t, v)), ok
 
     def segment_terms(self, geo: RowGeometry, lam, sigma, floor: float = 0.0):
         """The segment rows' part of the Newton matrix, for :meth:`BlockScatter.assemble`
         (``segments=``): the blocks of :meth:`slot_blocks`, computed as they are added."""
         m = self.m
-        return geo.s, geo.normal[m:], geo.dist[m:], geo.u, lam, sigma, floor, geo.edges
+        return (geo.s, geo.normal[m:], geo.dist[m:], geo.u, lam, sigma, floor, geo.edges, geo.t,
+                geo.v)  # fmt: skip
 
     def slot_blocks(self, geo: RowGeometry, lam, sigma, floor: float = 0.0):
         """Newton blocks sigma J_r^T J_r - lam H_r of the segment rows that carry any weight.
@@ -337,12 +339,10 @@ class ContactRows:
         whose weights sigma and |lam| / d are both at most ``floor`` (N / length unit) are left
         out: far candidates, whose blocks would not change the matrix beyond round-off
         (``floor`` a tiny fraction of the diagonal's smallest term, e.g. the proximal term).
-        Returns (rows (r,) int, blocks (r, 9, 9)) for :meth:`BlockScatter.assemble`; see
+        Returns (rows (r,) int, blocks (r, 12, 12)) for :meth:`BlockScatter.assemble`; see
         :func:`fibrewrap.contact.capsules.segment_blocks`.
         """
-        m = self.m
-        return segment_blocks(geo.s, geo.normal[m:], geo.dist[m:], geo.u, lam, sigma, floor,
-                              geo.edges)  # fmt: skip
+        return segment_blocks(*self.segment_terms(geo, lam, sigma, floor))
 
 
 @njit(cache=True)
@@ -359,7 +359,7 @@ def _jt(a_pos, b_pos, slots, normal, w, lam, out):  # pragma: no cover - compile
             for k in range(3):
                 out[q + k] += -normal[r, k] * lam[r]
     for r in range(slots.shape[0]):
-        for i in range(3):
+        for i in range(slots.shape[1]):
             if slots[r, i] >= 0:
                 p = 3 * slots[r, i]
                 for k in range(3):
@@ -377,7 +377,7 @@ def _force_scales(a_pos, b_pos, slots, w, lam, node, out):  # pragma: no cover -
         if r >= nb and b_pos[r - nb] >= 0:
             node[b_pos[r - nb]] = max(node[b_pos[r - nb]], f)
     for r in range(slots.shape[0]):
-        for i in range(3):
+        for i in range(slots.shape[1]):
             if slots[r, i] >= 0:
                 node[slots[r, i]] = max(node[slots[r, i]], abs(w[r, i] * lam[m + r]))
     for r in range(m):
@@ -387,7 +387,7 @@ def _force_scales(a_pos, b_pos, slots, w, lam, node, out):  # pragma: no cover -
         out[r] = s
     for r in range(slots.shape[0]):
         s = 0.0
-        for i in range(3):
+        for i in range(slots.shape[1]):
             if slots[r, i] >= 0:
                 s = max(s, node[slots[r, i]])
         out[m + r] = s
@@ -409,7 +409,7 @@ def _jdx(a_pos, b_pos, slots, normal, w, dx, out):  # pragma: no cover - compile
         out[r] = acc
     for r in range(slots.shape[0]):
         acc = 0.0
-        for i in range(3):
+        for i in range(slots.shape[1]):
             if slots[r, i] >= 0:
                 p = 3 * slots[r, i]
                 for k in range(3):
@@ -420,14 +420,14 @@ def _jdx(a_pos, b_pos, slots, normal, w, dx, out):  # pragma: no cover - compile
 @njit(cache=True)
 def _least_norm_move(cols, vals, need, n):  # pragma: no cover - compiled
     """J^T (J J^T + eps I)^-1 need (n,) for the rows of J given by their entries ``vals``
-    (r, 9) in the columns ``cols`` (r, 9); eps = 1e-12 max(1, trace J J^T)."""
-    r = cols.shape[0]
+    (r, e) in the columns ``cols`` (r, e); eps = 1e-12 max(1, trace J J^T)."""
+    r, e = cols.shape[0], cols.shape[1]
     A = np.zeros((r, r))
     for u in range(r):
         for v in range(u, r):
             acc = 0.0
-            for i in range(9):
-                for j in range(9):
+            for i in range(e):
+                for j in range(e):
                     if cols[u, i] == cols[v, j]:
                         acc += vals[u, i] * vals[v, j]
             A[u, v] = acc
@@ -441,19 +441,22 @@ def _least_norm_move(cols, vals, need, n):  # pragma: no cover - compiled
     t = np.linalg.solve(A, need)
     out = np.zeros(n)
     for u in range(r):
-        for i in range(9):
+        for i in range(e):
             out[cols[u, i]] += vals[u, i] * t[u]
     return out
 
 
 @njit(cache=True)
-def _correct_rounds(Xf, free3, a, p_body, bf, rsum, s_a, s_p, p_seg_body, s_rsum, cols,
-                    slot_free, target, floor, rounds, max_rows, gap, dist, normal, s, u,
-                    w):  # pragma: no cover - compiled  # fmt: skip
+def _correct_rounds(Xf, free3, geometry, cols, slot_free, target, floor, rounds, max_rows,
+                    out):  # pragma: no cover - compiled  # fmt: skip
     """The rounds of :func:`fibrewrap.solve.ipm._correct_segments` on the flat nodes ``Xf``
-    (3 N,), in place, with the geometry (gap ... w, as :func:`row_geometry` returns it)
-    updated after each round."""
+    (3 N,), in place, with the geometry ``out`` (gap, dist, normal, s, u, w, t, v, as
+    :func:`row_geometry` returns them, of the rows ``geometry``:
+    :attr:`ContactRows.geometry_arrays`) updated after each round."""
+    a, s_a = geometry[0], geometry[4]
+    gap, normal, w = out[0], out[2], out[5]
     m, q = a.shape[0], s_a.shape[0]
+    e = cols.shape[1]
     held = np.zeros(q, np.bool_)
     X = Xf.reshape(-1, 3)
     n = free3.shape[0]
@@ -472,42 +475,40 @@ def _correct_rounds(Xf, free3, a, p_body, bf, rsum, s_a, s_p, p_seg_body, s_rsum
         if fix.shape[0] > max_rows:
             break
         need = np.zeros(fix.shape[0])
-        vals = np.empty((fix.shape[0], 9))
-        sub = np.empty((fix.shape[0], 9), np.intp)
+        vals = np.empty((fix.shape[0], e))
+        sub = np.empty((fix.shape[0], e), np.intp)
         for o in range(fix.shape[0]):
             r = fix[o]
             if low[r]:
                 need[o] = max(target[m + r], 2.0 * floor[m + r]) - gap[m + r]
-            for i in range(3):
+            for i in range(e // 3):
                 for k in range(3):
                     vals[o, 3 * i + k] = w[r, i] * slot_free[r, i] * normal[m + r, k]
-            for j in range(9):
+            for j in range(e):
                 sub[o, j] = cols[r, j]
         move = _least_norm_move(sub, vals, need, n)
         for i in range(n):
             Xf[free3[i]] += move[i]
-        _row_geometry(X, a, p_body, bf, rsum, s_a, s_p, p_seg_body, s_rsum, gap, dist, normal,
-                      s, u, w)  # fmt: skip
+        _row_geometry(X, *geometry, *out)
 
 
 @njit(cache=True)
-def _trial_point(Xt, free3, alpha, dx, gap0, Jdx, floor, a, p_body, bf, rsum, s_a, s_p,
-                 p_seg_body, s_rsum, cols, slot_free, rounds, max_rows, gap, dist, normal, s,
-                 u, w):  # pragma: no cover - compiled  # fmt: skip
-    """:meth:`ContactRows.trial_point` on ``Xt`` (a copy of the nodes, moved in place):
-    True when every gap is at least its floor."""
+def _trial_point(Xt, free3, alpha, dx, gap0, Jdx, floor, geometry, cols, slot_free, rounds,
+                 max_rows, out):  # pragma: no cover - compiled  # fmt: skip
+    """:meth:`ContactRows.trial_point` on ``Xt`` (a copy of the nodes, moved in place), with
+    the geometry into ``out`` (as :func:`_correct_rounds`): True when every gap is at least
+    its floor."""
     Xf = Xt.reshape(-1)
     for i in range(free3.shape[0]):
         Xf[free3[i]] += alpha * dx[i]
-    _row_geometry(Xt, a, p_body, bf, rsum, s_a, s_p, p_seg_body, s_rsum, gap, dist, normal, s,
-                  u, w)  # fmt: skip
-    if s_a.shape[0]:
+    _row_geometry(Xt, *geometry, *out)
+    gap = out[0]
+    if geometry[4].shape[0]:
         planned = np.empty(gap0.shape[0])
         for j in range(gap0.shape[0]):
             planned[j] = max(gap0[j] + alpha * Jdx[j], floor[j])
-        _correct_rounds(Xf, free3, a, p_body, bf, rsum, s_a, s_p, p_seg_body, s_rsum, cols,
-                        slot_free, planned, floor, rounds, max_rows, gap, dist, normal, s, u,
-                        w)  # fmt: skip
+        _correct_rounds(Xf, free3, geometry, cols, slot_free, planned, floor, rounds, max_rows,
+                        out)  # fmt: skip
     for j in range(gap.shape[0]):
         if not gap[j] >= floor[j]:
             return False

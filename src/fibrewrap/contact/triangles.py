@@ -228,6 +228,51 @@ def crossing_pairs(pi, pj, sa, P, Q, mid, half, r, fibre_of, exempt_any, exempt_
 
 
 @njit(cache=True)
+def segment_pairs(pi, pj, sa, r_seg, fibre_of, exempt_any, exempt_end, end_point, end_radius,
+                  X):  # pragma: no cover - compiled  # fmt: skip
+    """The pairs (``pi``, ``pj``) (q,) of segments (rows of ``sa``, their first nodes; radii
+    ``r_seg``) of different fibres, not next to attachments whose end spheres overlap (as
+    :func:`crossing_pairs`): (first nodes a, first nodes p of the other segments, with
+    a < p, and gaps |q(s) - y(t)| - r_a - r_p at the closest points), the pair rows'
+    narrow phase (:mod:`fibrewrap.contact.capsules`)."""
+    keep = np.empty(pi.shape[0], np.intp)
+    n = 0
+    for e in range(pi.shape[0]):
+        a, b = sa[pi[e]], sa[pj[e]]
+        if fibre_of[a] == fibre_of[b]:
+            continue
+        near = (exempt_any[a] or exempt_any[a + 1]) and (exempt_any[b] or exempt_any[b + 1])
+        if near and (shared_attachment(a, b, exempt_any, exempt_end, end_point, end_radius)
+                     or shared_attachment(a + 1, b, exempt_any, exempt_end, end_point,
+                                          end_radius)
+                     or shared_attachment(a, b + 1, exempt_any, exempt_end, end_point,
+                                          end_radius)
+                     or shared_attachment(a + 1, b + 1, exempt_any, exempt_end, end_point,
+                                          end_radius)):  # fmt: skip
+            continue
+        keep[n] = e
+        n += 1
+    a_out, p_out, g = np.empty(n, np.intp), np.empty(n, np.intp), np.empty(n)
+    u, v = np.empty(3), np.empty(3)
+    for o in range(n):
+        e = keep[o]
+        i, j = pi[e], pj[e]
+        if sa[i] > sa[j]:
+            i, j = j, i
+        a, b = sa[i], sa[j]
+        for k in range(3):
+            u[k] = X[a + 1, k] - X[a, k]
+            v[k] = X[b + 1, k] - X[b, k]
+        s, t = _closest_on_segments(X[a], u, X[b], v)[:2]
+        acc = 0.0
+        for k in range(3):
+            dk = X[a, k] + s * u[k] - X[b, k] - t * v[k]
+            acc += dk * dk
+        a_out[o], p_out[o], g[o] = a, b, np.sqrt(acc) - r_seg[i] - r_seg[j]
+    return a_out, p_out, g
+
+
+@njit(cache=True)
 def triangle_rows(X, a, tri, rsum, gap, dist, normal, kappa, tan):  # pragma: no cover
     """Geometry of the triangle rows (node a[r] against triangle tri[r] (3, 3)), compiled.
 
@@ -257,7 +302,8 @@ def edge_rows(X, s_a, e0, e1, rsum, gap, dist, normal, s, u, w, t, v, free):  # 
 
     Writes gap, distance, unit normal (from the edge to the segment), the parameters s (on
     the segment) and t (on the edge), the vectors u and v, the gradient weights
-    w = (0, 1 - s, s) of the slots (point, x_a, x_{a+1}) and the free flags (s, t) (2,).
+    w = (0, 1 - s, s, 0) of the slots (point, x_a, x_{a+1}, none) and the free flags (s, t)
+    (2,).
     """
     for r in range(s_a.shape[0]):
         i = s_a[r]
@@ -277,7 +323,7 @@ def edge_rows(X, s_a, e0, e1, rsum, gap, dist, normal, s, u, w, t, v, free):  # 
                 normal[r, k] /= d
         else:
             normal[r, 0], normal[r, 1], normal[r, 2] = 1.0, 0.0, 0.0
-        w[r, 0], w[r, 1], w[r, 2] = 0.0, 1.0 - sr, sr
+        w[r, 0], w[r, 1], w[r, 2], w[r, 3] = 0.0, 1.0 - sr, sr, 0.0
 
 
 @njit(cache=True)
@@ -539,7 +585,7 @@ def segment_mesh_gaps(X, r_seg, a, k, mesh: MeshContact):
             np.empty((ne, 3)),
             np.empty(ne),
             np.empty((ne, 3)),
-            np.empty((ne, 3)),
+            np.empty((ne, 4)),
             np.empty(ne),
             np.empty((ne, 3)),
             np.empty((ne, 2), np.bool_),
@@ -587,24 +633,26 @@ def segments_cross(P0, P1, T):  # pragma: no cover - compiled
     return out
 
 
-def mesh_segment_blocks(near, s, normal, d, u, lam, sigma, edges, out, vertex_blocks):
-    """The Newton blocks of the segment rows ``near`` of a mesh solve into ``out`` (r, 9, 9):
-    vertex rows (and node-segment rows) by ``vertex_blocks`` (the capsule formula), edge rows
-    by :func:`edge_block`, each sigma g g^T - lam H."""
-    is_edge, _, v, free = edges
+def mesh_segment_blocks(near, s, t, normal, d, u, v, lam, sigma, edges, out, vertex_blocks):
+    """The Newton blocks of the segment rows ``near`` of a mesh solve into ``out`` (r, 12, 12):
+    vertex rows (and the fibre rows) by ``vertex_blocks`` (the capsule formula), edge rows
+    by :func:`edge_block`, each sigma g g^T - lam H (``t``, ``v``: the pair rows' other
+    parameter and segment vector; an edge row's are in ``edges``)."""
+    is_edge, _, v_edge, free = edges
     edge = is_edge[near]
     if (~edge).any():
-        tmp = np.empty((int((~edge).sum()), 9, 9))
-        vertex_blocks(near[~edge], s, normal, d, u, lam, sigma, tmp)
+        tmp = np.empty((int((~edge).sum()), 12, 12))
+        vertex_blocks(near[~edge], s, t, normal, d, u, v, lam, sigma, tmp)
         out[~edge] = tmp
     o = np.flatnonzero(edge)
     if len(o):
-        _edge_blocks(o, near, normal, d, s, u, v, free, lam, sigma, out)
+        _edge_blocks(o, near, normal, d, s, u, v_edge, free, lam, sigma, out)
 
 
 @njit(cache=True)
 def _edge_blocks(o, near, normal, d, s, u, v, free, lam, sigma, out):  # pragma: no cover
-    """out[o[i]] = sigma g g^T - lam H of edge row near[o[i]] (:func:`edge_block`)."""
+    """out[o[i]] = sigma g g^T - lam H of edge row near[o[i]] (:func:`edge_block`), over the
+    first three of the four slots (the edge's fourth is empty)."""
     H = np.empty((9, 9))
     g = np.zeros(9)
     for i in range(o.shape[0]):
@@ -612,6 +660,7 @@ def _edge_blocks(o, near, normal, d, s, u, v, free, lam, sigma, out):  # pragma:
         edge_block(normal[r], d[r], s[r], u[r], v[r], free[r], H)
         for k in range(3):
             g[3 + k], g[6 + k] = (1.0 - s[r]) * normal[r, k], s[r] * normal[r, k]
+        out[o[i]] = 0.0
         for a in range(9):
             for b in range(9):
                 out[o[i], a, b] = sigma[r] * g[a] * g[b] - lam[r] * H[a, b]

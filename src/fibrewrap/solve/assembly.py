@@ -1,7 +1,7 @@
 """Where the Newton matrix's blocks go: its one layout, built once per candidate set.
 
 The blocks themselves are the problem's (:meth:`.system.ChainSystem.newton_stack`: each
-spring's K, each node row's W, and the segment rows' 9 x 9 blocks from
+spring's K, each node row's W, and the segment rows' 12 x 12 blocks from
 :mod:`fibrewrap.contact.capsules`); the storage and its factorisation are
 :mod:`.linalg`'s and :mod:`.ldl`'s. This module says, for one candidate set, which
 free-node block each stacked block adds to: the layout a :class:`.linalg.BlockScatter`
@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..contact.capsules import segment_slots
 from ..contact.pairs import ContactSet
 from .linalg import BlockScatter
 
@@ -34,7 +35,8 @@ def newton_scatter(S, cs: ContactSet) -> BlockScatter:
     BlockScatter
         Each spring's K at both its nodes and -K between them; each contact's W at node a
         (and a free node b) and -W between a and b; each segment row's full block over its
-        three node slots (point, x_a, x_{a+1}; -1 where fixed or an obstacle).
+        four node slots (point or y_p, x_a, x_{a+1}, y_{p+1}; -1 where fixed, an obstacle or
+        none).
     """
     nb, m, ns = cs.n_body, len(cs), len(S.seg_a)
     pos = S.pos
@@ -45,8 +47,5 @@ def newton_scatter(S, cs: ContactSet) -> BlockScatter:
     off_i = np.concatenate((pos[S.seg_a], pos[cs.a[nb:]]))
     off_j = np.concatenate((pos[S.seg_b], pos[cs.b[nb:]]))
     off_src = np.concatenate((springs, fib))
-    seg = cs.seg
-    snb = seg.n_body
-    slots = np.stack((np.concatenate((np.full(snb, -1), pos[seg.p[snb:]])), pos[seg.a],
-                      pos[seg.a + 1]), axis=1) if len(seg) else None  # fmt: skip
+    slots = segment_slots(pos, cs.seg) if len(cs.seg) else None
     return BlockScatter(S.n_free, diag, diag_src, off_i, off_j, off_src, ns + m, slots)

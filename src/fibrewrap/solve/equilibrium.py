@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._validation import check_obstacles, check_solve_options
-from ..contact.keys import SEG_KEY_OFFSET, body_keys, pair_keys
+from ..contact.keys import PAIR_KEY_OFFSET, SEG_KEY_OFFSET, body_keys, pair_keys
 from ..contact.pairs import Contacts
 from ..contact.triangles import winding_numbers
 from ..errors import InputError
@@ -106,6 +106,9 @@ def _warm_multipliers(S: ChainSystem, c: Contacts):
     M, N = S.n_key, S.n_nodes
     # b is the other fibre's node of a fibre row or a node-segment row
     key = np.where(body, body_keys(a, c.obstacle, M), pair_keys(a, b, N, M))
+    if c.segment_t is not None:
+        # pair rows: b is the first node of the other segment
+        key = np.where(np.asarray(c.segment_t) >= 0, PAIR_KEY_OFFSET + key, key)
     key = np.where(c.segment, SEG_KEY_OFFSET + key, key)
     order = np.argsort(key)
     return key[order], np.asarray(c.force, float)[order]

@@ -154,22 +154,22 @@ def lift_rounds(X, X_found, clearance, fraction, rounds, trigger, target, shallo
     ``trigger`` pushed straight out to ``target`` when all are shallower than ``shallow``
     (``push`` = (nb, is_free, prev, nxt): :func:`shallow_pushes`), else stop for
     Python's deep push; with none, the violated segment rows (at most ``joint_rows``, else
-    stop) opened together by their least-norm move (``joint`` = (columns (q, 9), free-slot
-    mask (q, 3), the free nodes in column order)), each node moving at most ``cap``.
+    stop) opened together by their least-norm move (``joint`` = (columns (q, 12), free-slot
+    mask (q, 4), the free nodes in column order)), each node moving at most ``cap``.
     """
-    a, p_body, bf, rsum, s_a, s_p, p_seg_body, s_rsum = geometry
+    a, bf, s_a = geometry[0], geometry[2], geometry[4]
     nb, is_free, prev, nxt = push
     cols, slot_free, free = joint
     m, q = a.shape[0], s_a.shape[0]
     gap, dist = np.empty(m + q), np.empty(m + q)
     normal = np.empty((m + q, 3))
-    s, u, w = np.empty(q), np.empty((q, 3)), np.empty((q, 3))
+    s, u, w = np.empty(q), np.empty((q, 3)), np.empty((q, 4))
+    t, v = np.empty(q), np.empty((q, 3))
     move = np.zeros_like(X)
     for k in range(rounds):
         if beyond(X, X_found, clearance, fraction):
             return SEARCH, k
-        _row_geometry(X, a, p_body, bf, rsum, s_a, s_p, p_seg_body, s_rsum, gap, dist, normal,
-                      s, u, w)  # fmt: skip
+        _row_geometry(X, *geometry, gap, dist, normal, s, u, w, t, v)
         bad = np.flatnonzero(gap[:m] <= trigger)
         if bad.shape[0]:
             if gap[bad].min() <= -shallow:
@@ -194,15 +194,15 @@ def _joint_push(X, bad, m, gap, normal, w, cols, slot_free, free, target,
     ``bad`` (0-based among them) opened by 1.01 times their need to ``target`` with their
     least-norm move (:meth:`ContactRows.segment_correction`), scaled so that no node moves
     more than ``cap``; X moved in place."""
-    r = bad.shape[0]
-    vals = np.empty((r, 9))
+    r, e = bad.shape[0], cols.shape[1]
+    vals = np.empty((r, e))
     need = np.empty(r)
-    sub = np.empty((r, 9), np.intp)
+    sub = np.empty((r, e), np.intp)
     for j in range(r):
         row = bad[j]
         need[j] = 1.01 * (target - gap[m + row])
         sub[j] = cols[row]
-        for i in range(3):
+        for i in range(e // 3):
             wi = w[row, i] * slot_free[row, i]
             for k in range(3):
                 vals[j, 3 * i + k] = wi * normal[m + row, k]
@@ -361,7 +361,7 @@ def _lift_round(S: ChainSystem, X, found, rows, trigger: float, target: float, s
     if not np.any(bad):
         # the node rows are clear: now the segments (the fibre between its nodes)
         return not _lift_segments(S, X, found.seg, trigger, target,
-                                  (g_all[m:], geo.s, geo.normal[m:]),
+                                  (g_all[m:], geo.s, geo.normal[m:], geo.t),
                                   (rows, geo) if joint else None)  # fmt: skip
     if gap[bad].min() > -SHALLOW_DEPTH * float(S.radii.min()):
         _push_shallow(S, X, rows, np.flatnonzero(bad), gap, normal, target, prev, nxt)
@@ -480,17 +480,20 @@ def _lift_segments(S: ChainSystem, X, seg: SegmentSet, trigger: float, target: f
     :class:`RowGeometry` at X), all of them at once by their least-norm move, each node
     moving at most half the smallest radius (nearly parallel rows with different needs
     would ask for a long move; the next round sees the rest); ``X`` (N, 3) is moved in
-    place. ``geometry``: the rows' (gaps, s, normals) at X if known.
+    place. ``geometry``: the rows' (gaps, s, normals, t) at X if known.
     """
     if len(seg) == 0:
         return False
-    gap, sv, n = S.segment_gaps(X, seg)[:3] if geometry is None else geometry
+    if geometry is None:
+        gap, sv, n, _, tv = S.segment_gaps(X, seg)
+    else:
+        gap, sv, n, tv = geometry
     bad = np.flatnonzero(gap <= trigger)
     if len(bad) == 0:
         return False
     if joint is None or len(bad) > JOINT_ROWS:
         normal = _out_of_plane(S, X, seg, bad, n[bad])
-        push_segment_rows(S, X, seg, bad, sv[bad], normal, target - gap[bad])
+        push_segment_rows(S, X, seg, bad, sv[bad], normal, target - gap[bad], tv[bad])
         return True
     rows, geo = joint
     delta = rows.segment_correction(geo, bad, 1.01 * (target - gap[bad])).reshape(-1, 3)
@@ -528,25 +531,31 @@ def _out_of_plane(S: ChainSystem, X, seg: SegmentSet, rows, normal) -> np.ndarra
     return out
 
 
-def push_segment_rows(S: ChainSystem, X, seg: SegmentSet, rows, s, normal, need) -> None:
+def push_segment_rows(S: ChainSystem, X, seg: SegmentSet, rows, s, normal, need,
+                      t=None) -> None:  # fmt: skip
     """Open the segment rows ``rows`` (r,) of ``seg`` by ``need`` (r,), moving X in place.
 
     Each row moves its free nodes along its normal (r, 3) by the least-norm change that
     opens the linearised gap by ``need`` (times 1.01): node i of the row by w_i t n with
-    t = need / sum w_i^2 over the free slots (w = (-1, 1 - s, s), see
+    t = need / sum w_i^2 over the free slots (w = (-(1 - t), 1 - s, s, -t), t the pair
+    rows' parameter on the other segment (``t``, default 0), see
     :mod:`fibrewrap.contact.capsules`); a node in several rows takes the mean of their
     moves.
     """
-    w = segment_weights(s)
+    t = np.zeros(len(rows)) if t is None else t
+    w = segment_weights(s, np.where(seg.pair[rows], t, 0.0))
     p = seg.p[rows]
-    nodes = np.stack((np.where(p >= 0, p, 0), seg.a[rows], seg.a[rows] + 1), axis=1)
+    p1 = np.where(seg.pair[rows], p + 1, -1)
+    nodes = np.stack((np.where(p >= 0, p, 0), seg.a[rows], seg.a[rows] + 1,
+                      np.maximum(p1, 0)), axis=1)  # fmt: skip
     free = S.is_free[nodes]
     free[:, 0] &= p >= 0
+    free[:, 3] &= p1 >= 0
     w = w * free
     wsum = np.einsum("ij,ij->i", w, w)
     ok = wsum > 0
-    t = np.where(ok, need * 1.01 / np.where(ok, wsum, 1.0), 0.0)
-    move = (w * t[:, None])[:, :, None] * normal[:, None, :]  # (r, 3, 3)
+    amount = np.where(ok, need * 1.01 / np.where(ok, wsum, 1.0), 0.0)
+    move = (w * amount[:, None])[:, :, None] * normal[:, None, :]  # (r, 4, 3)
     count = np.bincount(nodes.ravel(), weights=free.ravel(), minlength=S.n_nodes)
     X += _scatter(nodes.ravel(), move.reshape(-1, 3), S.n_nodes) / np.maximum(count, 1.0)[:, None]
 

@@ -19,7 +19,7 @@ from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from scipy.linalg.lapack import dpbtrf, dpbtrs
 from scipy.sparse import csc_matrix
 
-from ..contact.capsules import segment_blocks
+from ..contact.capsules import ROW_WORK, row_entry, row_factors, segment_blocks
 from .ldl import SparsePattern, ldl_factor, sparse_pattern
 
 __all__ = ["BlockMatrix", "BlockScatter", "SYM_I", "SYM_J", "SYM_DIAG"]
@@ -37,7 +37,7 @@ SPARSE_FLOPS = 5e7
 # knee demo's 880 unknowns with crossing cruciates: 8 % less solve time sparse than dense)
 DENSE_MAX = 300
 BANDED, DENSE, SPARSE = 0, 1, 2  # the storage modes
-_NO_SLOTS = np.zeros((0, 81), np.intp)  # the sparse slot positions of banded and dense storage
+_NO_SLOTS = np.zeros((0, 144), np.intp)  # the sparse slot positions of banded and dense storage
 
 
 class BlockMatrix:
@@ -151,9 +151,9 @@ class BlockScatter:
         and its source row, entered with a minus sign.
     n_src : int
         Number of rows of the stacked blocks (see :meth:`assemble`).
-    slots : (r, 3) int or None
-        Free-node positions (-1: fixed, or an obstacle) of the three node slots of each
-        segment row (point, x_a, x_{a+1}), for their full 9 x 9 blocks.
+    slots : (r, 4) int or None
+        Free-node positions (-1: fixed, an obstacle or none) of the four node slots of each
+        segment row (point or y_p, x_a, x_{a+1}, y_{p+1}), for their full 12 x 12 blocks.
     """
 
     def __init__(self, n_free: int, diag_pos, diag_src, off_i, off_j, off_src, n_src: int,
@@ -168,7 +168,7 @@ class BlockScatter:
         self._hi = np.ascontiguousarray(np.maximum(off_i, off_j)[ko], np.intp)
         self._os = np.ascontiguousarray(off_src[ko], np.intp)
         self.u = int(3 * (self._hi - self._lo).max() + 2) if len(self._lo) else 2
-        slots = np.zeros((0, 3), np.intp) if slots is None else np.asarray(slots, np.intp)
+        slots = np.zeros((0, 4), np.intp) if slots is None else np.asarray(slots, np.intp)
         self.slots = np.ascontiguousarray(slots)
         self.n_slots = len(slots)
         if len(slots):
@@ -201,7 +201,7 @@ class BlockScatter:
         """The matrix from ``blocks`` (n_src, 6), symmetric 3x3 blocks as their upper triangles
         (xx, xy, xz, yy, yz, zz), ``shift`` (n_free,) added to each node's diagonal, and the
         full symmetric blocks over the node slots given at construction, either computed
-        (``slot_blocks`` = (rows (r,) int, blocks (r, 9, 9)), see
+        (``slot_blocks`` = (rows (r,) int, blocks (r, 12, 12)), see
         :func:`fibrewrap.contact.capsules.segment_blocks`) or computed here from the rows'
         geometry (``segments`` = (s, normal, dist, u, lam, sigma, floor), the arguments of
         that function, one row per slot row). Sparse storage takes every entry by the
@@ -218,11 +218,12 @@ class BlockScatter:
             _add_blocks(A, self.banded, self.u, self.n, blocks, shift, self._dp, self._ds,
                         self._lo, self._hi, self._os)  # fmt: skip
         if self.n_slots and segments is not None and not _has_edges(segments):
-            # each row's block computed and added in one pass (no (r, 9, 9) temporary)
+            # each row's block computed and added in one pass (no (r, 12, 12) temporary)
             s, normal, dist, uvec, lam, sigma = (np.ascontiguousarray(v, dtype=float)
                                                  for v in segments[:6])  # fmt: skip
+            t, vvec = _pair_terms(segments, len(s))
             _add_segment_rows(A, self.mode, self.u, self.n, self.slots, pos_slot, s, normal,
-                              dist, uvec, lam, sigma, float(segments[6]))  # fmt: skip
+                              dist, uvec, lam, sigma, float(segments[6]), t, vvec)  # fmt: skip
         else:
             if self.n_slots and segments is not None:
                 slot_blocks = segment_blocks(*segments)
@@ -230,10 +231,10 @@ class BlockScatter:
                 near = np.asarray(slot_blocks[0], np.intp)
                 full = np.ascontiguousarray(slot_blocks[1])
                 if sparse:
-                    _scatter_slots_sparse(A, pos_slot, near, full.reshape(len(near), 81))
+                    _scatter_slots_sparse(A, pos_slot, near, full.reshape(len(near), 144))
                 else:
                     _add_slots(A, self.banded, self.u, self.n, self.slots, near,
-                               full.reshape(len(near), 9, 9))  # fmt: skip
+                               full.reshape(len(near), 12, 12))  # fmt: skip
         return BlockMatrix(self.n, self.mode, self.u, A, self.pattern)
 
 
@@ -243,7 +244,7 @@ def _csc_pattern(n: int, dp, lo, hi, slots) -> SparsePattern:
     row), in a minimum degree order of its node graph (:func:`~.ldl.sparse_pattern`, once
     per candidate set: the factorisations then skip the ordering)."""
     nodes = [np.stack((lo, hi), axis=1)]
-    for i, j in ((0, 1), (0, 2), (1, 2)):
+    for i, j in ((0, 1), (0, 2), (0, 3), (1, 2), (1, 3), (2, 3)):
         if len(slots):
             pair = slots[:, [i, j]]
             nodes.append(pair[(pair >= 0).all(axis=1)])
@@ -302,36 +303,45 @@ def _add_blocks(A, banded, u, n, blocks, shift, dp, ds, lo, hi, os_):  # pragma:
 
 @njit(cache=True, inline="always")
 def _add_full(A, banded, u, n, slot, full, R):  # pragma: no cover - compiled
-    """Add a full symmetric 9 x 9 block over the node slots ``slot`` (3,) (-1: left out);
-    ``R`` (9,) is a work array (the unknowns of the nine entries)."""
-    for i in range(9):
+    """Add a full symmetric 12 x 12 block over the node slots ``slot`` (4,) (-1: left out);
+    ``R`` (12,) is a work array (the unknowns of the twelve entries)."""
+    for i in range(12):
         si = slot[i // 3]
         R[i] = 3 * si + i % 3 if si >= 0 else -1
     if banded:
-        for j in range(9):
+        for j in range(12):
             C = R[j]
             if C < 0:
                 continue
             col = u - C + C * (u + 1)
-            for i in range(9):
+            for i in range(12):
                 if 0 <= R[i] <= C:
                     A[col + R[i]] += full[i, j]
     else:
-        for i in range(9):
+        for i in range(12):
             if R[i] < 0:
                 continue
             row = R[i] * n
-            for j in range(9):
+            for j in range(12):
                 if R[j] >= 0:
                     A[row + R[j]] += full[i, j]
 
 
 @njit(cache=True)
 def _add_slots(A, banded, u, n, slots, near, full):  # pragma: no cover - compiled
-    """The given full blocks ``full`` (r, 9, 9) of the slot rows ``near`` (r,)."""
-    R = np.empty(9, np.intp)
+    """The given full blocks ``full`` (r, 12, 12) of the slot rows ``near`` (r,)."""
+    R = np.empty(12, np.intp)
     for o in range(near.shape[0]):
         _add_full(A, banded, u, n, slots[near[o]], full[o], R)
+
+
+def _pair_terms(segments, q: int):
+    """The pair rows' (t (q,), v (q, 3)) from the segment rows' data of
+    :meth:`BlockScatter.assemble` (zeros where it has none: point rows only)."""
+    if len(segments) > 9 and segments[8] is not None:
+        return (np.ascontiguousarray(segments[8], dtype=float),
+                np.ascontiguousarray(segments[9], dtype=float))  # fmt: skip
+    return np.zeros(q), np.zeros((q, 3))
 
 
 def _has_edges(segments) -> bool:
@@ -342,56 +352,34 @@ def _has_edges(segments) -> bool:
 
 
 @njit(cache=True)
-def _add_segment_rows(A, mode, u, n, slots, pos_slot, s, normal, d, uvec, lam, sigma,
-                      floor):  # pragma: no cover - compiled  # fmt: skip
+def _add_segment_rows(A, mode, u, n, slots, pos_slot, s, normal, d, uvec, lam, sigma, floor, t,
+                      vvec):  # pragma: no cover - compiled  # fmt: skip
     """The blocks of the segment rows that weigh above ``floor`` (:func:`segment_blocks`),
     added as :func:`_add_slots` (or :func:`_scatter_slots_sparse`, by the positions
-    ``pos_slot`` (r, 81), in SPARSE ``mode``) adds them, but only over their free slots
-    and, banded, only the upper triangle: each 3 x 3 slot block computed from the row's
-    factors (those of :func:`~fibrewrap.contact.capsules.segment_factors`, here written
-    out: a helper taking the arrays pays their reference counts on every row) as it is
-    added."""
+    ``pos_slot`` (r, 144), in SPARSE ``mode``) adds them, but only over their free slots
+    and, banded, only the upper triangle: each entry computed from the row's factors
+    (:func:`~fibrewrap.contact.capsules.row_factors`, inlined) as it is added."""
     banded, sparse = mode == BANDED, mode == SPARSE
-    G, Cv, Q = np.empty(9), np.empty(9), np.empty(9)
+    work = np.empty(ROW_WORK)
     for r in range(slots.shape[0]):
         if not (sigma[r] > floor or abs(lam[r]) > floor * d[r]):
             continue
-        # the factors: G = sqrt(sigma) w kron n, C the elimination vector, Q = lam P / d
-        w = (-1.0, 1.0 - s[r], s[r])
-        dd = d[r] if d[r] > 0.0 else 1.0
-        nv = (normal[r, 0], normal[r, 1], normal[r, 2])
-        uv = (uvec[r, 0], uvec[r, 1], uvec[r, 2])
-        uu = uv[0] * uv[0] + uv[1] * uv[1] + uv[2] * uv[2]
-        coef = d[r] / uu if (s[r] > 0.0 and s[r] < 1.0 and uu > 0.0) else 0.0
-        sq = np.sqrt(sigma[r]) if sigma[r] > 0.0 else 0.0
-        for a in range(3):
-            for k in range(3):
-                G[3 * a + k] = sq * w[a] * nv[k]
-                Cv[3 * a + k] = w[a] * uv[k] / dd
-        for k in range(3):
-            Cv[3 + k] -= nv[k]
-            Cv[6 + k] += nv[k]
-        ld = lam[r] / dd
-        for k in range(3):
-            for m in range(3):
-                Q[3 * k + m] = ld * ((1.0 if k == m else 0.0) - nv[k] * nv[m])
-        lc = lam[r] * coef
-        for b in range(3):
+        lr = row_factors(r, s, t, normal, d, uvec, vvec, lam, sigma, work)
+        for b in range(4):
             sb = slots[r, b]
             if sb < 0:
                 continue
-            for a in range(3):
+            for a in range(4):
                 sa = slots[r, a]
                 if sa < 0 or (banded and sa > sb):
                     continue
-                ww = w[a] * w[b]
                 for m in range(3):
                     C, j = 3 * sb + m, 3 * b + m
                     for k in range(3):
                         R, i = 3 * sa + k, 3 * a + k
-                        v = G[i] * G[j] + (lc * Cv[i]) * Cv[j] - ww * Q[3 * k + m]
+                        v = row_entry(work, lr, i, j)
                         if sparse:
-                            A[pos_slot[r, 9 * i + j]] += v
+                            A[pos_slot[r, 12 * i + j]] += v
                         elif banded:
                             if R <= C:
                                 A[(u + R - C) + C * (u + 1)] += v
@@ -404,7 +392,7 @@ def _sparse_positions(indptr, node_indptr, node_indices, position, dp, lo, hi,
                       slots):  # pragma: no cover - compiled  # fmt: skip
     """Positions in the sparse storage of: each diagonal contribution's six upper entries
     and their mirrors (e, 6, 2), each unknown's diagonal (n,), each off-diagonal block's
-    nine entries and their mirrors (p, 9, 2), each segment row's 81 slot entries (r, 81),
+    nine entries and their mirrors (p, 9, 2), each segment row's 144 slot entries (r, 144),
     -1 where an entry is left out (a mirror on the diagonal, a fixed slot). One search per
     node pair: the three unknowns of a node are consecutive in the pattern's order."""
     sym_r = (0, 0, 0, 1, 1, 2)
@@ -432,20 +420,21 @@ def _sparse_positions(indptr, node_indptr, node_indices, position, dp, lo, hi,
             for b in range(3):
                 pos_o[e, 3 * a + b, 0] = indptr[3 * Q + b] + 3 * kpq + a
                 pos_o[e, 3 * a + b, 1] = indptr[3 * P + a] + 3 * kqp + b
-    pos_slot = np.full((slots.shape[0], 81), -1, np.intp)
+    pos_slot = np.full((slots.shape[0], 144), -1, np.intp)
     for o in range(slots.shape[0]):
-        for si in range(3):
+        for si in range(4):
             if slots[o, si] < 0:
                 continue
             P = position[3 * slots[o, si]] // 3
-            for sj in range(3):
+            for sj in range(4):
                 if slots[o, sj] < 0:
                     continue
                 Q = position[3 * slots[o, sj]] // 3
                 k = _block(node_indptr, node_indices, P, Q)
                 for a in range(3):
                     for b in range(3):
-                        pos_slot[o, 9 * (3 * si + a) + 3 * sj + b] = indptr[3 * Q + b] + 3 * k + a
+                        pos_slot[o, 12 * (3 * si + a) + 3 * sj + b] = (indptr[3 * Q + b]
+                                                                       + 3 * k + a)  # fmt: skip
     return pos_d, pos_s, pos_o, pos_slot
 
 
@@ -472,9 +461,9 @@ def _scatter_sparse(A, blocks, shift, ds, os_, pos_d, pos_s, pos_o):  # pragma: 
 
 @njit(cache=True)
 def _scatter_slots_sparse(A, pos_slot, near, full):  # pragma: no cover - compiled
-    """The full 9 x 9 blocks ``full`` (r, 81) of the slot rows ``near`` (r,)."""
+    """The full 12 x 12 blocks ``full`` (r, 144) of the slot rows ``near`` (r,)."""
     for o in range(near.shape[0]):
         row = pos_slot[near[o]]
-        for k in range(81):
+        for k in range(144):
             if row[k] >= 0:
                 A[row[k]] += full[o, k]

@@ -136,8 +136,11 @@ def contact_forces(S: ChainSystem, X, cs, lam, geo=None) -> np.ndarray:
         snb = seg.n_body
         fs = lam[m:, None] * geo.normal[m:]
         w = geo.w
-        idx += [seg.p[snb:], seg.a, seg.a + 1]
-        val += [w[snb:, 0, None] * fs[snb:], w[:, 1, None] * fs, w[:, 2, None] * fs]
+        # a point row's fourth slot has weight 0 (its index is a stand-in)
+        p1 = np.maximum(seg.other_end(), 0)
+        idx += [seg.p[snb:], seg.a, seg.a + 1, p1]
+        val += [w[snb:, 0, None] * fs[snb:], w[:, 1, None] * fs, w[:, 2, None] * fs,
+                w[snb:, 3, None] * fs[snb:]]  # fmt: skip
     return _scatter(np.concatenate(idx), np.concatenate(val), S.n_nodes)
 
 
@@ -224,8 +227,7 @@ def _certificate(S: ChainSystem, X, cs, sp, gap, geo, Fc, complete: bool, kkt):
     if complete:
         m = len(cs)
         seg = cs.seg
-        snb = seg.n_body
-        rho = np.concatenate((S.obstacle_radii(seg.k[:snb]), S.radii[seg.p[snb:]]))
+        rho = _pierce_radii(S, seg)
         # the axis inside a sphere; with a mesh, also a segment through one of its triangles
         # (no distance row sees that: see fibrewrap.contact.triangles)
         through = _through_mesh(S, X) if S.mesh is not None else np.zeros(0, np.intp)
@@ -248,7 +250,8 @@ def _active_contacts(S: ChainSystem, cs, lam, gap, geo, row_scale, tol=None) -> 
     each node to the tolerance the solve met (at 1e-6 of the largest tension, three weak rows
     left out of the demo's mesh step 1 unbalanced its bone forces by 3e-6 of it).
     Node rows: node a against an obstacle or node b; segment rows: segment (a, a + 1) at
-    parameter s against an obstacle or the node p of another fibre (as node b).
+    parameter s against an obstacle or the node p of another fibre (as node b), or, a pair
+    row, against the segment (p, p + 1) of another fibre at its parameter t (``segment_t``).
     """
     noise = 1e-8 if tol is None else min(float(tol), 1e-6)
     act = (lam > noise * row_scale) | (gap < 1e-6 * S.r_ref)
@@ -260,6 +263,9 @@ def _active_contacts(S: ChainSystem, cs, lam, gap, geo, row_scale, tol=None) -> 
     b = np.concatenate((cs.b[act_n], seg.p[act_s]))
     k = np.concatenate((cs.k[act_n], seg.k[act_s]))
     t = np.concatenate((np.zeros(int(act_n.sum())), geo.s[act_s]))
+    # pair rows: the parameter on the other fibre's segment (from node b); -1 elsewhere
+    t_other = np.concatenate((np.full(int(act_n.sum()), -1.0),
+                              np.where(seg.pair[act_s], geo.t[act_s], -1.0)))  # fmt: skip
     # normals from the obstacle (or b) to the fibre of a (a segment row's point is b)
     normal = np.concatenate((geo.normal[:m][act_n], geo.normal[m:][act_s]))
     body = np.full(len(k), -1, dtype=np.intp)
@@ -279,6 +285,7 @@ def _active_contacts(S: ChainSystem, cs, lam, gap, geo, row_scale, tol=None) -> 
         force=np.maximum(lam[act], 0.0),
         normal=normal,
         segment_s=t,
+        segment_t=t_other,
         segment=np.arange(len(a)) >= int(act_n.sum()),
     )
 
@@ -314,10 +321,16 @@ def pierced_segments(S: ChainSystem, X) -> int:
         through = np.concatenate((through, _through_mesh(S, X)))
     if len(seg) == 0:
         return int(len(np.unique(through)))
-    _, _, _, dist = S.segment_gaps(X, seg)
-    snb = seg.n_body
-    rho = np.concatenate((S.obstacle_radii(seg.k[:snb]), S.radii[seg.p[snb:]]))
+    dist = S.segment_gaps(X, seg)[3]
+    rho = _pierce_radii(S, seg)
     return int(len(np.unique(np.concatenate((seg.a[dist < rho], through)))))
+
+
+def _pierce_radii(S: ChainSystem, seg) -> np.ndarray:
+    """(q,) the radius that a segment row's axis must not come within: the obstacle's, the
+    other fibre's node's, or for a pair row the other segment's smaller end radius."""
+    r_seg = np.minimum(S.radii[seg.a], S.radii[seg.a + 1])
+    return S.segment_rsum(seg) - r_seg
 
 
 def _crossing_segments(S: ChainSystem, X) -> np.ndarray:

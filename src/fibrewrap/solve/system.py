@@ -18,7 +18,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from ..contact.candidates import candidates, fibre_clearance
-from ..contact.capsules import SegmentSet, segment_geometry
+from ..contact.capsules import COARSE_LINK, SegmentSet, fibre_segment_geometry, segment_geometry
 from ..contact.pairs import ContactSet, ObstacleIndex, gaps_and_normals
 from ..contact.search import (
     exempt_mask,
@@ -143,6 +143,12 @@ class ChainSystem:
         self.seg_a = np.flatnonzero(self.local < sizes[self.fibre_of] - 1)
         self.seg_b = self.seg_a + 1
         self.seg_l0 = np.repeat([f.rest_segment_length for f in self.fibres], sizes - 1)
+        # (N,) by first node: the segments longer at rest than their end spheres' radii, which
+        # take pair rows (fibrewrap.contact.capsules)
+        self.coarse = np.zeros(N, bool)
+        self.coarse[self.seg_a] = self.seg_l0 > COARSE_LINK * (
+            self.radii[self.seg_a] + self.radii[self.seg_b]
+        )
         self.seg_offsets = np.concatenate(([0], np.cumsum(sizes - 1)))
         # group fibres by material so that each law is evaluated once per call
         self.groups = []
@@ -353,8 +359,11 @@ class ChainSystem:
         seg = cs.seg
         sp = seg.p[seg.n_body :]
         sa = seg.a[seg.n_body :]
-        pi = self.pos[np.concatenate((self.seg_a, cs.a[nb:], sp, sp))]
-        pj = self.pos[np.concatenate((self.seg_b, cs.b[nb:], sa, sa + 1))]
+        # a pair row couples the other segment's second node too
+        p1 = seg.other_end()
+        sq, aq = p1[p1 >= 0], sa[p1 >= 0]
+        pi = self.pos[np.concatenate((self.seg_a, cs.a[nb:], sp, sp, sq, sq))]
+        pj = self.pos[np.concatenate((self.seg_b, cs.b[nb:], sa, sa + 1, aq, aq + 1))]
         keep = (pi >= 0) & (pj >= 0)
         n = self.n_free
         r, c = np.concatenate((pi[keep], pj[keep])), np.concatenate((pj[keep], pi[keep]))
@@ -523,25 +532,38 @@ class ChainSystem:
         gb, nb_, db = node_mesh_gaps(X, self.radii, cs.a[:nb], cs.k[:nb], self.mesh)
         return np.concatenate((gb, g)), np.concatenate((nb_, n)), np.concatenate((db, d))
 
-    def segment_gaps(self, X, seg: SegmentSet):
-        """Gaps (q,), closest-point parameters s (q,), normals (q, 3) (from the point to the
-        segment) and distances (q,) of the segment rows ``seg`` at X (N, 3)."""
+    def segment_rsum(self, seg: SegmentSet) -> np.ndarray:
+        """(q,) r_seg + rho of the segment rows ``seg``: the segment's smaller end radius
+        plus the obstacle's radius, the other fibre's node's, or the smaller end radius of
+        the other segment (pair rows)."""
         snb = seg.n_body
         r_seg = np.minimum(self.radii[seg.a], self.radii[seg.a + 1])
+        p, p1 = seg.p[snb:], seg.other_end()
+        rho = np.where(p1 >= 0, np.minimum(self.radii[p], self.radii[np.maximum(p1, 0)]),
+                       self.radii[p])  # fmt: skip
+        return r_seg + np.concatenate((self.obstacle_radii(seg.k[:snb]), rho))
+
+    def segment_gaps(self, X, seg: SegmentSet):
+        """Gaps (q,), closest-point parameters s (q,), normals (q, 3) (from the point, or the
+        other segment's closest point, to the segment), distances (q,) and the pair rows'
+        parameters t on the other segment (q,) (0 elsewhere) of the segment rows ``seg`` at
+        X (N, 3)."""
+        snb = seg.n_body
+        rsum = self.segment_rsum(seg)
+        sf, tf, nf, df = fibre_segment_geometry(X, seg.a[snb:], seg.p[snb:], seg.other_end())
         if self.mesh is not None:
-            # vertex and edge rows, then the node-segment rows as below
+            # vertex and edge rows, then the fibre rows
+            r_seg = np.minimum(self.radii[seg.a], self.radii[seg.a + 1])
             gb, sb, nb_, db = segment_mesh_gaps(X, r_seg[:snb], seg.a[:snb], seg.k[:snb],
                                                 self.mesh)  # fmt: skip
-            s, n, d, _ = segment_geometry(X.take(seg.p[snb:], axis=0), X.take(seg.a[snb:], axis=0),
-                                          X.take(seg.a[snb:] + 1, axis=0))  # fmt: skip
-            gn = d - self.radii[seg.p[snb:]] - r_seg[snb:]
-            return (np.concatenate((gb, gn)), np.concatenate((sb, s)), np.concatenate((nb_, n)),
-                    np.concatenate((db, d)))  # fmt: skip
-        Y = np.concatenate((self.centers.take(seg.k[:snb], axis=0),
-                            X.take(seg.p[snb:], axis=0)))  # fmt: skip
-        s, n, d, _ = segment_geometry(Y, X.take(seg.a, axis=0), X.take(seg.a + 1, axis=0))
-        rho = np.concatenate((self.obst_radii[seg.k[:snb]], self.radii[seg.p[snb:]]))
-        return d - rho - r_seg, s, n, d
+            return (np.concatenate((gb, df - rsum[snb:])), np.concatenate((sb, sf)),
+                    np.concatenate((nb_, nf)), np.concatenate((db, df)),
+                    np.concatenate((np.zeros(snb), tf)))  # fmt: skip
+        a = seg.a[:snb]
+        s, n, d, _ = segment_geometry(self.centers.take(seg.k[:snb], axis=0), X.take(a, axis=0),
+                                      X.take(a + 1, axis=0))  # fmt: skip
+        d, s = np.concatenate((d, df)), np.concatenate((s, sf))
+        return d - rsum, s, np.concatenate((n, nf)), d, np.concatenate((np.zeros(snb), tf))
 
     def all_gaps(self, X, cs: ContactSet) -> np.ndarray:
         """(n_rows,) gaps of the node rows and then the segment rows of ``cs`` at X."""
