@@ -255,3 +255,24 @@ def _near_own_attachment(scene, step, body):
             near |= along[-1] - along < clear
         out.append(near)
     return np.concatenate(out)
+
+
+def test_coarse_fibres_crossing_over_a_mesh_press_on_each_other_between_their_nodes():
+    # contact = "mesh" with pair rows: two coarse fibres (segments of 5 to 10, r = 0.5)
+    # crossing 0.6 apart over an icosphere; the upper one rests on the lower between their
+    # nodes (the mesh's edge rows and the pair rows share the 12 x 12 block layout)
+    law = Funk(A=5.0, B=40.0)
+    mesh = trimesh.creation.icosphere(subdivisions=3, radius=8.0)
+    mesh.apply_translation((0.0, 0.0, -8.5))
+    kw = dict(n_spheres=7, radius=R_FIBRE, material=law, reference_strain=0.01)
+    a = Fibre(origin=(-30, 0, 0), insertion=(30, 0, 0), **kw)
+    b = Fibre(origin=(0, -30, 0.6), insertion=(0, 30, 0.6), **kw)
+    res = _solve([a, b], mesh)
+    assert res.converged and res.pierced == 0 and res.max_penetration <= 1e-8, res.message
+    c = res.contacts
+    pair = (np.asarray(c.kind) == 0) & (np.asarray(c.segment_t) >= 0)
+    assert pair.any() and float(np.asarray(c.force)[pair].max()) > 1e-3
+    for x in res.nodes:  # every node outside the ball by its radius
+        x = np.asarray(x)
+        assert not contains(mesh, x).any()
+        assert _distance_to_mesh(x, mesh).min() >= R_FIBRE - 1e-7
