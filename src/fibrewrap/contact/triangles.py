@@ -189,6 +189,21 @@ def _closest_points_segments(P0, P1, Q0, Q1):  # pragma: no cover - compiled
     return s, t
 
 
+@njit(cache=True, inline="always")
+def _segments_share_ends(a, b, exempt_any, exempt_end, end_point, end_radius):  # pragma: no cover
+    """Whether the segments from nodes ``a`` and ``b`` (of two fibres) have ends next to
+    attachment points whose end spheres overlap (:func:`~fibrewrap.contact.search.
+    shared_attachment` of any of their four node pairs): exempt from each other there."""
+    near = (exempt_any[a] or exempt_any[a + 1]) and (exempt_any[b] or exempt_any[b + 1])
+    if not near:
+        return False
+    for i in (a, a + 1):
+        for j in (b, b + 1):
+            if shared_attachment(i, j, exempt_any, exempt_end, end_point, end_radius):
+                return True
+    return False
+
+
 @njit(cache=True)
 def crossing_pairs(pi, pj, sa, P, Q, mid, half, r, fibre_of, exempt_any, exempt_end, end_point,
                    end_radius):  # pragma: no cover - compiled  # fmt: skip
@@ -209,14 +224,7 @@ def crossing_pairs(pi, pj, sa, P, Q, mid, half, r, fibre_of, exempt_any, exempt_
         d0, d1, d2 = mid[i, 0] - mid[j, 0], mid[i, 1] - mid[j, 1], mid[i, 2] - mid[j, 2]
         if not (d0 * d0 + d2 * d2) + d1 * d1 < reach * reach:  # (einsum's order)
             continue
-        near = (exempt_any[a] or exempt_any[a + 1]) and (exempt_any[b] or exempt_any[b + 1])
-        if near and (shared_attachment(a, b, exempt_any, exempt_end, end_point, end_radius)
-                     or shared_attachment(a + 1, b, exempt_any, exempt_end, end_point,
-                                          end_radius)
-                     or shared_attachment(a, b + 1, exempt_any, exempt_end, end_point,
-                                          end_radius)
-                     or shared_attachment(a + 1, b + 1, exempt_any, exempt_end, end_point,
-                                          end_radius)):  # fmt: skip
+        if _segments_share_ends(a, b, exempt_any, exempt_end, end_point, end_radius):
             continue
         s, t = _closest_on_segments(P[i], Q[i] - P[i], P[j], Q[j] - P[j])[:2]
         g0 = (P[i, 0] + s * (Q[i, 0] - P[i, 0])) - (P[j, 0] + t * (Q[j, 0] - P[j, 0]))
@@ -241,14 +249,7 @@ def segment_pairs(pi, pj, sa, r_seg, fibre_of, exempt_any, exempt_end, end_point
         a, b = sa[pi[e]], sa[pj[e]]
         if fibre_of[a] == fibre_of[b]:
             continue
-        near = (exempt_any[a] or exempt_any[a + 1]) and (exempt_any[b] or exempt_any[b + 1])
-        if near and (shared_attachment(a, b, exempt_any, exempt_end, end_point, end_radius)
-                     or shared_attachment(a + 1, b, exempt_any, exempt_end, end_point,
-                                          end_radius)
-                     or shared_attachment(a, b + 1, exempt_any, exempt_end, end_point,
-                                          end_radius)
-                     or shared_attachment(a + 1, b + 1, exempt_any, exempt_end, end_point,
-                                          end_radius)):  # fmt: skip
+        if _segments_share_ends(a, b, exempt_any, exempt_end, end_point, end_radius):
             continue
         keep[n] = e
         n += 1
