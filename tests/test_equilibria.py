@@ -670,3 +670,21 @@ def test_the_sweep_start_tests_chains_as_every_segment_against_every_sphere():
     want = np.bincount(j[(g < target) & ~exempt] // 29, minlength=64) == 0
     assert 0 < want.sum() < 64
     np.testing.assert_array_equal(got, want)
+
+
+def test_a_slack_fibre_pressed_by_a_taut_one_balances_by_its_reported_contacts():
+    # a slack tension-only fibre (0.1 N) crossing a taut coarse one (430 N): the rows between
+    # them were reported only above 1e-8 of the taut fibre's scale, leaving the slack fibre's
+    # nodes 2e-5 of their own forces out of balance when rebuilt from the output
+    fibres = [
+        Fibre(origin=(-17.485, -8.375, -1.21), insertion=(12.829, 5.56, 1.019), n_spheres=15,
+              radius=0.903, material=Funk(A=5.0, B=40.0), rest_length=30.082),
+        Fibre(origin=(-14.804, -10.615, -2.015), insertion=(10.474, 9.008, -0.169), n_spheres=5,
+              radius=0.546, material=Funk(A=5.0, B=40.0), rest_length=30.468),
+        Fibre(origin=(-2.506, -21.893, 2.741), insertion=(7.561, 29.667, -0.463), n_spheres=4,
+              radius=0.727, material=Blankevoort(stiffness=50.0), rest_length=51.761),
+    ]  # fmt: skip
+    res = solve_equilibrium(fibres, obstacles=(np.zeros((0, 3)), np.zeros(0)))
+    _certified(res)
+    assert float(res.tensions[2].max()) < 1e-3 * float(res.tensions[0].max())  # slack
+    assert _local_imbalance(res, fibres) <= 1e-6

@@ -261,6 +261,20 @@ class ContactRows:
                       np.ascontiguousarray(lam, dtype=float), node, out)  # fmt: skip
         return out
 
+    def weakest_scales(self, node) -> np.ndarray:
+        """(n_rows,) the smallest of ``node`` (n_free,) (the force scales of
+        :func:`fibrewrap.solve.scales.force_scales`) over each row's free nodes: the forces a
+        row must exceed to matter to the balance of every node it touches."""
+        out = node.take(self.a_pos)
+        nb = self.nb
+        if len(self.b_pos):
+            b = np.where(self.b_pos >= 0, node.take(np.maximum(self.b_pos, 0)), np.inf)
+            out[nb:] = np.minimum(out[nb:], b)
+        if not self.q:
+            return out
+        seg = np.where(self.slots >= 0, node.take(np.maximum(self.slots, 0)), np.inf)
+        return np.concatenate((out, seg.min(axis=1)))
+
     def jdx(self, geo: RowGeometry, dx) -> np.ndarray:
         """J dx (n_rows,): the linearised change of each gap for the step ``dx`` (3 n_free,)."""
         out = np.empty(self.m + self.q)

@@ -170,7 +170,7 @@ def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, st
     gap, geo = rows.gaps(X) if gaps is None or gaps[1] is None else gaps
     Fc = contact_forces(S, X, cs, lam, geo)
     max_pen, kkt, n_pierced, link = _certificate(S, X, cs, sp, gap, geo, Fc, complete, kkt)
-    row_scale = force_scales(S, sp, rows, geo, lam)[1]
+    node_scale, row_scale = force_scales(S, sp, rows, geo, lam)
     if converged and tol is not None:
         if n_pierced or max_pen > max(tol, 1e-8) * S.r_ref:
             converged, status = False, 2
@@ -197,7 +197,9 @@ def make_result(S: ChainSystem, X, cs, lam, *, iterations, cycles, converged, st
         tensions=tensions,
         max_penetration=max_pen,
         kkt_residual=kkt,
-        contacts=_active_contacts(S, cs, lam, gap, geo, row_scale, tol),
+        # reported where a row matters to any node it touches: a slack fibre pressed by a
+        # taut one balances against forces far below the taut fibre's scale
+        contacts=_active_contacts(S, cs, lam, gap, geo, rows.weakest_scales(node_scale), tol),
         end_forces=_end_forces(S, sp, Fc),
         method=method,
         max_link_ratio=link,
@@ -245,10 +247,12 @@ def _active_contacts(S: ChainSystem, cs, lam, gap, geo, row_scale, tol=None) -> 
     """The contacts among the rows of ``cs``: a multiplier above noise, or touching.
 
     Noise is the stationarity tolerance ``tol`` (default 1e-8, at most 1e-6) times the row's
-    force scale ``row_scale`` (n_rows,), N (:func:`fibrewrap.solve.scales.force_scales`): a
-    row with a larger force is reported, so that the reported forces balance the springs of
-    each node to the tolerance the solve met (at 1e-6 of the largest tension, three weak rows
-    left out of the demo's mesh step 1 unbalanced its bone forces by 3e-6 of it).
+    force scale ``row_scale`` (n_rows,), N: the smallest scale of its free nodes
+    (:meth:`ContactRows.weakest_scales`); a row with a larger force is reported, so that the
+    reported forces balance the springs of each node to the tolerance the solve met (at 1e-6
+    of the largest tension, three weak rows left out of the demo's mesh step 1 unbalanced its
+    bone forces by 3e-6 of it; by the largest scale of a row's nodes, a slack fibre pressed by
+    a taut one was left 2e-5 of its own forces out of balance).
     Node rows: node a against an obstacle or node b; segment rows: segment (a, a + 1) at
     parameter s against an obstacle or the node p of another fibre (as node b), or, a pair
     row, against the segment (p, p + 1) of another fibre at its parameter t (``segment_t``).
