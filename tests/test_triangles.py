@@ -4,13 +4,13 @@ import numpy as np
 import pytest
 import trimesh
 
+from fibrewrap.contact.capsules import row_block
 from fibrewrap.contact.triangles import (
     EDGE,
     FACE,
     VERTEX,
     closest_point_triangle,
     convex_edges,
-    edge_block,
     edge_rows,
     leaf_features,
     triangle_rows,
@@ -90,16 +90,18 @@ def test_edge_row_gradient_and_hessian(seg, edge):
     grad = np.concatenate((w[0, 1] * n[0], w[0, 2] * n[0]))
     fd = np.array([(g(z + h * e) - g(z - h * e)) / (2 * h) for e in np.eye(6)])
     np.testing.assert_allclose(grad, fd, atol=1e-7)
-    H = np.zeros((9, 9))
-    edge_block(n[0], dist[0], s[0], u[0], v[0], free[0], H)
-    assert np.all(H[:3] == 0) and np.all(H[:, :3] == 0)
+    # the solver's block: a pair row whose other segment is the (fixed) edge, slots (e0, x_a,
+    # x_{a+1}, e1); the edge's slots are never scattered (they are no unknowns)
+    H12 = np.zeros((12, 12))
+    row_block(0, s, t, n, dist, u, v, np.ones(1), np.zeros(1), H12)  # -H (lam 1, sigma 0)
+    H = -H12[3:9, 3:9]
 
     def grad_at(zz):
         _, _, nn, _, _, ww, _, _, _ = _edge_row(zz, e0, e1)
         return np.concatenate((ww[0, 1] * nn[0], ww[0, 2] * nn[0]))
 
     fd_H = np.array([(grad_at(z + h * e) - grad_at(z - h * e)) / (2 * h) for e in np.eye(6)])
-    np.testing.assert_allclose(H[3:, 3:], fd_H, atol=2e-5)
+    np.testing.assert_allclose(H, fd_H, atol=2e-5)
 
 
 def _l_prism():

@@ -221,16 +221,13 @@ def segment_hessians(s, normal, d, u, t=None, v=None) -> np.ndarray:
     return out
 
 
-def segment_blocks(s, normal, d, u, lam, sigma, floor: float = 0.0, edges=None, t=None,
-                   v=None):  # fmt: skip
+def segment_blocks(s, normal, d, u, lam, sigma, floor: float = 0.0, t=None, v=None):
     """Newton blocks sigma g g^T - lam H of the segment rows that weigh above ``floor``.
 
     ``g`` is each row's gradient (w kron n) and ``H`` its Hessian (:func:`segment_hessians`);
     ``lam``, ``sigma`` (q,) the multipliers and barrier weights. Rows whose sigma and
-    |lam| / d are both at most ``floor`` (far candidates) are left out. ``edges``: the
-    segment rows' edge data of a mesh solve (:class:`fibrewrap.solve.system.RowGeometry`),
-    whose edge rows take the Hessian of :func:`fibrewrap.contact.triangles.edge_block`;
-    ``t``, ``v``: the other segment's parameter and vector (pair rows; zeros elsewhere).
+    |lam| / d are both at most ``floor`` (far candidates) are left out. ``t``, ``v``: the
+    other segment's parameter and vector (pair rows and a mesh's edge rows; zeros elsewhere).
     Compiled (numba): :func:`row_block` row by row.
 
     Returns
@@ -247,13 +244,6 @@ def segment_blocks(s, normal, d, u, lam, sigma, floor: float = 0.0, edges=None, 
                                          for x in (lam, sigma, d, s, t, normal, u, v))  # fmt: skip
     near = np.flatnonzero((sigma > floor) | (np.abs(lam) > floor * d))
     out = np.empty((len(near), 12, 12))
-    if edges is not None and np.any(edges[0]):
-        # contact = "mesh": edge rows have their own Hessian (fibrewrap.contact.triangles)
-        from .triangles import mesh_segment_blocks  # noqa: PLC0415
-
-        mesh_segment_blocks(near, s, t, normal, d, u, v, lam, sigma, edges, out,
-                            _segment_blocks)  # fmt: skip
-        return near, out
     _segment_blocks(near, s, t, normal, d, u, v, lam, sigma, out)
     return near, out
 

@@ -38,19 +38,18 @@ class RowGeometry:
         Segment rows: the closest point's parameter, the segment vector and the gradient
         weights of the slots (point or y_p, x_a, x_{a+1}, y_{p+1}).
     t, v : (q,) float, (q, 3) float
-        Pair rows: the closest point's parameter on the other segment and that segment's
-        vector (zeros for the other rows).
+        Pair rows and a mesh's edge rows: the closest point's parameter on the other segment
+        (or edge) and its vector (zeros for the other rows).
     """
 
-    __slots__ = ("normal", "dist", "s", "u", "w", "t", "v", "curvature", "edges")
+    __slots__ = ("normal", "dist", "s", "u", "w", "t", "v", "curvature")
 
-    def __init__(self, normal, dist, s, u, w, t, v, curvature=None, edges=None):
+    def __init__(self, normal, dist, s, u, w, t, v, curvature=None):
         self.normal, self.dist, self.s, self.u, self.w = normal, dist, s, u, w
         self.t, self.v = t, v
-        # contact = "mesh" only: the node rows' (kappa (m,), tangent (m, 3)) and the segment
-        # rows' edge data (is_edge (q,), t (q,), v (q, 3), free (q, 2)), see
+        # contact = "mesh" only: the node rows' (kappa (m,), tangent (m, 3)), see
         # fibrewrap.contact.triangles
-        self.curvature, self.edges = curvature, edges
+        self.curvature = curvature
 
 
 class ContactRows:
@@ -202,17 +201,18 @@ class ContactRows:
     def gaps(self, X, normals: bool = True):
         """Gaps (n_rows,) and, unless ``normals`` is False, their :class:`RowGeometry`."""
         gap, dist, normal, s, t, u, v, w = row_geometry(X, *self.geometry_arrays)
-        curvature = edges = None
+        curvature = None
         if self.mesh is not None:
-            curvature, edges = self._mesh_geometry(X, gap, dist, normal, s, u, w)
+            curvature = self._mesh_geometry(X, gap, dist, normal, s, u, w, t, v)
         if not normals:
             return gap
-        return gap, RowGeometry(normal, dist, s, u, w, t, v, curvature, edges)
+        return gap, RowGeometry(normal, dist, s, u, w, t, v, curvature)
 
-    def _mesh_geometry(self, X, gap, dist, normal, s, u, w):
+    def _mesh_geometry(self, X, gap, dist, normal, s, u, w, t, v):
         """``contact = "mesh"``: the triangle rows and edge rows, in place of the point
         geometry :func:`row_geometry` gave them; returns (kappa, tangent) of the node rows
-        (fibre rows: 1, 0) and (is_edge, t, v, free) of the segment rows."""
+        (fibre rows: 1, 0). An edge row is a pair row whose other segment (the edge, its
+        parameter ``t`` and vector ``v``) does not move: the same Hessian."""
         nb, m = self.nb, self.m
         X = np.ascontiguousarray(X, dtype=float)
         kappa, tan = np.ones(m), np.zeros((m, 3))
@@ -221,8 +221,6 @@ class ContactRows:
         triangle_rows(X, self.a[:nb], self.tri, self.rsum[:nb], *out)
         for dst, src in zip(tri_rows, out, strict=True):
             dst[...] = src
-        q = self.q
-        t, v, free = np.zeros(q), np.zeros((q, 3)), np.zeros((q, 2), np.bool_)
         e = self.edge_rows
         if len(e):
             ne = len(e)
@@ -231,10 +229,8 @@ class ContactRows:
                    np.empty((ne, 2), np.bool_)]  # fmt: skip
             edge_rows(X, self.s_a[e], self.e0[e], self.e1[e], self.s_rsum[e], *res)
             gap[m + e], dist[m + e], normal[m + e] = res[0], res[1], res[2]
-            s[e], u[e], w[e], t[e], v[e], free[e] = res[3:]
-        is_edge = np.zeros(q, bool)
-        is_edge[: len(self.is_edge)] = self.is_edge
-        return (kappa, tan), (is_edge, t, v, free)
+            s[e], u[e], w[e], t[e], v[e] = res[3:8]
+        return kappa, tan
 
     def jacobian(self, geo: RowGeometry):
         """J (n_rows, 3 n_free), CSR, with the values of ``geo`` (shared storage: valid until
@@ -343,8 +339,7 @@ class ContactRows:
         """The segment rows' part of the Newton matrix, for :meth:`BlockScatter.assemble`
         (``segments=``): the blocks of :meth:`slot_blocks`, computed as they are added."""
         m = self.m
-        return (geo.s, geo.normal[m:], geo.dist[m:], geo.u, lam, sigma, floor, geo.edges, geo.t,
-                geo.v)  # fmt: skip
+        return geo.s, geo.normal[m:], geo.dist[m:], geo.u, lam, sigma, floor, geo.t, geo.v
 
     def slot_blocks(self, geo: RowGeometry, lam, sigma, floor: float = 0.0):
         """Newton blocks sigma J_r^T J_r - lam H_r of the segment rows that carry any weight.

@@ -18,7 +18,9 @@ are distances to the mesh itself:
   gradient is (1 - s) n at x_a and s n at x_{a+1}; the Hessian over z = (x_a, x_{a+1}) is
   f_zz - f_z.theta f_theta.theta^-1 f_theta.z over the parameters theta of (s, t) that are
   not clamped, with f_zz = (w w^T) kron P, f_theta.theta = J^T P J (J = [u, -v]),
-  f_zs = w kron P u + (-n, n) and f_zt = -w kron P v (w = (1 - s, s)).
+  f_zs = w kron P u + (-n, n) and f_zt = -w kron P v (w = (1 - s, s)): a pair row of
+  :mod:`fibrewrap.contact.capsules` whose other segment, the edge, does not move (its blocks
+  are :func:`~fibrewrap.contact.capsules.row_factors`', over the segment's two slots).
 
 Faces cannot enter a capsule between its nodes (the distance to a plane is affine along the
 segment), and the free space at a concave edge is convex, so these three kinds, with the
@@ -327,59 +329,6 @@ def edge_rows(X, s_a, e0, e1, rsum, gap, dist, normal, s, u, w, t, v, free):  # 
         w[r, 0], w[r, 1], w[r, 2], w[r, 3] = 0.0, 1.0 - sr, sr, 0.0
 
 
-@njit(cache=True)
-def edge_block(n, d, s, u, v, free, out):  # pragma: no cover - compiled
-    """The 9 x 9 Hessian of an edge row's distance over the slots (point, x_a, x_{a+1}) into
-    ``out`` (the point slot is zero: the edge does not move); see the module docstring."""
-    out[:] = 0.0
-    dd = d if d > 0.0 else 1.0
-    w0, w1 = 1.0 - s, s
-    # P = (I - n n^T) / d, and the columns of the free parameters: G (6, k), cols (3, k)
-    P = np.empty((3, 3))
-    for i in range(3):
-        for j in range(3):
-            P[i, j] = ((1.0 if i == j else 0.0) - n[i] * n[j]) / dd
-    G = np.zeros((6, 2))
-    cols = np.zeros((3, 2))
-    k = 0
-    for which in range(2):
-        if not free[which]:
-            continue
-        for i in range(3):
-            cols[i, k] = u[i] if which == 0 else -v[i]
-        for i in range(3):
-            pc = P[i, 0] * cols[0, k] + P[i, 1] * cols[1, k] + P[i, 2] * cols[2, k]
-            G[i, k] = w0 * pc - (n[i] if which == 0 else 0.0)
-            G[3 + i, k] = w1 * pc + (n[i] if which == 0 else 0.0)
-        k += 1
-    F = np.zeros((2, 2))
-    for a in range(k):
-        for b in range(k):
-            acc = 0.0
-            for i in range(3):
-                for j in range(3):
-                    acc += cols[i, a] * P[i, j] * cols[j, b]
-            F[a, b] = acc
-    if k == 2 and F[0, 0] * F[1, 1] - F[0, 1] * F[1, 0] <= _PARALLEL * F[0, 0] * F[1, 1]:
-        k = 1  # parallel lines: eliminate s only (t held)
-    # the inverse of the free block of F
-    Fi = np.zeros((2, 2))
-    if k == 1:
-        Fi[0, 0] = 1.0 / F[0, 0]
-    elif k == 2:
-        det = F[0, 0] * F[1, 1] - F[0, 1] * F[1, 0]
-        Fi[0, 0], Fi[1, 1] = F[1, 1] / det, F[0, 0] / det
-        Fi[0, 1] = Fi[1, 0] = -F[0, 1] / det
-    w = (w0, w1)
-    for i in range(6):
-        for j in range(6):
-            h = w[i // 3] * w[j // 3] * P[i % 3, j % 3]
-            for a in range(k):
-                for b in range(k):
-                    h -= G[i, a] * Fi[a, b] * G[j, b]
-            out[3 + i, 3 + j] = h
-
-
 def convex_edges(vertices, faces) -> np.ndarray:
     """(E, 2) int: the edges of a triangle mesh that are convex (dihedral angle below 180
     degrees on the outside) or on its boundary; the others cannot enter a capsule between
@@ -632,39 +581,6 @@ def segments_cross(P0, P1, T):  # pragma: no cover - compiled
     for i in range(P0.shape[0]):
         out[i] = _crosses(P0[i], P1[i], T[i, 0], T[i, 1], T[i, 2])
     return out
-
-
-def mesh_segment_blocks(near, s, t, normal, d, u, v, lam, sigma, edges, out, vertex_blocks):
-    """The Newton blocks of the segment rows ``near`` of a mesh solve into ``out`` (r, 12, 12):
-    vertex rows (and the fibre rows) by ``vertex_blocks`` (the capsule formula), edge rows
-    by :func:`edge_block`, each sigma g g^T - lam H (``t``, ``v``: the pair rows' other
-    parameter and segment vector; an edge row's are in ``edges``)."""
-    is_edge, _, v_edge, free = edges
-    edge = is_edge[near]
-    if (~edge).any():
-        tmp = np.empty((int((~edge).sum()), 12, 12))
-        vertex_blocks(near[~edge], s, t, normal, d, u, v, lam, sigma, tmp)
-        out[~edge] = tmp
-    o = np.flatnonzero(edge)
-    if len(o):
-        _edge_blocks(o, near, normal, d, s, u, v_edge, free, lam, sigma, out)
-
-
-@njit(cache=True)
-def _edge_blocks(o, near, normal, d, s, u, v, free, lam, sigma, out):  # pragma: no cover
-    """out[o[i]] = sigma g g^T - lam H of edge row near[o[i]] (:func:`edge_block`), over the
-    first three of the four slots (the edge's fourth is empty)."""
-    H = np.empty((9, 9))
-    g = np.zeros(9)
-    for i in range(o.shape[0]):
-        r = near[o[i]]
-        edge_block(normal[r], d[r], s[r], u[r], v[r], free[r], H)
-        for k in range(3):
-            g[3 + k], g[6 + k] = (1.0 - s[r]) * normal[r, k], s[r] * normal[r, k]
-        out[o[i]] = 0.0
-        for a in range(9):
-            for b in range(9):
-                out[o[i], a, b] = sigma[r] * g[a] * g[b] - lam[r] * H[a, b]
 
 
 def mesh_contact(parts) -> MeshContact:

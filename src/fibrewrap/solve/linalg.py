@@ -19,7 +19,7 @@ from scipy.linalg import LinAlgError, cho_factor, cho_solve
 from scipy.linalg.lapack import dpbtrf, dpbtrs
 from scipy.sparse import csc_matrix
 
-from ..contact.capsules import ROW_WORK, row_entry, row_factors, segment_blocks
+from ..contact.capsules import ROW_WORK, row_entry, row_factors
 from .ldl import SparsePattern, ldl_factor, sparse_pattern
 
 __all__ = ["BlockMatrix", "BlockScatter", "SYM_I", "SYM_J", "SYM_DIAG"]
@@ -203,8 +203,8 @@ class BlockScatter:
         full symmetric blocks over the node slots given at construction, either computed
         (``slot_blocks`` = (rows (r,) int, blocks (r, 12, 12)), see
         :func:`fibrewrap.contact.capsules.segment_blocks`) or computed here from the rows'
-        geometry (``segments`` = (s, normal, dist, u, lam, sigma, floor), the arguments of
-        that function, one row per slot row). Sparse storage takes every entry by the
+        geometry (``segments`` = (s, normal, dist, u, lam, sigma, floor, t, v), the arguments
+        of that function, one row per slot row). Sparse storage takes every entry by the
         positions found at construction, the same sums in the same order."""
         A = np.zeros(self.size)
         sparse = self.mode == SPARSE
@@ -217,7 +217,7 @@ class BlockScatter:
             pos_slot = _NO_SLOTS
             _add_blocks(A, self.banded, self.u, self.n, blocks, shift, self._dp, self._ds,
                         self._lo, self._hi, self._os)  # fmt: skip
-        if self.n_slots and segments is not None and not _has_edges(segments):
+        if self.n_slots and segments is not None:
             # each row's block computed and added in one pass (no (r, 12, 12) temporary)
             s, normal, dist, uvec, lam, sigma = (np.ascontiguousarray(v, dtype=float)
                                                  for v in segments[:6])  # fmt: skip
@@ -225,8 +225,6 @@ class BlockScatter:
             _add_segment_rows(A, self.mode, self.u, self.n, self.slots, pos_slot, s, normal,
                               dist, uvec, lam, sigma, float(segments[6]), t, vvec)  # fmt: skip
         else:
-            if self.n_slots and segments is not None:
-                slot_blocks = segment_blocks(*segments)
             if self.n_slots and slot_blocks is not None and len(slot_blocks[0]):
                 near = np.asarray(slot_blocks[0], np.intp)
                 full = np.ascontiguousarray(slot_blocks[1])
@@ -338,17 +336,10 @@ def _add_slots(A, banded, u, n, slots, near, full):  # pragma: no cover - compil
 def _pair_terms(segments, q: int):
     """The pair rows' (t (q,), v (q, 3)) from the segment rows' data of
     :meth:`BlockScatter.assemble` (zeros where it has none: point rows only)."""
-    if len(segments) > 9 and segments[8] is not None:
-        return (np.ascontiguousarray(segments[8], dtype=float),
-                np.ascontiguousarray(segments[9], dtype=float))  # fmt: skip
+    if len(segments) > 8 and segments[7] is not None:
+        return (np.ascontiguousarray(segments[7], dtype=float),
+                np.ascontiguousarray(segments[8], dtype=float))  # fmt: skip
     return np.zeros(q), np.zeros((q, 3))
-
-
-def _has_edges(segments) -> bool:
-    """Whether the segment rows' data (see :meth:`BlockScatter.assemble`) has mesh edge rows
-    (their Hessian is :func:`fibrewrap.contact.triangles.edge_block`'s, not the capsule's)."""
-    edges = segments[7] if len(segments) > 7 else None
-    return edges is not None and bool(np.any(edges[0]))
 
 
 @njit(cache=True)
