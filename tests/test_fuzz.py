@@ -7,6 +7,10 @@ promise is that either the run succeeds (exit 0 or 1) or it is refused with exit
 exactly one line on stderr, no traceback and nothing written to ``--out``. The arguments
 of the Python API are fuzzed too: either a result, or an InputError of one line naming
 an argument the caller passed.
+
+The file fuzzers run ``fibrewrap run`` once an example (the slowest tests of the suite);
+``FIBREWRAP_FUZZ_SCALE`` multiplies their example counts (default 1; e.g. 4 for a deeper run
+by hand: ``FIBREWRAP_FUZZ_SCALE=4 pytest tests/test_fuzz.py``).
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import os
 import tempfile
 from pathlib import Path
 
@@ -32,6 +37,14 @@ FUZZ = settings(
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
     database=None,
 )
+# the file fuzzers' example counts are multiplied by this (module docstring)
+SCALE = float(os.environ.get("FIBREWRAP_FUZZ_SCALE", "1"))
+
+
+def examples(n: int) -> int:
+    """``n`` examples times SCALE (at least one)."""
+    return max(1, round(n * SCALE))
+
 
 BASE = {
     "units": "mm",
@@ -183,7 +196,7 @@ def run_files(scene_text: str | bytes, motion: bytes | None, sph: bytes | None, 
         check_promise(code, err, d / "out")
 
 
-@settings(FUZZ, max_examples=600)
+@settings(FUZZ, max_examples=examples(300))
 @given(mutated_scenes())
 def test_fuzz_scene_files(case):
     scene, motion, kind = case
@@ -247,7 +260,7 @@ def motion_files(draw):
     return text.encode()
 
 
-@settings(FUZZ, max_examples=400)
+@settings(FUZZ, max_examples=examples(200))
 @given(motion_files())
 def test_fuzz_motion_files(motion):
     scene = copy.deepcopy(BASE) | {"motion": {"file": "motion.csv"}}
@@ -296,7 +309,7 @@ def sph_files(draw):
     return ("\n".join(lines) + "\n").encode()
 
 
-@settings(FUZZ, max_examples=200)
+@settings(FUZZ, max_examples=examples(100))
 @given(sph_files())
 def test_fuzz_sph_files(sph):
     scene = copy.deepcopy(BASE)
@@ -304,7 +317,7 @@ def test_fuzz_sph_files(sph):
     run_files(to_toml(scene), None, sph, False)
 
 
-@settings(FUZZ, max_examples=60)
+@settings(FUZZ, max_examples=examples(30))
 @given(st.binary(max_size=200), st.sampled_from(["raw", "bom", "appended"]))
 def test_fuzz_scene_bytes(data, how):
     text = to_toml(BASE).encode()
