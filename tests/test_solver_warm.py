@@ -857,3 +857,56 @@ def test_warm_up_loads_the_solvers_kernels_before_a_run_needs_them():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          timeout=600, check=True).stdout.strip()  # fmt: skip
     assert out == "[0, 0, 0, 0, 0] [1, 1, 1, 1, 1] False True"
+
+
+def test_a_carried_set_that_takes_fibre_rows_takes_those_just_beyond_the_margin_too():
+    # fibres that close in on each other over the steps of a motion: when one fibre pair
+    # comes within the margin, every unlisted one within ADD_MARGIN margins joins with it
+    # (one new layout, not one a step), and the clearances still bound every other pair
+    from fibrewrap.contact.candidates import ADD_MARGIN
+    from fibrewrap.contact.capsules import PAIR
+
+    fibres, obstacles = _scene()
+    res = solve_equilibrium(fibres, obstacles=obstacles)
+    S = _system(fibres, obstacles)
+    X = np.concatenate(res.nodes)
+    margin, shell = 0.3, 1.5
+    cs = S.candidates(X, margin, shell)
+    fibre_rows = np.concatenate((np.arange(cs.n_body, len(cs)),
+                                 len(cs) + np.arange(cs.seg.n_body, len(cs.seg))))  # fmt: skip
+    # nothing moved: nothing to add
+    assert S.fibre_clearance(X, cs, margin, shell)[1] is None
+    # the middle fibre moves towards the first, its ends held
+    X2 = X.copy()
+    mid = np.arange(S.offsets[1] + 1, S.offsets[2] - 1)
+    X2[mid, 1] -= 0.25 * np.sin(np.linspace(0, np.pi, len(mid)))
+    clearance, added = S.fibre_clearance(X2, cs, margin, shell)
+    assert added is not None and len(fibre_rows)
+    everything = S.candidates(X2, 6.0)
+    gap = S.all_gaps(X2, everything)
+    keys = everything.keys
+    fibre = np.concatenate((np.arange(everything.n_body, len(everything)),
+                            len(everything) + np.arange(everything.seg.n_body,
+                                                        len(everything.seg))))  # fmt: skip
+    listed = np.isin(keys[fibre], cs.keys)
+    taken = np.isin(keys[fibre], added.keys)
+    g = gap[fibre]
+    assert np.any(~listed & (g < margin)), "the move brings a pair within the margin"
+    # every unlisted pair within ADD_MARGIN margins is added, none beyond
+    np.testing.assert_array_equal(taken, ~listed & (g < ADD_MARGIN * margin))
+    assert np.any(taken & (g >= margin)), "pairs just beyond the margin are taken too"
+    # the others bound the clearance of each of their nodes
+    rest = fibre[~listed & ~taken]
+    m = len(everything)
+    for j in rest:
+        if j < m:
+            nodes = [everything.a[j], everything.b[j]]
+        else:
+            seg = everything.seg
+            i = j - m
+            nodes = [seg.a[i], seg.a[i] + 1, seg.p[i]]
+            if seg.k[i] == PAIR:
+                nodes.append(seg.p[i] + 1)
+        for n in nodes:
+            if n >= 0 and S.is_free[n]:
+                assert gap[j] >= clearance[n] - 1e-12

@@ -31,6 +31,10 @@ if TYPE_CHECKING:
 
 __all__ = ["candidates", "fibre_clearance"]
 
+# a carried set that must take new fibre rows takes every unlisted one within this many
+# margins (fibre_clearance)
+ADD_MARGIN = 1.25
+
 
 def candidates(S: ChainSystem, X, margin: float, shell: float | None = None) -> ContactSet:
     """All constraints with gap < ``margin`` at X (exemptions applied).
@@ -196,39 +200,48 @@ def fibre_clearance(S: ChainSystem, X, cs: ContactSet, margin: float, shell: flo
     The nodes of every fibre move, so the fibre-fibre pairs (node and node-segment) are
     searched again (nodes only: it costs little). Returns (clearance (N,): per node,
     min(shell, the smallest gap of its pairs that are neither listed nor added), the
-    pairs to add: a :class:`ContactSet` of the fibre rows with gap < ``margin`` that
-    ``cs`` does not list, or None).
+    pairs to add: a :class:`ContactSet` of the fibre rows that ``cs`` does not list, or
+    None). Rows are added when one of them has a gap below ``margin``; then every unlisted
+    pair within ADD_MARGIN times the margin joins: fibres that close in on each other over
+    the steps of a motion would otherwise add a few rows at every step, and every added
+    row means new rows and a new matrix layout.
     """
     reach = float(S.radii.max()) + shell
     tree = cKDTree(X)
+    # the unlisted pairs of each kind: (gaps, n0, n1, n2, is a pair row)
+    kinds = []
     pa, pb, g = _fibre_pairs(S, X, tree, reach)
-    out, no_body = np.full(S.n_nodes, shell), np.zeros((S.n_nodes, 0))
-    # the pairs the set does not list: those within the margin are added, the others
-    # lower the clearance
     u = np.flatnonzero(~in_sorted(pair_keys(pa, pb, S.n_nodes, S.n_key),
                                   cs.key[cs.n_body :]))  # fmt: skip
-    none = np.full(len(u), -1, np.intp)
-    add = u[split_rows(g[u], margin, pa[u], pb[u], none, none, out, no_body)]
-    new_a, new_b = pa[add], pb[add]
-    seg_a = seg_p = pair_a = pair_p = np.zeros(0, np.intp)
+    kinds.append((g[u], pa[u], pb[u], np.full(len(u), -1, np.intp), False))
     sa, mtree, half, r_seg = _free_segments(S, X)
     if len(sa):
-        seg = cs.seg
-        listed = seg.key[seg.n_body :]
+        listed = cs.seg.key[cs.seg.n_body :]
         p, _, an, g = _node_segment_pairs(S, X, tree, sa, mtree,
                                           reach + float(S.radii.max()) + half, r_seg)  # fmt: skip
         u = np.flatnonzero(~in_sorted(pair_keys(an, p, S.n_nodes, S.n_key), listed))
-        none = np.full(len(u), -1, np.intp)
-        add = u[split_rows(g[u], margin, p[u], an[u], an[u] + 1, none, out, no_body)]
-        seg_a, seg_p = an[add], p[add]
+        kinds.append((g[u], p[u], an[u], an[u] + 1, False))
         qa, qp, g = _pair_rows(S, X, sa, mtree, reach, half, r_seg)
         u = np.flatnonzero(~in_sorted(PAIR_KEY_OFFSET + pair_keys(qa, qp, S.n_nodes, S.n_key),
                                       listed))  # fmt: skip
-        add = u[_split_pairs(g[u], margin, qa[u], qp[u], out, no_body)]
-        pair_a, pair_p = qa[add], qp[add]
-    if len(new_a) == 0 and len(seg_a) == 0 and len(pair_a) == 0:
+        kinds.append((g[u], qa[u], qp[u], None, True))
+    closing = any(bool((k[0] < margin).any()) for k in kinds)
+    add_margin = ADD_MARGIN * margin if closing else margin
+    out, no_body = np.full(S.n_nodes, shell), np.zeros((S.n_nodes, 0))
+    added = []
+    for g, n0, n1, n2, pair in kinds:
+        if pair:
+            take = _split_pairs(g, add_margin, n0, n1, out, no_body)
+        else:
+            take = split_rows(g, add_margin, n0, n1, n2, np.full(len(g), -1, np.intp), out,
+                              no_body)  # fmt: skip
+        added.append((n0[take], n1[take]))
+    if not closing:
         return out, None
     none = np.zeros(0, np.intp)
+    while len(added) < 3:
+        added.append((none, none))
+    (new_a, new_b), (seg_p, seg_a), (pair_a, pair_p) = added
     seg = SegmentSet.build(none, none, seg_a, seg_p, S.n_nodes, S.n_key, pair_a, pair_p)
     return out, ContactSet.build(none, none, new_a, new_b, S.n_nodes, S.n_key,
                                  seg=seg)  # fmt: skip

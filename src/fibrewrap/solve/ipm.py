@@ -259,8 +259,9 @@ def carry_candidates(S: ChainSystem, state: CandidateState | None, margin: float
             kept_margin = margin
         fibre, added = S.fibre_clearance(X0, cs, margin, candidate_shell(S, warm=True))
         if added is not None:
-            # fibre rows that came within the margin join the set (new rows, scatter and
-            # order of multipliers; the obstacle rows, the costly part, are kept)
+            # fibre rows that came within the margin join the set with those just beyond it
+            # (fibre_clearance's ADD_MARGIN): new rows, scatter and order of multipliers; the
+            # obstacle rows, the costly part, are kept
             joined = cs.union(added)
             lam = _carry(cs.keys, lam, joined.keys, np.full(joined.n_rows, -1.0))
             cs, rows, scatter = joined, None, None
