@@ -137,3 +137,23 @@ def test_sparse_smallest_eigenvalue_beside_a_penalty_spread(lowest):
     assert np.linalg.norm(A @ vec - value * vec) <= 1e-6 * scale * np.linalg.norm(vec)
     value, _ = _smallest(K, 1e-6 * scale, False)
     assert value == pytest.approx(want, rel=1e-6, abs=1e-9 * scale)
+
+
+def test_compiled_lanczos_with_the_ldl_factor_finds_the_smallest_eigenvalue():
+    # the second-order test's value for a sparse K: shift-invert Lanczos (compiled) with
+    # the block L D L^T of K + s I, in the pattern's order; against the dense eigensolver
+    from fibrewrap.solve.second_order import _LDL, _NO_BAND, LANCZOS_TOL, _lanczos_largest
+
+    rng = np.random.default_rng(11)
+    m = 120
+    pairs = _chain_pairs(rng, m, 60)
+    A = _block_matrix(rng, m, pairs)
+    want = np.linalg.eigvalsh(A)[0]
+    s = 1e-6 * np.abs(A.diagonal()).max() - min(want, 0.0) * 1.5
+    pat = ldl.sparse_pattern(3 * m, pairs)
+    lu = ldl.ldl_factor(pat, _values(pat, A), s)
+    assert lu is not None
+    theta = _lanczos_largest(_LDL, _NO_BAND, 0, lu.Lp, lu.Li, lu.Lx, lu.Mx, lu.Pd, 3 * m,
+                             LANCZOS_TOL, 60)  # fmt: skip
+    assert theta > 0.0
+    assert 1.0 / theta - s == pytest.approx(want, rel=1e-9, abs=1e-9 * np.abs(A).max())

@@ -7,10 +7,11 @@ Numerical Optimization, 2nd ed., Theorems 12.5 and 12.6). Its smallest eigenvalu
 found from the penalised matrix K = H_L + rho J_A^T J_A: for rho large, the eigenvalues of K
 split into those of Z^T H_L Z (Z a basis of T) and ones of order rho (Debreu's lemma), so the
 smallest eigenvalue of K is that of the reduced Hessian, less c / rho + O(1 / rho^2). K has
-the band of the Newton matrix: a banded Cholesky factor and shift-invert Lanczos find its
-smallest eigenvalue, LAPACK's banded eigensolver (``scipy.linalg.eig_banded``, dsbevx) its
-vector where it is negative, without forming Z; a negative value is extrapolated from rho
-and 2 rho to remove the penalty's bias (see :func:`second_order`).
+the band of the Newton matrix: a banded Cholesky factor (or, stored sparse, a block
+L D L^T) and shift-invert Lanczos find its smallest eigenvalue, LAPACK's banded
+eigensolver (``scipy.linalg.eig_banded``, dsbevx) its vector where it is negative, without
+forming Z; a negative value is extrapolated from rho and 2 rho to remove the penalty's bias
+(see :func:`second_order`).
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from scipy.sparse.linalg import ArpackError, LinearOperator, eigsh
 
 from ..contact.rows import ContactRows
 from .assembly import newton_scatter
-from .ldl import ldl_factor
+from .ldl import _ldl_solve, ldl_factor
 from .linalg import SPARSE
 from .scales import force_scales
 from .system import ChainSystem
@@ -48,6 +49,11 @@ FAR_WEIGHT = 1e-10  # segment rows whose weights are below this times k_ref are 
 # the demo's 62 tests, in 739 Lanczos steps instead of 998 at 1e-10
 LANCZOS_TOL = 1e-6
 LANCZOS_STEPS = 60  # its most steps (the demo's steps take 12 on average)
+_BANDED, _LDL = 0, 1  # the factor _lanczos_largest solves with (see _inverse_solve)
+_NO_BAND = np.zeros((1, 1))  # the banded factor's place when the factor is an L D L^T
+# and the L D L^T's place when it is banded
+_NO_LDL = (np.zeros(1, np.intp), np.zeros(0, np.intp), np.zeros((0, 3, 3)), np.zeros((0, 3)),
+           np.zeros((0, 3)))  # fmt: skip
 
 
 def second_order(S: ChainSystem, X, cs, lam, rows: ContactRows | None = None,
@@ -147,19 +153,28 @@ def _sparse_smallest(K, shift: float, vector: bool):
     about -s with the factor of K + s I, s the smallest of shift, SHIFT_GROWTH shift, ...
     that makes it positive definite (all of K's eigenvalues then lie above -s, so the one
     nearest -s is the smallest; a plain Lanczos for the smallest algebraic eigenvalue of K,
-    whose eigenvalues spread over PENALTY times its entries, does not converge).
+    whose eigenvalues spread over PENALTY times its entries, does not converge). The value
+    alone comes from the compiled Lanczos of the banded case (:func:`_lanczos_largest`)
+    with the L D L^T solve; a vector, or a value that Lanczos does not converge to in
+    LANCZOS_STEPS, from ARPACK (``scipy.sparse.linalg.eigsh``, same operator).
 
     Where that Lanczos does not converge (a cluster of eigenvalues at the bottom), the dense
     eigensolver up to DENSE_EIG_MAX unknowns, Lanczos on K itself beyond; when that fails
     too, the value is NaN (no curvature is certified)."""
     # in the pattern's order (the same eigenvalues; the vector is mapped back)
-    A, back = K.permuted(), K.pattern.position
+    back = K.pattern.position
     s, lu = shift, None
     for _ in range(SHIFT_STEPS):
         lu = ldl_factor(K.pattern, K.data, s)
         if lu is not None:
             break
         s *= SHIFT_GROWTH
+    if lu is not None and not vector and K.n > 2:
+        theta = _lanczos_largest(_LDL, _NO_BAND, 0, lu.Lp, lu.Li, lu.Lx, lu.Mx, lu.Pd, K.n,
+                                 LANCZOS_TOL, min(K.n, LANCZOS_STEPS))  # fmt: skip
+        if theta > 0.0:
+            return 1.0 / theta - s, None
+    A = K.permuted()
     if lu is not None:
         op = LinearOperator(A.shape, matvec=lu.solve, dtype=float)
         try:
@@ -194,7 +209,7 @@ def _inverse_iteration(K, shift: float):
         return None
     if n <= 2:
         return float(eig_banded(ab, lower=False, eigvals_only=True)[0])
-    theta = _lanczos_largest(c, u, LANCZOS_TOL, min(n, LANCZOS_STEPS))
+    theta = _lanczos_largest(_BANDED, c, u, *_NO_LDL, n, LANCZOS_TOL, min(n, LANCZOS_STEPS))
     if theta <= 0.0:
         # no convergence: the banded eigensolver decides
         return float(eig_banded(ab, lower=False, select="i", select_range=(0, 0),
@@ -223,22 +238,31 @@ def _band_cholesky_solve(c, u, x):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _lanczos_largest(c, u, tol, steps):  # pragma: no cover - compiled
-    """The largest eigenvalue theta of (U^T U)^-1 (``c`` as in :func:`_band_cholesky_solve`),
-    by Lanczos with full reorthogonalisation from the vector of ones (as ARPACK was started),
-    or 0 when it has not converged in ``steps`` steps.
+def _inverse_solve(kind, c, u, Lp, Li, Lx, Mx, Pd, x):  # pragma: no cover - compiled
+    """(K + shift I)^-1 x from its factor: the upper banded Cholesky ``c``, ``u``
+    (``kind`` _BANDED, :func:`_band_cholesky_solve`) or the block L D L^T ``Lp ... Pd`` in
+    its pattern's order (_LDL, :func:`fibrewrap.solve.ldl._ldl_solve`)."""
+    if kind == _BANDED:
+        return _band_cholesky_solve(c, u, x)
+    return _ldl_solve(Lp, Li, Lx, Mx, Pd, x.copy())
+
+
+@njit(cache=True)
+def _lanczos_largest(kind, c, u, Lp, Li, Lx, Mx, Pd, n, tol, steps):  # pragma: no cover
+    """The largest eigenvalue theta of (K + shift I)^-1 of size ``n`` (its factor as in
+    :func:`_inverse_solve`), by Lanczos with full reorthogonalisation from the vector of
+    ones (as ARPACK was started), or 0 when it has not converged in ``steps`` steps.
 
     Converged when the residual of the Ritz pair, |beta_j s_j|, is at most ``tol`` theta
     (Golub & Van Loan, Matrix Computations, 4th ed., sec. 10.1.4): the test ARPACK applies.
     Shift-invert makes the wanted eigenvalue the dominant one, so a few tens of steps do.
     """
-    n = c.shape[1]
     Q = np.zeros((steps + 1, n))
     Q[0] = 1.0 / np.sqrt(n)
     alpha = np.zeros(steps)
     beta = np.zeros(steps)
     for j in range(steps):
-        w = _band_cholesky_solve(c, u, Q[j])
+        w = _inverse_solve(kind, c, u, Lp, Li, Lx, Mx, Pd, Q[j])
         alpha[j] = w @ Q[j]
         # full reorthogonalisation: two passes of classical Gram-Schmidt
         for _ in range(2):
