@@ -810,6 +810,14 @@ def test_a_system_for_moved_attachments_is_the_one_built_afresh():
     assert S0.same_topology(moved) and not S0.same_fibres(moved)
     reused = S0.with_ends(moved, centers2, radii, body)
     assert S0._signature is not None and reused._signature is S0._signature  # not hashed again
+    # moved obstacles of the same radii keep it too (a quasi-static step through the API);
+    # other radii do not
+    assert S0.with_obstacles(centers2, radii, body)._signature is S0._signature
+    grown = S0.with_obstacles(centers2, radii + 0.1, body)
+    assert grown._signature is None
+    assert grown.carry_signature() == ChainSystem(fibres(0.0), centers2, radii + 0.1,
+                                                  body).carry_signature()  # fmt: skip
+    assert grown.carry_signature() != S0.carry_signature()
     fresh = ChainSystem(moved, centers2, radii, body)
     for name in ("_ends", "end_point", "exempt_end", "end_body", "seg_l0", "radii", "free",
                  "pos"):  # fmt: skip

@@ -235,6 +235,7 @@ class ChainSystem:
         S._ends = np.stack([[f.origin, f.insertion] for f in S.fibres])  # (nf, 2, 3)
         S.end_point = S._ends[S.fibre_of]
         S._side = None
+        S._signature = None  # (with_obstacles kept the one of the old ends)
         self._keep_signature(S)
         return S
 
@@ -332,6 +333,7 @@ class ChainSystem:
         S.free, S.pos = self._free0.copy(), self._pos0.copy()
         S.index = None
         S._signature = None
+        self._keep_signature(S)  # a quasi-static step's obstacles move, their radii do not
         return S
 
     @property
