@@ -26,13 +26,26 @@ def _system(fibres, obstacles):
     return ChainSystem(fibres, centers, radii, np.zeros(len(radii), dtype=int))
 
 
-def test_clearance_bounds_the_gap_of_every_unlisted_pair():
+def _searched(margin: float, shell: float):
+    """(S, X, cs): the equilibrium of _scene and its candidates within ``margin``, searched
+    out to ``shell``."""
     fibres, obstacles = _scene()
     res = solve_equilibrium(fibres, obstacles=obstacles)
     S = _system(fibres, obstacles)
     X = np.concatenate(res.nodes)
+    return S, X, S.candidates(X, margin, shell)
+
+
+def _fibre_rows(cs) -> np.ndarray:
+    """The fibre rows of ``cs`` (node rows after its body rows, then segment rows after
+    theirs), as indices into its rows."""
+    return np.concatenate((np.arange(cs.n_body, len(cs)),
+                           len(cs) + np.arange(cs.seg.n_body, len(cs.seg))))  # fmt: skip
+
+
+def test_clearance_bounds_the_gap_of_every_unlisted_pair():
     margin, shell = 0.3, 1.5
-    cs = S.candidates(X, margin, shell)
+    S, X, cs = _searched(margin, shell)
     everything = S.candidates(X, 6.0)  # every pair with a gap below 6, a superset
     gap = S.gaps(X, everything)[0]
     listed = np.isin(everything.key, cs.key)
@@ -874,14 +887,9 @@ def test_a_carried_set_that_takes_fibre_rows_takes_those_just_beyond_the_margin_
     from fibrewrap.contact.candidates import ADD_MARGIN
     from fibrewrap.contact.capsules import PAIR
 
-    fibres, obstacles = _scene()
-    res = solve_equilibrium(fibres, obstacles=obstacles)
-    S = _system(fibres, obstacles)
-    X = np.concatenate(res.nodes)
     margin, shell = 0.3, 1.5
-    cs = S.candidates(X, margin, shell)
-    fibre_rows = np.concatenate((np.arange(cs.n_body, len(cs)),
-                                 len(cs) + np.arange(cs.seg.n_body, len(cs.seg))))  # fmt: skip
+    S, X, cs = _searched(margin, shell)
+    assert len(_fibre_rows(cs))
     # nothing moved: nothing to add
     assert S.fibre_clearance(X, cs, margin, shell)[1] is None
     # the middle fibre moves towards the first, its ends held
@@ -889,13 +897,11 @@ def test_a_carried_set_that_takes_fibre_rows_takes_those_just_beyond_the_margin_
     mid = np.arange(S.offsets[1] + 1, S.offsets[2] - 1)
     X2[mid, 1] -= 0.25 * np.sin(np.linspace(0, np.pi, len(mid)))
     clearance, added = S.fibre_clearance(X2, cs, margin, shell)
-    assert added is not None and len(fibre_rows)
+    assert added is not None
     everything = S.candidates(X2, 6.0)
     gap = S.all_gaps(X2, everything)
     keys = everything.keys
-    fibre = np.concatenate((np.arange(everything.n_body, len(everything)),
-                            len(everything) + np.arange(everything.seg.n_body,
-                                                        len(everything.seg))))  # fmt: skip
+    fibre = _fibre_rows(everything)
     listed = np.isin(keys[fibre], cs.keys)
     taken = np.isin(keys[fibre], added.keys)
     g = gap[fibre]
