@@ -10,8 +10,9 @@ from the previous one (``warm=previous result``), as the quasi-static steps of a
 
 For each size: the obstacles, the cold solve's time and iterations, and the median warm step
 (ms, iterations, ms per iteration), its time split by what the iteration does (from
-cProfile over the warm steps: assembly of the Newton matrix, its factorisation, the candidate
-search, the line search with its trial points, the rest), the banded Cholesky of a chain
+cProfile over the warm steps, after an untimed pass over them that loads every compiled
+kernel they call: assembly of the Newton matrix, its factorisation, the candidate search,
+the line search with its trial points, the rest), the banded Cholesky of a chain
 matrix of the same number of nodes (the fibres without their crossings: the bar the issue
 sets an iteration against) and the iteration's time over it, and IPOPT (exact Hessian) on
 the small sizes, warm-started from its own previous solution, with its energy against ours.
@@ -112,6 +113,12 @@ def run_size(n_fibres: int, n_spheres: int, steps: int, ipopt: bool) -> dict:
         "cold_converged": bool(cold.converged),
     }
     fields = [crossing_bundles(n_fibres, n_spheres, shift=0.1 * k)[1] for k in range(1, steps + 1)]
+    # one untimed pass first: a kernel that the warm steps are the first to call (the sparse
+    # storage's, where a warm step's band first grows wide) loads on that first call, and
+    # its loading would count in the profiled split below
+    prev = cold
+    for obs in fields:
+        prev = _solve(fibres, obs, warm=prev)[0]
     times, its, prev, warm_ok = [], [], cold, True
     prof = cProfile.Profile()
     for obs in fields:
