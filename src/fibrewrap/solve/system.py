@@ -230,12 +230,11 @@ class ChainSystem:
         the ends, the lift's sides (from the chords) and the carry signature (whether end
         spheres overlap) are the new fibres'.
         """
-        S = self.with_obstacles(centers, radii, body, mesh)
+        S = self._over(centers, radii, body, mesh)
         S.fibres = list(fibres)
         S._ends = np.stack([[f.origin, f.insertion] for f in S.fibres])  # (nf, 2, 3)
         S.end_point = S._ends[S.fibre_of]
         S._side = None
-        S._signature = None  # (with_obstacles kept the one of the old ends)
         self._keep_signature(S)
         return S
 
@@ -328,12 +327,19 @@ class ChainSystem:
         Skips the fibre set-up of the constructor (a quasi-static sequence moves only the
         obstacles); the copy has no obstacle index and its own node order.
         """
+        S = self._over(centers, radii, body, mesh)
+        self._keep_signature(S)  # a quasi-static step's obstacles move, their radii do not
+        return S
+
+    def _over(self, centers, radii, body, mesh) -> ChainSystem:
+        """A shallow copy over other obstacles, in the start order, without an obstacle index
+        or a carry signature (:meth:`with_obstacles` and :meth:`with_ends` keep this one's
+        where their inputs allow)."""
         S = copy.copy(self)
         S.centers, S.obst_radii, S.body, S.mesh = centers, radii, body, mesh
         S.free, S.pos = self._free0.copy(), self._pos0.copy()
         S.index = None
         S._signature = None
-        self._keep_signature(S)  # a quasi-static step's obstacles move, their radii do not
         return S
 
     @property
